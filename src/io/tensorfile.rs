@@ -1,0 +1,118 @@
+//! Reading and writing flat safetensors files of named f32 tensors (fixtures, `--dump`,
+//! `--input-tensor`, descriptor files). Any stored float dtype is read as f32.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+use safetensors::{Dtype, SafeTensors};
+
+/// One tensor read from a file, converted to f32.
+#[derive(Debug, Clone)]
+pub struct HostTensor {
+    pub shape: Vec<usize>,
+    pub data: Vec<f32>,
+}
+
+impl HostTensor {
+    pub fn numel(&self) -> usize {
+        self.data.len()
+    }
+}
+
+/// Converts one stored tensor to f32 (f32, f16, bf16, f64, i64, i32, u8 are accepted).
+pub fn to_f32(name: &str, view: &safetensors::tensor::TensorView<'_>) -> Result<Vec<f32>> {
+    let b = view.data();
+    Ok(match view.dtype() {
+        Dtype::F32 => bytemuck::pod_collect_to_vec::<u8, f32>(b),
+        Dtype::F16 => bytemuck::pod_collect_to_vec::<u8, half::f16>(b)
+            .into_iter()
+            .map(f32::from)
+            .collect(),
+        Dtype::BF16 => bytemuck::pod_collect_to_vec::<u8, half::bf16>(b)
+            .into_iter()
+            .map(f32::from)
+            .collect(),
+        Dtype::F64 => bytemuck::pod_collect_to_vec::<u8, f64>(b)
+            .into_iter()
+            .map(|v| v as f32)
+            .collect(),
+        Dtype::I64 => bytemuck::pod_collect_to_vec::<u8, i64>(b)
+            .into_iter()
+            .map(|v| v as f32)
+            .collect(),
+        Dtype::I32 => bytemuck::pod_collect_to_vec::<u8, i32>(b)
+            .into_iter()
+            .map(|v| v as f32)
+            .collect(),
+        Dtype::U8 => b.iter().map(|&v| v as f32).collect(),
+        other => bail!("tensor {name}: unsupported dtype {other:?}"),
+    })
+}
+
+/// Reads every tensor of a safetensors file as f32, plus the file's metadata.
+pub fn read(path: &Path) -> Result<(HashMap<String, HostTensor>, BTreeMap<String, String>)> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let (_, meta) = SafeTensors::read_metadata(&bytes)
+        .with_context(|| format!("{} is not a safetensors file", path.display()))?;
+    let st = SafeTensors::deserialize(&bytes)
+        .with_context(|| format!("{} is not a safetensors file", path.display()))?;
+    let mut out = HashMap::new();
+    for (name, view) in st.tensors() {
+        let data = to_f32(&name, &view)?;
+        out.insert(
+            name.clone(),
+            HostTensor {
+                shape: view.shape().to_vec(),
+                data,
+            },
+        );
+    }
+    let metadata = meta
+        .metadata()
+        .clone()
+        .unwrap_or_default()
+        .into_iter()
+        .collect();
+    Ok((out, metadata))
+}
+
+/// Reads one named tensor; the error lists the names the file has.
+pub fn read_one(path: &Path, name: &str) -> Result<HostTensor> {
+    let (mut all, _) = read(path)?;
+    match all.remove(name) {
+        Some(t) => Ok(t),
+        None => {
+            let mut names: Vec<_> = all.keys().cloned().collect();
+            names.sort();
+            bail!(
+                "{} has no tensor named {name:?} (it has: {})",
+                path.display(),
+                names.join(", ")
+            )
+        }
+    }
+}
+
+/// Writes named f32 tensors atomically (temporary file in the same directory, then rename).
+pub fn write(
+    path: &Path,
+    tensors: &[(String, Vec<usize>, Vec<f32>)],
+    metadata: &BTreeMap<String, String>,
+) -> Result<()> {
+    let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = tensors
+        .iter()
+        .map(|(n, s, d)| {
+            let v = safetensors::tensor::TensorView::new(
+                Dtype::F32,
+                s.clone(),
+                bytemuck::cast_slice(d),
+            )
+            .with_context(|| format!("tensor {n}: {} values for shape {s:?}", d.len()))?;
+            Ok((n.clone(), v))
+        })
+        .collect::<Result<_>>()?;
+    let meta: HashMap<String, String> = metadata.clone().into_iter().collect();
+    let bytes = safetensors::serialize(views, Some(meta))?;
+    crate::io::atomic::write_bytes(path, &bytes)
+}

@@ -1,0 +1,1 @@
+//! VGGT model: config, weights by official key names, modules, forward pass.

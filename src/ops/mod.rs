@@ -1,0 +1,154 @@
+//! The operations VGGT is made of, behind one trait with two implementations: [`cpu::Cpu`]
+//! (plain host loops, the numerical reference every kernel and every model stage is checked
+//! against) and [`crate::gpu::Gpu`] (the WGSL kernels). The model code in `model/` is written once,
+//! generic over [`Backend`].
+//!
+//! Layout conventions: row-major; "tokens" are `[batch, len, channels]`; images and feature maps
+//! are NCHW; Linear weights are PyTorch's `[out, in]`; Conv2d weights `[out, in, kh, kw]`;
+//! ConvTranspose2d weights `[in, out, k, k]`.
+
+pub mod cpu;
+mod gpu;
+
+pub type Result<T> = std::result::Result<T, crate::gpu::GpuError>;
+
+/// Elementwise functions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Unary {
+    /// Exact (erf) GELU, `nn.GELU()`'s default.
+    Gelu,
+    Relu,
+    Silu,
+    Exp,
+    /// `1 + exp(x)`: VGGT's confidence activation "expp1".
+    Expp1,
+    /// `sign(x) · expm1(|x|)`: VGGT's point activation "inv_log".
+    InvLog,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Binary {
+    Add,
+    Sub,
+    Mul,
+}
+
+/// What a linear layer does after `x·Wᵀ + b`.
+#[derive(Clone, Copy)]
+pub enum Epilogue<'a, T> {
+    None,
+    Gelu,
+    /// `residual + gamma ⊙ (x·Wᵀ + b)` (LayerScale residual; `gamma` is `[out]`, or absent for a
+    /// plain residual add). `residual` has the output's shape.
+    Residual {
+        residual: &'a T,
+        gamma: Option<&'a T>,
+    },
+}
+
+/// LayerNorm over head_dim applied to q and k inside attention (the aggregator's qk-norm).
+#[derive(Clone, Copy)]
+pub struct QkNorm<'a, T> {
+    pub q_weight: &'a T,
+    pub q_bias: &'a T,
+    pub k_weight: &'a T,
+    pub k_bias: &'a T,
+    pub eps: f32,
+}
+
+/// VGGT's 2-D rotary embedding. Token `l` of a sequence uses `positions[l % positions.len()]`
+/// as (row, column): global attention repeats each frame's positions, frame attention uses them
+/// once. The first half of each head rotates with the row, the second with the column;
+/// rotate-half pairs `(k, k + d/4)` inside each half; `θ_k = p · base^(−k/(d/4))`.
+#[derive(Debug, Clone)]
+pub struct Rope {
+    pub positions: Vec<[u32; 2]>,
+    pub base: f32,
+}
+
+/// Everything the VGGT forward pass needs. Every method validates shapes and returns a clear
+/// error; none panics on bad input.
+pub trait Backend {
+    type T: Clone;
+
+    fn name(&self) -> String;
+    fn upload(&self, data: &[f32], shape: &[usize]) -> Result<Self::T>;
+    /// Upload a weight; a backend may keep it in a smaller storage type (f16 on the GPU when
+    /// asked for), computing in f32 regardless.
+    fn upload_weight(&self, data: &[f32], shape: &[usize]) -> Result<Self::T> {
+        self.upload(data, shape)
+    }
+    fn download(&self, t: &Self::T) -> Result<Vec<f32>>;
+    fn shape(&self, t: &Self::T) -> Vec<usize>;
+    /// Same elements, new shape (no copy where the backend can avoid one).
+    fn reshape(&self, t: &Self::T, shape: &[usize]) -> Result<Self::T>;
+
+    /// `x·Wᵀ + b` over the last axis of `x` (`[.., in]` → `[.., out]`), then the epilogue.
+    fn linear(
+        &self,
+        x: &Self::T,
+        w: &Self::T,
+        b: Option<&Self::T>,
+        epilogue: Epilogue<'_, Self::T>,
+    ) -> Result<Self::T>;
+    /// LayerNorm over the last axis; weight and bias are optional (`adaln_norm` has neither).
+    fn layer_norm(
+        &self,
+        x: &Self::T,
+        w: Option<&Self::T>,
+        b: Option<&Self::T>,
+        eps: f32,
+    ) -> Result<Self::T>;
+    fn unary(&self, x: &Self::T, op: Unary) -> Result<Self::T>;
+    /// Same-shape elementwise `a op b`.
+    fn binary(&self, a: &Self::T, b: &Self::T, op: Binary) -> Result<Self::T>;
+    /// `x + e` where `e`'s elements repeat over `x`'s leading axes (`x.numel()` is a multiple of
+    /// `e.numel()`): position embeddings added to every frame.
+    fn add_broadcast(&self, x: &Self::T, e: &Self::T) -> Result<Self::T>;
+    /// `a · x + b` with scalars.
+    fn affine(&self, x: &Self::T, a: f32, b: f32) -> Result<Self::T>;
+
+    /// Multi-head self-attention from a packed qkv projection. `qkv` is `[B, L, 3·C]` with
+    /// features laid out `[3][heads][head_dim]`; the result is `[B, L, C]` with heads
+    /// concatenated in order (ready for `proj`). Optional qk LayerNorm, then optional RoPE, then
+    /// softmax(q·kᵀ/√head_dim)·v.
+    fn attention(
+        &self,
+        qkv: &Self::T,
+        heads: usize,
+        qk_norm: Option<QkNorm<'_, Self::T>>,
+        rope: Option<&Rope>,
+    ) -> Result<Self::T>;
+
+    /// Conv2d on NCHW, weight `[out, in, kh, kw]`, symmetric zero padding.
+    fn conv2d(
+        &self,
+        x: &Self::T,
+        w: &Self::T,
+        b: Option<&Self::T>,
+        stride: usize,
+        padding: usize,
+    ) -> Result<Self::T>;
+    /// ConvTranspose2d with kernel = stride, padding 0 (weight `[in, out, k, k]`).
+    fn conv_transpose2d(&self, x: &Self::T, w: &Self::T, b: Option<&Self::T>) -> Result<Self::T>;
+    /// Bilinear resize of NCHW to `(h, w)`, align_corners = true.
+    fn resize_bilinear(&self, x: &Self::T, h: usize, w: usize) -> Result<Self::T>;
+
+    /// `[A, B, C]` → `[A, C, B]` (tokens ↔ channels-first maps).
+    fn transpose12(&self, x: &Self::T) -> Result<Self::T>;
+    /// Copies `x[:, start..start+len, ..]` for `x` of rank ≥ 2.
+    fn narrow1(&self, x: &Self::T, start: usize, len: usize) -> Result<Self::T>;
+    /// Concatenates along axis 1 (all other axes equal), rank ≥ 2.
+    fn cat1(&self, parts: &[&Self::T]) -> Result<Self::T>;
+    /// Concatenates along the last axis.
+    fn cat_last(&self, parts: &[&Self::T]) -> Result<Self::T>;
+    /// Copies `x[.., start..start+len]` along the last axis.
+    fn narrow_last(&self, x: &Self::T, start: usize, len: usize) -> Result<Self::T>;
+
+    /// Mean over axis 1 of `[A, B, C]` → `[A, C]`.
+    fn mean1(&self, x: &Self::T) -> Result<Self::T>;
+    /// Rows divided by `max(‖row‖₂, 1e-12)` (F.normalize).
+    fn l2_normalize(&self, x: &Self::T) -> Result<Self::T>;
+    /// `x · xᵀ` for `x` `[N, d]` → `[N, N]` (cosine similarity of normalised rows).
+    fn gram(&self, x: &Self::T) -> Result<Self::T>;
+}

@@ -1,0 +1,1 @@
+//! DA-VGGT partitioning: descriptors, dissimilarity, balanced swap search, refinement.

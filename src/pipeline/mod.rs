@@ -1,0 +1,1 @@
+//! `reconstruct`: token cache, chunk scheduling, alignment, merge.

@@ -1,0 +1,105 @@
+//! Shared test helpers: finding `../shared/fixtures`, getting a GPU, comparing tensors.
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+
+use davggt::{Gpu, GpuOptions};
+
+fn in_ci() -> bool {
+    std::env::var("CI")
+        .map(|v| v == "true" || v == "1")
+        .unwrap_or(false)
+}
+
+/// The fixtures directory: `$DAVGGT_FIXTURES`, else `../shared/fixtures` beside the checkout.
+/// Missing: a loud skip on a user's clone, a failure under `CI=true`.
+pub fn fixtures(sub: &str) -> Option<PathBuf> {
+    let base = std::env::var_os("DAVGGT_FIXTURES")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/fixtures"));
+    let p = base.join(sub);
+    if p.exists() {
+        return Some(p);
+    }
+    if in_ci() {
+        panic!(
+            "fixture {} is missing (CI=true requires the fixtures)",
+            p.display()
+        );
+    }
+    eprintln!(
+        "SKIPPED: fixture {} not found (set DAVGGT_FIXTURES)",
+        p.display()
+    );
+    None
+}
+
+/// A headless GPU (lavapipe on CI). Missing: a loud skip, or a failure under `CI=true`.
+pub fn gpu() -> Option<Gpu> {
+    gpu_with(GpuOptions::default())
+}
+
+pub fn gpu_with(opts: GpuOptions) -> Option<Gpu> {
+    match Gpu::new_headless(opts) {
+        Ok(g) => Some(g),
+        Err(e) if !in_ci() => {
+            eprintln!("SKIPPED: no GPU adapter ({e})");
+            None
+        }
+        Err(e) => panic!("no GPU adapter under CI=true: {e}"),
+    }
+}
+
+/// Worst-case comparison in numpy.allclose form: returns the largest
+/// `|a − e| / (atol + rtol·|e|)` (≤ 1 passes) and panics with the location when it exceeds 1.
+pub fn assert_close(name: &str, actual: &[f32], expected: &[f32], atol: f32, rtol: f32) -> f64 {
+    assert_eq!(
+        actual.len(),
+        expected.len(),
+        "{name}: length {} vs {}",
+        actual.len(),
+        expected.len()
+    );
+    let mut worst = 0f64;
+    let mut at = 0usize;
+    for (i, (&a, &e)) in actual.iter().zip(expected).enumerate() {
+        let tol = atol as f64 + rtol as f64 * (e as f64).abs();
+        let err = (a as f64 - e as f64).abs();
+        let r = if err.is_nan() {
+            f64::INFINITY
+        } else {
+            err / tol
+        };
+        if r > worst {
+            worst = r;
+            at = i;
+        }
+    }
+    eprintln!(
+        "{name}: worst error {:.3} of tolerance (atol {atol:e}, rtol {rtol:e}) at {at}",
+        worst
+    );
+    assert!(
+        worst <= 1.0,
+        "{name}: element {at} is {} expected {} ({:.2}× tolerance)",
+        actual[at],
+        expected[at],
+        worst
+    );
+    worst
+}
+
+/// Deterministic pseudo-random values in [-1, 1) (no RNG crate needed in tests).
+pub fn rand_vec(n: usize, seed: u64) -> Vec<f32> {
+    let mut s = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    (0..n)
+        .map(|_| {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        })
+        .collect()
+}
