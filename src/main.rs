@@ -14,6 +14,16 @@ struct Cli {
 enum Command {
     /// Print the GPU adapter, backend, driver, features and limits.
     Info(cli::info::Args),
+    /// Describe a VGGT checkpoint and check it against the VGGT-1B layout.
+    Inspect(cli::inspect::Args),
+    /// Run VGGT on a batch of frames.
+    Infer(cli::infer::Args),
+    /// Load and preprocess images exactly as the official code does.
+    Preprocess(cli::preprocess::Args),
+    /// Split frames into diversity-aware chunks.
+    Partition(cli::partition::Args),
+    /// DA-VGGT over a folder of photos: cameras, depth, points, exports.
+    Reconstruct(cli::reconstruct::Args),
     /// Benchmarks (kernels, model stages, partitioner).
     Bench(cli::bench::Args),
 }
@@ -29,6 +39,11 @@ fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Info(a) => cli::info::run(a),
+        Command::Inspect(a) => cli::inspect::run(a),
+        Command::Infer(a) => cli::infer::run(a),
+        Command::Preprocess(a) => cli::preprocess::run(a),
+        Command::Partition(a) => cli::partition::run(a),
+        Command::Reconstruct(a) => cli::reconstruct::run(a),
         Command::Bench(a) => cli::bench::run(a),
     }
 }

@@ -7,11 +7,18 @@ pub struct Args {
 
 #[derive(Clone, Copy, clap::ValueEnum)]
 enum What {
+    /// GFLOP/s per kernel at VGGT shapes, upload/download GB/s.
     Kernels,
+    /// Seconds, GFLOP/s and peak GPU bytes per VGGT stage.
+    Model,
+    /// Partition time and objective per method.
+    Partition,
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
     match a.what {
-        What::Kernels => anyhow::bail!("kernel benchmark not written yet"),
+        What::Kernels => super::bench_kernels::run(),
+        What::Model => super::bench_model::run(),
+        What::Partition => super::bench_partition::run(),
     }
 }

@@ -1,4 +1,12 @@
 //! One module per subcommand: its clap arguments and its `run`.
 
 pub mod bench;
+pub mod bench_kernels;
+pub mod bench_model;
+pub mod bench_partition;
+pub mod infer;
 pub mod info;
+pub mod inspect;
+pub mod partition;
+pub mod preprocess;
+pub mod reconstruct;

@@ -1,4 +1,7 @@
 //! Images in (official preprocessing), results out (cameras.json, PLY, GLB, COLMAP, depth maps).
 
 pub mod atomic;
+pub mod export;
+pub mod images;
+pub mod preprocess;
 pub mod tensorfile;

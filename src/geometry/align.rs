@@ -1,0 +1,1 @@
+//! Aligning chunks into one world frame: confidence-weighted Sim(3) (Umeyama) and the authors SE(3) mode.

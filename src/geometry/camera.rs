@@ -1,0 +1,1 @@
+//! Camera conventions for exports: camera-to-world, quaternions, OpenCV ↔ OpenGL axes.

@@ -1,0 +1,1 @@
+//! Pose encoding (absT_quaR_FoV) ↔ extrinsic/intrinsic, and depth unprojection, as the official code.

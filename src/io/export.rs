@@ -1,0 +1,1 @@
+//! Results out: cameras.json, PLY, GLB, COLMAP, transforms.json, depth maps.

@@ -1,0 +1,1 @@
+//! Image discovery and decoding (natural sort, EXIF orientation, RGBA over white).
