@@ -218,7 +218,7 @@ impl Gpu {
         };
         check(
             "max_storage_buffer_binding_size",
-            l.max_storage_buffer_binding_size as u64,
+            l.max_storage_buffer_binding_size,
             MIN_STORAGE_BINDING,
         )?;
         check(
@@ -231,8 +231,7 @@ impl Gpu {
             l.max_compute_invocations_per_workgroup as u64,
             256,
         )?;
-        let mut max_storage_binding =
-            (l.max_storage_buffer_binding_size as u64).min(l.max_buffer_size);
+        let mut max_storage_binding = l.max_storage_buffer_binding_size.min(l.max_buffer_size);
         if let Some(o) = max_binding_override {
             max_storage_binding = max_storage_binding.min(o);
         }

@@ -40,6 +40,7 @@ impl Recorder {
 
     /// Records one dispatch. `storage` are (buffer, byte offset, byte size) in the kernel's
     /// binding order; `params` is the uniform block (may be empty when the kernel has none).
+    #[allow(clippy::too_many_arguments)] // one dispatch's full description; internal
     pub fn launch(
         &self,
         device: &wgpu::Device,
@@ -115,6 +116,7 @@ impl Recorder {
     }
 
     /// Records a buffer-to-buffer copy in launch order.
+    #[allow(clippy::too_many_arguments)]
     pub fn copy(
         &self,
         device: &wgpu::Device,

@@ -188,11 +188,7 @@ fn t(data: Vec<f32>, shape: Vec<usize>) -> CpuTensor {
 
 fn rows_cols(shape: &[usize]) -> (usize, usize) {
     let c = *shape.last().unwrap_or(&1);
-    let r = if c == 0 {
-        0
-    } else {
-        shape.iter().product::<usize>() / c
-    };
+    let r = shape.iter().product::<usize>().checked_div(c).unwrap_or(0);
     (r, c)
 }
 
@@ -236,13 +232,13 @@ impl Backend for Cpu {
             ));
         }
         let n = w.shape[0];
-        if let Some(b) = b {
-            if b.numel() != n {
-                return Err(shape_err(
-                    "linear",
-                    format!("bias {:?} for {n} outputs", b.shape),
-                ));
-            }
+        if let Some(b) = b
+            && b.numel() != n
+        {
+            return Err(shape_err(
+                "linear",
+                format!("bias {:?} for {n} outputs", b.shape),
+            ));
         }
         let mut y = matmul_nt(&x.data, &w.data, m, k, n);
         if let Some(b) = b {
@@ -262,10 +258,10 @@ impl Backend for Cpu {
                         format!("residual {:?} for [{m}, {n}]", residual.shape),
                     ));
                 }
-                if let Some(g) = gamma {
-                    if g.numel() != n {
-                        return Err(shape_err("linear", format!("gamma {:?} for {n}", g.shape)));
-                    }
+                if let Some(g) = gamma
+                    && g.numel() != n
+                {
+                    return Err(shape_err("linear", format!("gamma {:?} for {n}", g.shape)));
                 }
                 for r in 0..m {
                     for j in 0..n {
@@ -340,7 +336,7 @@ impl Backend for Cpu {
 
     fn add_broadcast(&self, x: &CpuTensor, e: &CpuTensor) -> Result<CpuTensor> {
         let n = e.numel();
-        if n == 0 || x.numel() % n != 0 {
+        if n == 0 || !x.numel().is_multiple_of(n) {
             return Err(shape_err(
                 "add_broadcast",
                 format!("{:?} + {:?}", x.shape, e.shape),
@@ -370,7 +366,7 @@ impl Backend for Cpu {
         qk_norm: Option<QkNorm<'_, CpuTensor>>,
         rope: Option<&Rope>,
     ) -> Result<CpuTensor> {
-        if qkv.shape.len() != 3 || qkv.shape[2] % (3 * heads.max(1)) != 0 || heads == 0 {
+        if qkv.shape.len() != 3 || !qkv.shape[2].is_multiple_of(3 * heads.max(1)) || heads == 0 {
             return Err(shape_err(
                 "attention",
                 format!("qkv {:?} with {heads} heads", qkv.shape),
@@ -379,10 +375,10 @@ impl Backend for Cpu {
         let (bsz, l, c3) = (qkv.shape[0], qkv.shape[1], qkv.shape[2]);
         let c = c3 / 3;
         let d = c / heads;
-        if let Some(r) = rope {
-            if r.positions.is_empty() || d % 4 != 0 {
-                return Err(shape_err("attention", format!("rope with head_dim {d}")));
-            }
+        if let Some(r) = rope
+            && (r.positions.is_empty() || !d.is_multiple_of(4))
+        {
+            return Err(shape_err("attention", format!("rope with head_dim {d}")));
         }
         let scale = 1.0 / (d as f32).sqrt();
         let mut out = vec![0f32; bsz * l * c];
