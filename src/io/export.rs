@@ -1,1 +1,342 @@
-//! Results out: cameras.json, PLY, GLB, COLMAP, transforms.json, depth maps.
+//! Results out: `cameras.json`, `points.ply`, `scene.glb`, COLMAP `sparse/0`, `transforms.json`,
+//! and per-frame depth and confidence maps, from a [`Reconstruction`] of host arrays.
+//!
+//! [`export_all`] writes the whole results directory or nothing: every file goes (atomically)
+//! into a hidden staging directory beside `out_dir`, which is renamed into place at the end.
+//!
+//! Pixel conventions (details in [`crate::geometry::camera`]): VGGT's intrinsics and the depth maps
+//! use integer pixel indices as pixel centres; COLMAP and nerfstudio put centres at index + 0.5, and
+//! their intrinsics are shifted accordingly. Everything projects back onto the original photo
+//! through each frame's [`FrameWindow`].
+
+pub mod colmap;
+pub mod glb;
+pub mod maps;
+pub mod nerfstudio;
+pub mod ply;
+pub mod points;
+pub mod scene;
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use serde_json::{Value, json};
+
+use crate::geometry::camera;
+use crate::io::atomic;
+
+pub use crate::geometry::camera::FrameWindow;
+pub use points::{ConfFilter, PointCloud, PointSelection, PointSource, select_points};
+pub use scene::{Frame, Reconstruction, WorldFrame};
+
+/// What to write, and how points are chosen.
+#[derive(Clone, Debug)]
+pub struct ExportOptions {
+    pub cameras_json: bool,
+    pub ply: bool,
+    pub glb: bool,
+    /// `sparse/0/*.txt`.
+    pub colmap_text: bool,
+    /// `sparse/0/*.bin` (COLMAP reads `.bin` first when both exist; they hold the same model).
+    pub colmap_binary: bool,
+    /// Observations in `images.txt` and tracks in `points3D.txt`; off writes empty 2D-point lines.
+    pub colmap_tracks: bool,
+    pub transforms_json: bool,
+    /// `depth/NNNN.{png,npy}`.
+    pub depth_maps: bool,
+    /// `conf/NNNN.{png,npy}` (depth confidence).
+    pub conf_maps: bool,
+    pub point_source: PointSource,
+    pub conf_filter: ConfFilter,
+    pub min_depth: Option<f32>,
+    pub max_points: Option<usize>,
+    pub seed: u64,
+    /// Frustum depth in `scene.glb`, world units; `None`: 5% of the scene's extent.
+    pub frustum_depth: Option<f64>,
+    /// Replace an existing non-empty `out_dir`.
+    pub overwrite: bool,
+}
+
+impl Default for ExportOptions {
+    fn default() -> Self {
+        Self {
+            cameras_json: true,
+            ply: true,
+            glb: true,
+            colmap_text: true,
+            colmap_binary: false,
+            colmap_tracks: true,
+            transforms_json: true,
+            depth_maps: true,
+            conf_maps: true,
+            point_source: PointSource::DepthUnprojection,
+            // VGGT's demo default keeps the upper half by confidence.
+            conf_filter: ConfFilter::Percentile(50.0),
+            min_depth: Some(1e-8),
+            max_points: None,
+            seed: 0,
+            frustum_depth: None,
+            overwrite: false,
+        }
+    }
+}
+
+/// What [`export_all`] wrote.
+#[derive(Clone, Debug)]
+pub struct ExportSummary {
+    pub out_dir: PathBuf,
+    /// Paths relative to `out_dir`, in writing order.
+    pub files: Vec<PathBuf>,
+    pub frames: usize,
+    pub points: usize,
+    /// The confidence threshold applied to the points (a percentile resolved to a value).
+    pub conf_threshold: Option<f32>,
+}
+
+/// Mean, median and percentiles of the finite values; `null` when there are none (JSON has no NaN).
+pub fn conf_summary(values: &[f32]) -> Value {
+    let mut v: Vec<f32> = values.iter().copied().filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return Value::Null;
+    }
+    let mean = v.iter().map(|&x| x as f64).sum::<f64>() / v.len() as f64;
+    let mut pct = |p: f64| points::percentile(&mut v, p).map(|x| x as f64);
+    json!({
+        "count": values.len(),
+        "finite": values.iter().filter(|x| x.is_finite()).count(),
+        "mean": mean,
+        "min": pct(0.0), "p5": pct(5.0), "p25": pct(25.0), "median": pct(50.0),
+        "p75": pct(75.0), "p95": pct(95.0), "max": pct(100.0),
+    })
+}
+
+fn map_name(i: usize) -> String {
+    format!("{i:04}")
+}
+
+/// `cameras.json`: every frame's cameras and windows, with the conventions spelled out.
+pub fn cameras_json(
+    recon: &Reconstruction,
+    depth_scales: &[f64],
+    conf_scales: &[f64],
+) -> Result<Value> {
+    let mut frames = Vec::with_capacity(recon.frames.len());
+    for (i, f) in recon.frames.iter().enumerate() {
+        let k = f.intrinsics()?;
+        let ko = f.intrinsics_original()?;
+        let r = camera::rotation(&f.extrinsic);
+        frames.push(json!({
+            "index": i,
+            "source": f.source,
+            "original_size": [f.original_size.0, f.original_size.1],
+            "model_size": [f.model_size.0, f.model_size.1],
+            "window": f.window,
+            "content_rect_model": f.window.content_rect_model(f.original_size),
+            "extrinsic": f.extrinsic,
+            "camera_to_world": camera::to_homogeneous(&camera::camera_to_world(&f.extrinsic)),
+            "quaternion_wxyz": camera::rotation_to_quat_wxyz(r),
+            "camera_center": camera::camera_center(&f.extrinsic).to_array(),
+            "intrinsic_model": k.to_matrix(),
+            "intrinsic_original": ko.to_matrix(),
+            "depth_conf": conf_summary(&f.depth_conf),
+            "depth_png": depth_scales.get(i).map(|_| format!("depth/{}.png", map_name(i))),
+            "depth_png_scale": depth_scales.get(i),
+            "conf_png_scale": conf_scales.get(i),
+        }));
+    }
+    Ok(json!({
+        "generator": "davggt",
+        "world_frame": recon.world_frame.describe(),
+        "units": recon.units,
+        "conventions": {
+            "extrinsic": "camera-from-world [R|t], OpenCV camera axes (x right, y down, z forward): x_cam = R x_world + t",
+            "camera_to_world": "inverse of the extrinsic, [R^T | -R^T t; 0 0 0 1], OpenCV camera axes",
+            "quaternion_wxyz": "Hamilton unit quaternion of R (camera-from-world), w first, w >= 0 (COLMAP)",
+            "pixels": "intrinsic_model and intrinsic_original use integer pixel indices as pixel centres (VGGT's unprojection); COLMAP and transforms.json add 0.5 to cx, cy because their pixel centres are at index + 0.5",
+            "window": "x_model = scale_x * x_original + offset_x (likewise y), continuous coordinates where pixel i covers [i, i+1)",
+            "intrinsic_original": "intrinsic_model composed with the inverse window: fx / scale_x, (cx + 0.5 - offset_x) / scale_x - 0.5",
+            "maps": "depth/NNNN and conf/NNNN are at the model size, row-major [H, W]; .npy float32; .png 16-bit grey with value = round(x * scale), so x = value / depth_png_scale (or conf_png_scale), 0 also meaning invalid",
+        },
+        "frames": frames,
+    }))
+}
+
+/// Writes a results directory: all requested outputs or none. Refuses an existing non-empty
+/// `out_dir` unless `opts.overwrite`; refuses a path that exists and is not a directory.
+pub fn export_all(
+    recon: &Reconstruction,
+    out_dir: &Path,
+    opts: &ExportOptions,
+) -> Result<ExportSummary> {
+    recon.validate()?;
+    if out_dir.exists() {
+        if !out_dir.is_dir() {
+            bail!("output {} exists and is not a directory", out_dir.display());
+        }
+        let non_empty = std::fs::read_dir(out_dir)
+            .with_context(|| format!("reading {}", out_dir.display()))?
+            .next()
+            .is_some();
+        if non_empty && !opts.overwrite {
+            bail!(
+                "output directory {} exists and is not empty (pass overwrite to replace it)",
+                out_dir.display()
+            );
+        }
+    }
+    let parent = match out_dir.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let leaf = out_dir
+        .file_name()
+        .with_context(|| format!("output {} has no directory name", out_dir.display()))?
+        .to_string_lossy()
+        .into_owned();
+    std::fs::create_dir_all(&parent)
+        .with_context(|| format!("creating the parent of {}", out_dir.display()))?;
+    let staging = tempfile::Builder::new()
+        .prefix(&format!(".{leaf}.partial-"))
+        .tempdir_in(&parent)
+        .with_context(|| format!("creating a staging directory in {}", parent.display()))?;
+
+    let summary = write_into(recon, staging.path(), opts)?;
+    commit_dir(staging.path(), out_dir, &parent, &leaf)?;
+    // The staging path no longer exists; nothing left to clean.
+    let _ = staging.keep();
+    Ok(ExportSummary {
+        out_dir: out_dir.to_path_buf(),
+        ..summary
+    })
+}
+
+/// Moves the finished staging directory to `out_dir`, replacing whatever is there.
+fn commit_dir(staging: &Path, out_dir: &Path, parent: &Path, leaf: &str) -> Result<()> {
+    if !out_dir.exists() {
+        return std::fs::rename(staging, out_dir)
+            .with_context(|| format!("moving results into {}", out_dir.display()));
+    }
+    // Set the old directory aside first so a failed rename can put it back.
+    let old = tempfile::Builder::new()
+        .prefix(&format!(".{leaf}.old-"))
+        .tempdir_in(parent)
+        .with_context(|| format!("creating a directory in {}", parent.display()))?;
+    let old_path = old.path().join("d");
+    std::fs::rename(out_dir, &old_path)
+        .with_context(|| format!("moving the old {} aside", out_dir.display()))?;
+    if let Err(e) = std::fs::rename(staging, out_dir) {
+        let _ = std::fs::rename(&old_path, out_dir);
+        return Err(e).with_context(|| format!("moving results into {}", out_dir.display()));
+    }
+    drop(old);
+    Ok(())
+}
+
+/// Writes every requested file into `dir` (which the caller discards on error).
+pub fn write_into(
+    recon: &Reconstruction,
+    dir: &Path,
+    opts: &ExportOptions,
+) -> Result<ExportSummary> {
+    let mut files = Vec::new();
+    let mut put = |rel: &str, bytes: &[u8]| -> Result<()> {
+        atomic::write_bytes(&dir.join(rel), bytes)?;
+        files.push(PathBuf::from(rel));
+        Ok(())
+    };
+    let need_points = opts.ply || opts.glb || opts.colmap_text || opts.colmap_binary;
+    let pc = if need_points {
+        select_points(
+            recon,
+            &PointSelection {
+                source: opts.point_source,
+                filter: opts.conf_filter,
+                min_depth: opts.min_depth,
+                max_points: opts.max_points,
+                seed: opts.seed,
+            },
+        )?
+    } else {
+        PointCloud::default()
+    };
+
+    let mut depth_scales = Vec::new();
+    let mut conf_scales = Vec::new();
+    for (i, f) in recon.frames.iter().enumerate() {
+        let (w, h) = f.model_size;
+        let shape = [h as usize, w as usize];
+        let ds = maps::png16_scale(&f.depth);
+        let cs = maps::png16_scale(&f.depth_conf);
+        if opts.depth_maps {
+            put(
+                &format!("depth/{}.npy", map_name(i)),
+                &maps::npy_f32(&shape, &f.depth),
+            )?;
+            put(
+                &format!("depth/{}.png", map_name(i)),
+                &maps::png16(w, h, &f.depth, ds)?,
+            )?;
+            depth_scales.push(ds);
+        }
+        if opts.conf_maps {
+            put(
+                &format!("conf/{}.npy", map_name(i)),
+                &maps::npy_f32(&shape, &f.depth_conf),
+            )?;
+            put(
+                &format!("conf/{}.png", map_name(i)),
+                &maps::png16(w, h, &f.depth_conf, cs)?,
+            )?;
+            conf_scales.push(cs);
+        }
+    }
+    if opts.ply {
+        let comment = format!(
+            "davggt points; world: {}; units: {}",
+            recon.world_frame.describe(),
+            recon.units
+        );
+        put("points.ply", &ply::ply_bytes(&pc, &comment))?;
+    }
+    if opts.glb {
+        let depth = opts
+            .frustum_depth
+            .unwrap_or_else(|| glb::default_frustum_depth(recon, &pc));
+        put("scene.glb", &glb::glb_bytes(recon, &pc, depth)?)?;
+    }
+    if opts.colmap_text || opts.colmap_binary {
+        let model = colmap::build_model(recon, &pc, opts.colmap_tracks)?;
+        if opts.colmap_text {
+            put(
+                "sparse/0/cameras.txt",
+                colmap::cameras_txt(&model).as_bytes(),
+            )?;
+            put("sparse/0/images.txt", colmap::images_txt(&model).as_bytes())?;
+            put(
+                "sparse/0/points3D.txt",
+                colmap::points3d_txt(&model).as_bytes(),
+            )?;
+        }
+        if opts.colmap_binary {
+            put("sparse/0/cameras.bin", &colmap::cameras_bin(&model))?;
+            put("sparse/0/images.bin", &colmap::images_bin(&model))?;
+            put("sparse/0/points3D.bin", &colmap::points3d_bin(&model))?;
+        }
+    }
+    if opts.transforms_json {
+        let ply_path = opts.ply.then_some("points.ply");
+        let doc = nerfstudio::transforms_json(recon, ply_path)?;
+        put("transforms.json", &serde_json::to_vec_pretty(&doc)?)?;
+    }
+    if opts.cameras_json {
+        let doc = cameras_json(recon, &depth_scales, &conf_scales)?;
+        put("cameras.json", &serde_json::to_vec_pretty(&doc)?)?;
+    }
+    Ok(ExportSummary {
+        out_dir: dir.to_path_buf(),
+        files,
+        frames: recon.frames.len(),
+        points: pc.len(),
+        conf_threshold: pc.threshold,
+    })
+}

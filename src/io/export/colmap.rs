@@ -1,0 +1,277 @@
+//! COLMAP sparse model `sparse/0/{cameras,images,points3D}.{txt,bin}`.
+//!
+//! One PINHOLE camera per frame (`CAMERA_ID = IMAGE_ID = frame + 1`), at the **original** photo size,
+//! its intrinsics carried through the frame's window and moved to COLMAP's pixel convention (centre
+//! of the top-left pixel at (0.5, 0.5)). Poses are camera-from-world, quaternion `QW QX QY QZ`
+//! (Hamilton, w first, w ≥ 0) and `TX TY TZ`. Each exported point is observed once, by the frame
+//! it was unprojected from, at the original-photo position of its model pixel; its `ERROR` is the
+//! reprojection error of that observation (0 up to rounding for depth points, the disagreement
+//! between point head and camera for point-head points).
+
+use std::collections::HashSet;
+use std::fmt::Write as _;
+
+use anyhow::{Result, bail};
+use glam::{DVec2, DVec3};
+
+use super::points::PointCloud;
+use super::scene::Reconstruction;
+use crate::geometry::camera;
+
+pub const PINHOLE_MODEL_ID: i32 = 1;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct ColmapCamera {
+    pub id: u32,
+    pub width: u64,
+    pub height: u64,
+    /// PINHOLE: `fx, fy, cx, cy`.
+    pub params: [f64; 4],
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct ColmapImage {
+    pub id: u32,
+    /// `[qw, qx, qy, qz]`.
+    pub qvec: [f64; 4],
+    pub tvec: [f64; 3],
+    pub camera_id: u32,
+    pub name: String,
+    /// `(x, y, point3D_id)`; `-1` when unmatched.
+    pub points2d: Vec<(f64, f64, i64)>,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct ColmapPoint {
+    pub id: u64,
+    pub xyz: [f64; 3],
+    pub rgb: [u8; 3],
+    pub error: f64,
+    /// `(image_id, point2D_idx)`.
+    pub track: Vec<(u32, u32)>,
+}
+
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ColmapModel {
+    pub cameras: Vec<ColmapCamera>,
+    pub images: Vec<ColmapImage>,
+    pub points: Vec<ColmapPoint>,
+}
+
+/// COLMAP's image name: the source's file name (images are looked up under one image folder).
+pub fn image_name(source: &str) -> String {
+    std::path::Path::new(source)
+        .file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| source.to_string())
+}
+
+/// Builds the model; with `tracks` false the images carry no 2D points and the points no tracks.
+pub fn build_model(recon: &Reconstruction, pc: &PointCloud, tracks: bool) -> Result<ColmapModel> {
+    let mut model = ColmapModel::default();
+    let mut seen = HashSet::new();
+    let mut intr = Vec::new();
+    for (i, f) in recon.frames.iter().enumerate() {
+        let name = image_name(&f.source);
+        if name.is_empty() || name.contains(['\n', '\r', '\0']) {
+            bail!(
+                "frame {i}: source {:?} cannot be a COLMAP image name",
+                f.source
+            );
+        }
+        if !seen.insert(name.clone()) {
+            bail!(
+                "frame {i}: two frames share the COLMAP image name {name:?} (names must be unique)"
+            );
+        }
+        let k = f.intrinsics_original()?.to_edge_convention();
+        intr.push(k);
+        let id = i as u32 + 1;
+        model.cameras.push(ColmapCamera {
+            id,
+            width: f.original_size.0 as u64,
+            height: f.original_size.1 as u64,
+            params: [k.fx, k.fy, k.cx, k.cy],
+        });
+        model.images.push(ColmapImage {
+            id,
+            qvec: camera::rotation_to_quat_wxyz(camera::rotation(&f.extrinsic)),
+            tvec: camera::translation(&f.extrinsic).to_array(),
+            camera_id: id,
+            name,
+            points2d: Vec::new(),
+        });
+    }
+    for p in 0..pc.len() {
+        let fi = pc.frame[p] as usize;
+        let f = &recon.frames[fi];
+        let (u, v) = pc.pixel[p];
+        // Edge-convention original coordinates of the model pixel's centre = COLMAP's.
+        let obs = f
+            .window
+            .model_to_original(DVec2::new(u as f64 + 0.5, v as f64 + 0.5));
+        let x = DVec3::from_array(pc.xyz[p]);
+        let error = match camera::project(&intr[fi], &f.extrinsic, x) {
+            Some((px, _)) => (px - obs).length(),
+            None => f64::INFINITY,
+        };
+        let id = p as u64 + 1;
+        let mut track = Vec::new();
+        if tracks {
+            let img = &mut model.images[fi];
+            track.push((img.id, img.points2d.len() as u32));
+            img.points2d.push((obs.x, obs.y, id as i64));
+        }
+        model.points.push(ColmapPoint {
+            id,
+            xyz: pc.xyz[p],
+            rgb: pc.rgb[p],
+            // COLMAP parses the error as a double; keep it finite for readers that do not.
+            error: if error.is_finite() { error } else { -1.0 },
+            track,
+        });
+    }
+    Ok(model)
+}
+
+pub fn cameras_txt(m: &ColmapModel) -> String {
+    let mut s = String::from(
+        "# Camera list with one line of data per camera:\n\
+         #   CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[]\n",
+    );
+    let _ = writeln!(s, "# Number of cameras: {}", m.cameras.len());
+    for c in &m.cameras {
+        let [fx, fy, cx, cy] = c.params;
+        let _ = writeln!(
+            s,
+            "{} PINHOLE {} {} {fx} {fy} {cx} {cy}",
+            c.id, c.width, c.height
+        );
+    }
+    s
+}
+
+pub fn images_txt(m: &ColmapModel) -> String {
+    let mean_obs = if m.images.is_empty() {
+        0.0
+    } else {
+        m.images.iter().map(|i| i.points2d.len()).sum::<usize>() as f64 / m.images.len() as f64
+    };
+    let mut s = String::from(
+        "# Image list with two lines of data per image:\n\
+         #   IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME\n\
+         #   POINTS2D[] as (X, Y, POINT3D_ID)\n",
+    );
+    let _ = writeln!(
+        s,
+        "# Number of images: {}, mean observations per image: {mean_obs}",
+        m.images.len()
+    );
+    for im in &m.images {
+        let [qw, qx, qy, qz] = im.qvec;
+        let [tx, ty, tz] = im.tvec;
+        let _ = writeln!(
+            s,
+            "{} {qw} {qx} {qy} {qz} {tx} {ty} {tz} {} {}",
+            im.id, im.camera_id, im.name
+        );
+        let line: Vec<String> = im
+            .points2d
+            .iter()
+            .map(|(x, y, id)| format!("{x} {y} {id}"))
+            .collect();
+        s.push_str(&line.join(" "));
+        s.push('\n');
+    }
+    s
+}
+
+pub fn points3d_txt(m: &ColmapModel) -> String {
+    let mean_track = if m.points.is_empty() {
+        0.0
+    } else {
+        m.points.iter().map(|p| p.track.len()).sum::<usize>() as f64 / m.points.len() as f64
+    };
+    let mut s = String::from(
+        "# 3D point list with one line of data per point:\n\
+         #   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)\n",
+    );
+    let _ = writeln!(
+        s,
+        "# Number of points: {}, mean track length: {mean_track}",
+        m.points.len()
+    );
+    for p in &m.points {
+        let [x, y, z] = p.xyz;
+        let [r, g, b] = p.rgb;
+        let _ = write!(s, "{} {x} {y} {z} {r} {g} {b} {}", p.id, p.error);
+        for (img, idx) in &p.track {
+            let _ = write!(s, " {img} {idx}");
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// `cameras.bin`: u64 count; per camera i32 id, i32 model, u64 width, u64 height, f64 params.
+pub fn cameras_bin(m: &ColmapModel) -> Vec<u8> {
+    let mut b = Vec::new();
+    b.extend_from_slice(&(m.cameras.len() as u64).to_le_bytes());
+    for c in &m.cameras {
+        b.extend_from_slice(&(c.id as i32).to_le_bytes());
+        b.extend_from_slice(&PINHOLE_MODEL_ID.to_le_bytes());
+        b.extend_from_slice(&c.width.to_le_bytes());
+        b.extend_from_slice(&c.height.to_le_bytes());
+        for p in c.params {
+            b.extend_from_slice(&p.to_le_bytes());
+        }
+    }
+    b
+}
+
+/// `images.bin`: u64 count; per image i32 id, f64 q[4], f64 t[3], i32 camera id, name + NUL,
+/// u64 point count, then per point f64 x, f64 y, i64 point3D id.
+pub fn images_bin(m: &ColmapModel) -> Vec<u8> {
+    let mut b = Vec::new();
+    b.extend_from_slice(&(m.images.len() as u64).to_le_bytes());
+    for im in &m.images {
+        b.extend_from_slice(&(im.id as i32).to_le_bytes());
+        for q in im.qvec {
+            b.extend_from_slice(&q.to_le_bytes());
+        }
+        for t in im.tvec {
+            b.extend_from_slice(&t.to_le_bytes());
+        }
+        b.extend_from_slice(&(im.camera_id as i32).to_le_bytes());
+        b.extend_from_slice(im.name.as_bytes());
+        b.push(0);
+        b.extend_from_slice(&(im.points2d.len() as u64).to_le_bytes());
+        for (x, y, id) in &im.points2d {
+            b.extend_from_slice(&x.to_le_bytes());
+            b.extend_from_slice(&y.to_le_bytes());
+            b.extend_from_slice(&id.to_le_bytes());
+        }
+    }
+    b
+}
+
+/// `points3D.bin`: u64 count; per point u64 id, f64 xyz, u8 rgb, f64 error, u64 track length,
+/// then per element i32 image id, i32 point2D index.
+pub fn points3d_bin(m: &ColmapModel) -> Vec<u8> {
+    let mut b = Vec::new();
+    b.extend_from_slice(&(m.points.len() as u64).to_le_bytes());
+    for p in &m.points {
+        b.extend_from_slice(&p.id.to_le_bytes());
+        for x in p.xyz {
+            b.extend_from_slice(&x.to_le_bytes());
+        }
+        b.extend_from_slice(&p.rgb);
+        b.extend_from_slice(&p.error.to_le_bytes());
+        b.extend_from_slice(&(p.track.len() as u64).to_le_bytes());
+        for (img, idx) in &p.track {
+            b.extend_from_slice(&(*img as i32).to_le_bytes());
+            b.extend_from_slice(&(*idx as i32).to_le_bytes());
+        }
+    }
+    b
+}
