@@ -1250,3 +1250,64 @@ fn library_percentile_matches_numpy_definition() {
     }
     assert!(export::points::percentile(&mut [], 50.0).is_none());
 }
+
+#[test]
+fn synthetic_frames_export_a_consistent_plane() {
+    let frames: Vec<Frame> = (0..3)
+        .map(|i| {
+            let window = FrameWindow::from_resize((90, 60), (21, 14), (0, 0), (0, 0));
+            export::scene::synthetic_frame(
+                i,
+                format!("f{i}.png"),
+                (90, 60),
+                (21, 14),
+                window,
+                vec![],
+            )
+        })
+        .collect();
+    let recon = Reconstruction::new(frames);
+    for source in [PointSource::DepthUnprojection, PointSource::PointHead] {
+        let opts = ExportOptions {
+            point_source: source,
+            ..Default::default()
+        };
+        let (_t, out, s) = export(&recon, &opts);
+        assert!(s.points > 0);
+        let ply = read_ply(&out.join("points.ply"));
+        // Every frame's points lie on frame 0's plane z = 3.
+        for p in &ply {
+            assert!((p.xyz[2] - 3.0).abs() < 1e-5, "{:?}", p.xyz);
+        }
+    }
+    assert_eq!(
+        recon.frames[0].extrinsic,
+        [
+            [1.0, 0.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0, 0.0],
+            [0.0, 0.0, 1.0, 0.0]
+        ]
+    );
+}
+
+#[test]
+fn colmap_text_refuses_names_with_spaces() {
+    let (mut recon, _) = scene(18);
+    recon.frames[2].source = "photos/IMG 0002.jpg".into();
+    let t = tmp();
+    let out = t.path().join("r");
+    let e = export::export_all(&recon, &out, &ExportOptions::default()).unwrap_err();
+    assert!(format!("{e:#}").contains("IMG 0002.jpg"), "{e:#}");
+    assert!(listing(t.path()).is_empty());
+    // The binary model holds any name.
+    let opts = ExportOptions {
+        colmap_text: false,
+        colmap_binary: true,
+        ..Default::default()
+    };
+    export::export_all(&recon, &out, &opts).unwrap();
+    assert_eq!(
+        read_colmap_bin(&out.join("sparse/0")).imgs[2].name,
+        "IMG 0002.jpg"
+    );
+}

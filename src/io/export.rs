@@ -307,6 +307,7 @@ pub fn write_into(
     if opts.colmap_text || opts.colmap_binary {
         let model = colmap::build_model(recon, &pc, opts.colmap_tracks)?;
         if opts.colmap_text {
+            colmap::check_text_names(&model)?;
             put(
                 "sparse/0/cameras.txt",
                 colmap::cameras_txt(&model).as_bytes(),

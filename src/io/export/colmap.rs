@@ -134,6 +134,23 @@ pub fn build_model(recon: &Reconstruction, pc: &PointCloud, tracks: bool) -> Res
     Ok(model)
 }
 
+/// COLMAP's text readers (C++ and `read_write_model.py`) split `images.txt` on spaces, so a name
+/// with whitespace would be read back truncated: refuse it rather than write a broken model.
+pub fn check_text_names(m: &ColmapModel) -> Result<()> {
+    if let Some(im) = m
+        .images
+        .iter()
+        .find(|i| i.name.contains(char::is_whitespace))
+    {
+        bail!(
+            "COLMAP's text format cannot hold the image name {:?} (it contains whitespace); \
+             rename the photo or export only the binary model",
+            im.name
+        );
+    }
+    Ok(())
+}
+
 pub fn cameras_txt(m: &ColmapModel) -> String {
     let mut s = String::from(
         "# Camera list with one line of data per camera:\n\

@@ -140,3 +140,69 @@ impl Frame {
         Ok(())
     }
 }
+
+/// Stand-in predictions with VGGT's conventions, for driving the pipeline and the exports before
+/// (or without) the model: every frame sees the plane `z = 3` of frame 0's camera frame, from a
+/// camera turned by 0.1 rad per frame about the plane's point `(0, 0, 3)`; horizontal field of view
+/// 60°, principal point `(W/2, H/2)`, confidence highest at the image centre. Frame 0's extrinsic is
+/// the identity, as VGGT's.
+pub fn synthetic_frame(
+    index: usize,
+    source: String,
+    original_size: (u32, u32),
+    model_size: (u32, u32),
+    window: FrameWindow,
+    colors: Vec<[u8; 3]>,
+) -> Frame {
+    use glam::{DMat3, DVec3};
+    let (w, h) = model_size;
+    let angle = 0.1 * index as f64;
+    let target = DVec3::new(0.0, 0.0, 3.0);
+    let c2w_r = DMat3::from_rotation_y(angle);
+    let centre = target - 3.0 * (c2w_r * DVec3::Z);
+    let r = c2w_r.transpose();
+    let extrinsic = camera::compose(r, -(r * centre));
+    let f = (w as f64 / 2.0) / (30f64.to_radians()).tan();
+    let k = Intrinsics {
+        fx: f,
+        fy: f,
+        cx: w as f64 / 2.0,
+        cy: h as f64 / 2.0,
+    };
+    let n = w as usize * h as usize;
+    let mut depth = Vec::with_capacity(n);
+    let mut depth_conf = Vec::with_capacity(n);
+    let mut points = Vec::with_capacity(n);
+    for v in 0..h {
+        for u in 0..w {
+            let ray = c2w_r * k.unproject_to_camera(u as f64, v as f64, 1.0);
+            // Camera-frame z of the ray's hit with the world plane z = 3; rays nearly parallel
+            // to the plane are clamped far away.
+            let d = ((target.z - centre.z) / ray.z.max(0.05)).min(100.0);
+            let x = centre + d * ray;
+            let r2 =
+                ((u as f64 - k.cx) / w as f64).powi(2) + ((v as f64 - k.cy) / h as f64).powi(2);
+            depth.push(d as f32);
+            depth_conf.push((1.0 + 4.0 * (-4.0 * r2).exp()) as f32);
+            points.push([x.x as f32, x.y as f32, x.z as f32]);
+        }
+    }
+    let colors = if colors.len() == n {
+        colors
+    } else {
+        vec![[128, 128, 128]; n]
+    };
+    Frame {
+        source,
+        original_size,
+        model_size,
+        window,
+        extrinsic,
+        intrinsic: k.to_matrix(),
+        world_points_conf: Some(depth_conf.clone()),
+        depth,
+        depth_conf,
+        world_points: Some(points),
+        colors,
+    }
+}
