@@ -34,6 +34,7 @@ struct Params {
     sw: u32,
     sb: u32,
     sy: u32,
+    mode: u32,       // conv_rl: 0 rows of output pixels, 1 flat pixels (1×1), 2 transposed conv
 }
 
 // x binding starts at x[img0, ci0]; w binding at w[co0] (conv) or w[ci0] (transposed);
@@ -92,11 +93,11 @@ fn store4(o: u32, n: u32, a: vec4<f32>, add: f32) {
 // divergent load feeds 24 FMAs per channel.
 @compute @workgroup_size(WG)
 fn conv3x3(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) li: u32) {
+    // No early return: lanes past the end compute a clamped copy and store nothing, so control
+    // flow stays uniform and the weight loads stay scalar broadcasts.
     let blk = wid.x * WG + li;
-    let oy = blk / p.nbx;
-    if (oy >= p.ho) {
-        return;
-    }
+    let live = blk / p.nbx < p.ho;
+    let oy = min(blk / p.nbx, p.ho - 1u);
     let ox0 = (blk % p.nbx) * 8u;
     let img = wid.z;
     let cb = wid.y * 8u;
@@ -230,7 +231,7 @@ fn conv3x3(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_inde
             }
         }
     }
-    let n = min(8u, p.wo - ox0);
+    let n = select(0u, min(8u, p.wo - ox0), live);
     let hwo = p.ho * p.wo;
     let ob = p.sy + img * p.co_total * hwo + oy * p.wo + ox0;
     if (cb + 0u < p.n_co) { store8(ob + (cb + 0u) * hwo, n, a0l, a0r, bias_of(cb + 0u)); }
@@ -247,10 +248,8 @@ fn conv3x3(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_inde
 @compute @workgroup_size(WG)
 fn conv1x1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) li: u32) {
     let hw = p.h * p.w;
-    let q0 = (wid.x * WG + li) * 8u;
-    if (q0 >= hw) {
-        return;
-    }
+    let live = (wid.x * WG + li) * 8u < hw;
+    let q0 = select(0u, (wid.x * WG + li) * 8u, live);
     let img = wid.z;
     let cb = wid.y * 8u;
     let xb = p.sx + img * p.ci_total * hw + q0;
@@ -316,7 +315,7 @@ fn conv1x1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_inde
         a7l = fma(l, k7, a7l);
         a7r = fma(r, k7, a7r);
     }
-    let n = min(8u, hw - q0);
+    let n = select(0u, min(8u, hw - q0), live);
     let ob = p.sy + img * p.co_total * hw + q0;
     if (cb + 0u < p.n_co) { store8(ob + (cb + 0u) * hw, n, a0l, a0r, bias_of(cb + 0u)); }
     if (cb + 1u < p.n_co) { store8(ob + (cb + 1u) * hw, n, a1l, a1r, bias_of(cb + 1u)); }
@@ -331,11 +330,11 @@ fn conv1x1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_inde
 // Any kernel size, stride and padding (DINO's 14×14/14 patch conv, the stride-2 3×3 of DPT level 3).
 @compute @workgroup_size(WG)
 fn conv_any(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) li: u32) {
+    // No early return: lanes past the end compute a clamped copy and store nothing, so control
+    // flow stays uniform and the weight loads stay scalar broadcasts.
     let blk = wid.x * WG + li;
-    let oy = blk / p.nbx;
-    if (oy >= p.ho) {
-        return;
-    }
+    let live = blk / p.nbx < p.ho;
+    let oy = min(blk / p.nbx, p.ho - 1u);
     let ox0 = (blk % p.nbx) * 4u;
     let img = wid.z;
     let cb = wid.y * 8u;
@@ -382,7 +381,7 @@ fn conv_any(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_ind
             }
         }
     }
-    let n = min(4u, p.wo - ox0);
+    let n = select(0u, min(4u, p.wo - ox0), live);
     let hwo = p.ho * p.wo;
     let ob = p.sy + img * p.co_total * hwo + oy * p.wo + ox0;
     if (cb + 0u < p.n_co) { store4(ob + (cb + 0u) * hwo, n, a0, bias_of(cb + 0u)); }
@@ -402,10 +401,8 @@ fn conv_any(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_ind
 @compute @workgroup_size(WG)
 fn convt(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) li: u32) {
     let hw = p.h * p.w;
-    let q0 = (wid.x * WG + li) * 8u;
-    if (q0 >= hw) {
-        return;
-    }
+    let live = (wid.x * WG + li) * 8u < hw;
+    let q0 = select(0u, (wid.x * WG + li) * 8u, live);
     let img = wid.z;
     let k = p.kh;
     let kk = k * k;
@@ -476,7 +473,7 @@ fn convt(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index)
         a7l = fma(l, k7, a7l);
         a7r = fma(r, k7, a7r);
     }
-    let n = min(8u, hw - q0);
+    let n = select(0u, min(8u, hw - q0), live);
     if (cb + 0u < ncol) { convt_store(img, cb + 0u, q0, n, a0l, a0r); }
     if (cb + 1u < ncol) { convt_store(img, cb + 1u, q0, n, a1l, a1r); }
     if (cb + 2u < ncol) { convt_store(img, cb + 2u, q0, n, a2l, a2r); }
@@ -501,6 +498,589 @@ fn convt_store(img: u32, col: u32, q0: u32, n: u32, a: vec4<f32>, b: vec4<f32>) 
         let q = q0 + t;
         let oi = ob + ((q / p.w) * k + dy) * p.wo + (q % p.w) * k + dx;
         var r = v[t] + add;
+        if (p.accumulate != 0u) {
+            r += y[oi];
+        }
+        y[oi] = r;
+    }
+}
+
+// The lavapipe design of wgpu-lavapipe.md §3.1 ("rl r16 c16 l8") as an implicit GEMM: A is the
+// weight packed as [rows, taps, Cin] (rows = Cout, or Cout·k·k for the transposed conv), B is
+// the im2col of x, never materialised. Each of the 8 lanes owns 16 rows (divergent weight loads
+// along Cin); the workgroup owns 16 output pixels, so every x load and its padding mask is uniform
+// (a scalar load and a broadcast). 256 accumulators per lane in named vec4s. Cin is a multiple
+// of 4 (the host falls back to the kernels above otherwise).
+@compute @workgroup_size(8)
+fn conv_rl(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) li: u32) {
+    let img = wid.z;
+    let kk = p.kh * p.kw;
+    let transposed = p.mode == 2u;
+    let taps = select(kk, 1u, transposed);
+    let n_rows = select(p.n_co, p.n_co * kk, transposed);
+    let rb = wid.y * 128u + li * 16u;
+    let hw = p.h * p.w;
+    let xb = p.sx + img * p.ci_total * hw;
+    let wstride = taps * p.ci_total;
+    var oy = 0u;
+    var ox0 = 0u;
+    var q0 = 0u;
+    if (p.mode == 0u) {
+        oy = wid.x / p.nbx;
+        ox0 = (wid.x % p.nbx) * 16u;
+    } else {
+        q0 = wid.x * 16u;
+    }
+    let w0 = p.sw + min(rb + 0u, n_rows - 1u) * wstride + p.ci0;
+    let w1 = p.sw + min(rb + 1u, n_rows - 1u) * wstride + p.ci0;
+    let w2 = p.sw + min(rb + 2u, n_rows - 1u) * wstride + p.ci0;
+    let w3 = p.sw + min(rb + 3u, n_rows - 1u) * wstride + p.ci0;
+    let w4 = p.sw + min(rb + 4u, n_rows - 1u) * wstride + p.ci0;
+    let w5 = p.sw + min(rb + 5u, n_rows - 1u) * wstride + p.ci0;
+    let w6 = p.sw + min(rb + 6u, n_rows - 1u) * wstride + p.ci0;
+    let w7 = p.sw + min(rb + 7u, n_rows - 1u) * wstride + p.ci0;
+    let w8 = p.sw + min(rb + 8u, n_rows - 1u) * wstride + p.ci0;
+    let w9 = p.sw + min(rb + 9u, n_rows - 1u) * wstride + p.ci0;
+    let w10 = p.sw + min(rb + 10u, n_rows - 1u) * wstride + p.ci0;
+    let w11 = p.sw + min(rb + 11u, n_rows - 1u) * wstride + p.ci0;
+    let w12 = p.sw + min(rb + 12u, n_rows - 1u) * wstride + p.ci0;
+    let w13 = p.sw + min(rb + 13u, n_rows - 1u) * wstride + p.ci0;
+    let w14 = p.sw + min(rb + 14u, n_rows - 1u) * wstride + p.ci0;
+    let w15 = p.sw + min(rb + 15u, n_rows - 1u) * wstride + p.ci0;
+    var a0_0 = vec4<f32>(0.0);
+    var a0_1 = vec4<f32>(0.0);
+    var a0_2 = vec4<f32>(0.0);
+    var a0_3 = vec4<f32>(0.0);
+    var a1_0 = vec4<f32>(0.0);
+    var a1_1 = vec4<f32>(0.0);
+    var a1_2 = vec4<f32>(0.0);
+    var a1_3 = vec4<f32>(0.0);
+    var a2_0 = vec4<f32>(0.0);
+    var a2_1 = vec4<f32>(0.0);
+    var a2_2 = vec4<f32>(0.0);
+    var a2_3 = vec4<f32>(0.0);
+    var a3_0 = vec4<f32>(0.0);
+    var a3_1 = vec4<f32>(0.0);
+    var a3_2 = vec4<f32>(0.0);
+    var a3_3 = vec4<f32>(0.0);
+    var a4_0 = vec4<f32>(0.0);
+    var a4_1 = vec4<f32>(0.0);
+    var a4_2 = vec4<f32>(0.0);
+    var a4_3 = vec4<f32>(0.0);
+    var a5_0 = vec4<f32>(0.0);
+    var a5_1 = vec4<f32>(0.0);
+    var a5_2 = vec4<f32>(0.0);
+    var a5_3 = vec4<f32>(0.0);
+    var a6_0 = vec4<f32>(0.0);
+    var a6_1 = vec4<f32>(0.0);
+    var a6_2 = vec4<f32>(0.0);
+    var a6_3 = vec4<f32>(0.0);
+    var a7_0 = vec4<f32>(0.0);
+    var a7_1 = vec4<f32>(0.0);
+    var a7_2 = vec4<f32>(0.0);
+    var a7_3 = vec4<f32>(0.0);
+    var a8_0 = vec4<f32>(0.0);
+    var a8_1 = vec4<f32>(0.0);
+    var a8_2 = vec4<f32>(0.0);
+    var a8_3 = vec4<f32>(0.0);
+    var a9_0 = vec4<f32>(0.0);
+    var a9_1 = vec4<f32>(0.0);
+    var a9_2 = vec4<f32>(0.0);
+    var a9_3 = vec4<f32>(0.0);
+    var a10_0 = vec4<f32>(0.0);
+    var a10_1 = vec4<f32>(0.0);
+    var a10_2 = vec4<f32>(0.0);
+    var a10_3 = vec4<f32>(0.0);
+    var a11_0 = vec4<f32>(0.0);
+    var a11_1 = vec4<f32>(0.0);
+    var a11_2 = vec4<f32>(0.0);
+    var a11_3 = vec4<f32>(0.0);
+    var a12_0 = vec4<f32>(0.0);
+    var a12_1 = vec4<f32>(0.0);
+    var a12_2 = vec4<f32>(0.0);
+    var a12_3 = vec4<f32>(0.0);
+    var a13_0 = vec4<f32>(0.0);
+    var a13_1 = vec4<f32>(0.0);
+    var a13_2 = vec4<f32>(0.0);
+    var a13_3 = vec4<f32>(0.0);
+    var a14_0 = vec4<f32>(0.0);
+    var a14_1 = vec4<f32>(0.0);
+    var a14_2 = vec4<f32>(0.0);
+    var a14_3 = vec4<f32>(0.0);
+    var a15_0 = vec4<f32>(0.0);
+    var a15_1 = vec4<f32>(0.0);
+    var a15_2 = vec4<f32>(0.0);
+    var a15_3 = vec4<f32>(0.0);
+    for (var t = 0u; t < taps; t++) {
+        let dy = t / p.kw;
+        let dx = t % p.kw;
+        let iy = i32(oy * p.stride + dy) - i32(p.pad);
+        let row_ok = iy >= 0 && iy < i32(p.h);
+        let row = u32(clamp(iy, 0, i32(p.h) - 1)) * p.w;
+        let ix0 = i32((ox0 + 0u) * p.stride + dx) - i32(p.pad);
+        let m0 = p.mode != 0u || (row_ok && ix0 >= 0 && ix0 < i32(p.w));
+        let o0 = select(row + u32(clamp(ix0, 0, i32(p.w) - 1)), min(q0 + 0u, hw - 1u), p.mode != 0u);
+        let ix1 = i32((ox0 + 1u) * p.stride + dx) - i32(p.pad);
+        let m1 = p.mode != 0u || (row_ok && ix1 >= 0 && ix1 < i32(p.w));
+        let o1 = select(row + u32(clamp(ix1, 0, i32(p.w) - 1)), min(q0 + 1u, hw - 1u), p.mode != 0u);
+        let ix2 = i32((ox0 + 2u) * p.stride + dx) - i32(p.pad);
+        let m2 = p.mode != 0u || (row_ok && ix2 >= 0 && ix2 < i32(p.w));
+        let o2 = select(row + u32(clamp(ix2, 0, i32(p.w) - 1)), min(q0 + 2u, hw - 1u), p.mode != 0u);
+        let ix3 = i32((ox0 + 3u) * p.stride + dx) - i32(p.pad);
+        let m3 = p.mode != 0u || (row_ok && ix3 >= 0 && ix3 < i32(p.w));
+        let o3 = select(row + u32(clamp(ix3, 0, i32(p.w) - 1)), min(q0 + 3u, hw - 1u), p.mode != 0u);
+        let ix4 = i32((ox0 + 4u) * p.stride + dx) - i32(p.pad);
+        let m4 = p.mode != 0u || (row_ok && ix4 >= 0 && ix4 < i32(p.w));
+        let o4 = select(row + u32(clamp(ix4, 0, i32(p.w) - 1)), min(q0 + 4u, hw - 1u), p.mode != 0u);
+        let ix5 = i32((ox0 + 5u) * p.stride + dx) - i32(p.pad);
+        let m5 = p.mode != 0u || (row_ok && ix5 >= 0 && ix5 < i32(p.w));
+        let o5 = select(row + u32(clamp(ix5, 0, i32(p.w) - 1)), min(q0 + 5u, hw - 1u), p.mode != 0u);
+        let ix6 = i32((ox0 + 6u) * p.stride + dx) - i32(p.pad);
+        let m6 = p.mode != 0u || (row_ok && ix6 >= 0 && ix6 < i32(p.w));
+        let o6 = select(row + u32(clamp(ix6, 0, i32(p.w) - 1)), min(q0 + 6u, hw - 1u), p.mode != 0u);
+        let ix7 = i32((ox0 + 7u) * p.stride + dx) - i32(p.pad);
+        let m7 = p.mode != 0u || (row_ok && ix7 >= 0 && ix7 < i32(p.w));
+        let o7 = select(row + u32(clamp(ix7, 0, i32(p.w) - 1)), min(q0 + 7u, hw - 1u), p.mode != 0u);
+        let ix8 = i32((ox0 + 8u) * p.stride + dx) - i32(p.pad);
+        let m8 = p.mode != 0u || (row_ok && ix8 >= 0 && ix8 < i32(p.w));
+        let o8 = select(row + u32(clamp(ix8, 0, i32(p.w) - 1)), min(q0 + 8u, hw - 1u), p.mode != 0u);
+        let ix9 = i32((ox0 + 9u) * p.stride + dx) - i32(p.pad);
+        let m9 = p.mode != 0u || (row_ok && ix9 >= 0 && ix9 < i32(p.w));
+        let o9 = select(row + u32(clamp(ix9, 0, i32(p.w) - 1)), min(q0 + 9u, hw - 1u), p.mode != 0u);
+        let ix10 = i32((ox0 + 10u) * p.stride + dx) - i32(p.pad);
+        let m10 = p.mode != 0u || (row_ok && ix10 >= 0 && ix10 < i32(p.w));
+        let o10 = select(row + u32(clamp(ix10, 0, i32(p.w) - 1)), min(q0 + 10u, hw - 1u), p.mode != 0u);
+        let ix11 = i32((ox0 + 11u) * p.stride + dx) - i32(p.pad);
+        let m11 = p.mode != 0u || (row_ok && ix11 >= 0 && ix11 < i32(p.w));
+        let o11 = select(row + u32(clamp(ix11, 0, i32(p.w) - 1)), min(q0 + 11u, hw - 1u), p.mode != 0u);
+        let ix12 = i32((ox0 + 12u) * p.stride + dx) - i32(p.pad);
+        let m12 = p.mode != 0u || (row_ok && ix12 >= 0 && ix12 < i32(p.w));
+        let o12 = select(row + u32(clamp(ix12, 0, i32(p.w) - 1)), min(q0 + 12u, hw - 1u), p.mode != 0u);
+        let ix13 = i32((ox0 + 13u) * p.stride + dx) - i32(p.pad);
+        let m13 = p.mode != 0u || (row_ok && ix13 >= 0 && ix13 < i32(p.w));
+        let o13 = select(row + u32(clamp(ix13, 0, i32(p.w) - 1)), min(q0 + 13u, hw - 1u), p.mode != 0u);
+        let ix14 = i32((ox0 + 14u) * p.stride + dx) - i32(p.pad);
+        let m14 = p.mode != 0u || (row_ok && ix14 >= 0 && ix14 < i32(p.w));
+        let o14 = select(row + u32(clamp(ix14, 0, i32(p.w) - 1)), min(q0 + 14u, hw - 1u), p.mode != 0u);
+        let ix15 = i32((ox0 + 15u) * p.stride + dx) - i32(p.pad);
+        let m15 = p.mode != 0u || (row_ok && ix15 >= 0 && ix15 < i32(p.w));
+        let o15 = select(row + u32(clamp(ix15, 0, i32(p.w) - 1)), min(q0 + 15u, hw - 1u), p.mode != 0u);
+        let wt = t * p.ci_total;
+        for (var c = 0u; c < p.n_ci; c += 4u) {
+            let k0 = vec4<f32>(wl(w0 + wt + c), wl(w0 + wt + c + 1u), wl(w0 + wt + c + 2u), wl(w0 + wt + c + 3u));
+            let k1 = vec4<f32>(wl(w1 + wt + c), wl(w1 + wt + c + 1u), wl(w1 + wt + c + 2u), wl(w1 + wt + c + 3u));
+            let k2 = vec4<f32>(wl(w2 + wt + c), wl(w2 + wt + c + 1u), wl(w2 + wt + c + 2u), wl(w2 + wt + c + 3u));
+            let k3 = vec4<f32>(wl(w3 + wt + c), wl(w3 + wt + c + 1u), wl(w3 + wt + c + 2u), wl(w3 + wt + c + 3u));
+            let k4 = vec4<f32>(wl(w4 + wt + c), wl(w4 + wt + c + 1u), wl(w4 + wt + c + 2u), wl(w4 + wt + c + 3u));
+            let k5 = vec4<f32>(wl(w5 + wt + c), wl(w5 + wt + c + 1u), wl(w5 + wt + c + 2u), wl(w5 + wt + c + 3u));
+            let k6 = vec4<f32>(wl(w6 + wt + c), wl(w6 + wt + c + 1u), wl(w6 + wt + c + 2u), wl(w6 + wt + c + 3u));
+            let k7 = vec4<f32>(wl(w7 + wt + c), wl(w7 + wt + c + 1u), wl(w7 + wt + c + 2u), wl(w7 + wt + c + 3u));
+            let k8 = vec4<f32>(wl(w8 + wt + c), wl(w8 + wt + c + 1u), wl(w8 + wt + c + 2u), wl(w8 + wt + c + 3u));
+            let k9 = vec4<f32>(wl(w9 + wt + c), wl(w9 + wt + c + 1u), wl(w9 + wt + c + 2u), wl(w9 + wt + c + 3u));
+            let k10 = vec4<f32>(wl(w10 + wt + c), wl(w10 + wt + c + 1u), wl(w10 + wt + c + 2u), wl(w10 + wt + c + 3u));
+            let k11 = vec4<f32>(wl(w11 + wt + c), wl(w11 + wt + c + 1u), wl(w11 + wt + c + 2u), wl(w11 + wt + c + 3u));
+            let k12 = vec4<f32>(wl(w12 + wt + c), wl(w12 + wt + c + 1u), wl(w12 + wt + c + 2u), wl(w12 + wt + c + 3u));
+            let k13 = vec4<f32>(wl(w13 + wt + c), wl(w13 + wt + c + 1u), wl(w13 + wt + c + 2u), wl(w13 + wt + c + 3u));
+            let k14 = vec4<f32>(wl(w14 + wt + c), wl(w14 + wt + c + 1u), wl(w14 + wt + c + 2u), wl(w14 + wt + c + 3u));
+            let k15 = vec4<f32>(wl(w15 + wt + c), wl(w15 + wt + c + 1u), wl(w15 + wt + c + 2u), wl(w15 + wt + c + 3u));
+            {
+                let xc = xb + (c + 0u) * hw;
+                let b0 = vec4<f32>(select(0.0, x[xc + o0], m0), select(0.0, x[xc + o1], m1), select(0.0, x[xc + o2], m2), select(0.0, x[xc + o3], m3));
+                let b1 = vec4<f32>(select(0.0, x[xc + o4], m4), select(0.0, x[xc + o5], m5), select(0.0, x[xc + o6], m6), select(0.0, x[xc + o7], m7));
+                let b2 = vec4<f32>(select(0.0, x[xc + o8], m8), select(0.0, x[xc + o9], m9), select(0.0, x[xc + o10], m10), select(0.0, x[xc + o11], m11));
+                let b3 = vec4<f32>(select(0.0, x[xc + o12], m12), select(0.0, x[xc + o13], m13), select(0.0, x[xc + o14], m14), select(0.0, x[xc + o15], m15));
+                let s0 = vec4<f32>(k0.x);
+                a0_0 = fma(s0, b0, a0_0);
+                a0_1 = fma(s0, b1, a0_1);
+                a0_2 = fma(s0, b2, a0_2);
+                a0_3 = fma(s0, b3, a0_3);
+                let s1 = vec4<f32>(k1.x);
+                a1_0 = fma(s1, b0, a1_0);
+                a1_1 = fma(s1, b1, a1_1);
+                a1_2 = fma(s1, b2, a1_2);
+                a1_3 = fma(s1, b3, a1_3);
+                let s2 = vec4<f32>(k2.x);
+                a2_0 = fma(s2, b0, a2_0);
+                a2_1 = fma(s2, b1, a2_1);
+                a2_2 = fma(s2, b2, a2_2);
+                a2_3 = fma(s2, b3, a2_3);
+                let s3 = vec4<f32>(k3.x);
+                a3_0 = fma(s3, b0, a3_0);
+                a3_1 = fma(s3, b1, a3_1);
+                a3_2 = fma(s3, b2, a3_2);
+                a3_3 = fma(s3, b3, a3_3);
+                let s4 = vec4<f32>(k4.x);
+                a4_0 = fma(s4, b0, a4_0);
+                a4_1 = fma(s4, b1, a4_1);
+                a4_2 = fma(s4, b2, a4_2);
+                a4_3 = fma(s4, b3, a4_3);
+                let s5 = vec4<f32>(k5.x);
+                a5_0 = fma(s5, b0, a5_0);
+                a5_1 = fma(s5, b1, a5_1);
+                a5_2 = fma(s5, b2, a5_2);
+                a5_3 = fma(s5, b3, a5_3);
+                let s6 = vec4<f32>(k6.x);
+                a6_0 = fma(s6, b0, a6_0);
+                a6_1 = fma(s6, b1, a6_1);
+                a6_2 = fma(s6, b2, a6_2);
+                a6_3 = fma(s6, b3, a6_3);
+                let s7 = vec4<f32>(k7.x);
+                a7_0 = fma(s7, b0, a7_0);
+                a7_1 = fma(s7, b1, a7_1);
+                a7_2 = fma(s7, b2, a7_2);
+                a7_3 = fma(s7, b3, a7_3);
+                let s8 = vec4<f32>(k8.x);
+                a8_0 = fma(s8, b0, a8_0);
+                a8_1 = fma(s8, b1, a8_1);
+                a8_2 = fma(s8, b2, a8_2);
+                a8_3 = fma(s8, b3, a8_3);
+                let s9 = vec4<f32>(k9.x);
+                a9_0 = fma(s9, b0, a9_0);
+                a9_1 = fma(s9, b1, a9_1);
+                a9_2 = fma(s9, b2, a9_2);
+                a9_3 = fma(s9, b3, a9_3);
+                let s10 = vec4<f32>(k10.x);
+                a10_0 = fma(s10, b0, a10_0);
+                a10_1 = fma(s10, b1, a10_1);
+                a10_2 = fma(s10, b2, a10_2);
+                a10_3 = fma(s10, b3, a10_3);
+                let s11 = vec4<f32>(k11.x);
+                a11_0 = fma(s11, b0, a11_0);
+                a11_1 = fma(s11, b1, a11_1);
+                a11_2 = fma(s11, b2, a11_2);
+                a11_3 = fma(s11, b3, a11_3);
+                let s12 = vec4<f32>(k12.x);
+                a12_0 = fma(s12, b0, a12_0);
+                a12_1 = fma(s12, b1, a12_1);
+                a12_2 = fma(s12, b2, a12_2);
+                a12_3 = fma(s12, b3, a12_3);
+                let s13 = vec4<f32>(k13.x);
+                a13_0 = fma(s13, b0, a13_0);
+                a13_1 = fma(s13, b1, a13_1);
+                a13_2 = fma(s13, b2, a13_2);
+                a13_3 = fma(s13, b3, a13_3);
+                let s14 = vec4<f32>(k14.x);
+                a14_0 = fma(s14, b0, a14_0);
+                a14_1 = fma(s14, b1, a14_1);
+                a14_2 = fma(s14, b2, a14_2);
+                a14_3 = fma(s14, b3, a14_3);
+                let s15 = vec4<f32>(k15.x);
+                a15_0 = fma(s15, b0, a15_0);
+                a15_1 = fma(s15, b1, a15_1);
+                a15_2 = fma(s15, b2, a15_2);
+                a15_3 = fma(s15, b3, a15_3);
+            }
+            {
+                let xc = xb + (c + 1u) * hw;
+                let b0 = vec4<f32>(select(0.0, x[xc + o0], m0), select(0.0, x[xc + o1], m1), select(0.0, x[xc + o2], m2), select(0.0, x[xc + o3], m3));
+                let b1 = vec4<f32>(select(0.0, x[xc + o4], m4), select(0.0, x[xc + o5], m5), select(0.0, x[xc + o6], m6), select(0.0, x[xc + o7], m7));
+                let b2 = vec4<f32>(select(0.0, x[xc + o8], m8), select(0.0, x[xc + o9], m9), select(0.0, x[xc + o10], m10), select(0.0, x[xc + o11], m11));
+                let b3 = vec4<f32>(select(0.0, x[xc + o12], m12), select(0.0, x[xc + o13], m13), select(0.0, x[xc + o14], m14), select(0.0, x[xc + o15], m15));
+                let s0 = vec4<f32>(k0.y);
+                a0_0 = fma(s0, b0, a0_0);
+                a0_1 = fma(s0, b1, a0_1);
+                a0_2 = fma(s0, b2, a0_2);
+                a0_3 = fma(s0, b3, a0_3);
+                let s1 = vec4<f32>(k1.y);
+                a1_0 = fma(s1, b0, a1_0);
+                a1_1 = fma(s1, b1, a1_1);
+                a1_2 = fma(s1, b2, a1_2);
+                a1_3 = fma(s1, b3, a1_3);
+                let s2 = vec4<f32>(k2.y);
+                a2_0 = fma(s2, b0, a2_0);
+                a2_1 = fma(s2, b1, a2_1);
+                a2_2 = fma(s2, b2, a2_2);
+                a2_3 = fma(s2, b3, a2_3);
+                let s3 = vec4<f32>(k3.y);
+                a3_0 = fma(s3, b0, a3_0);
+                a3_1 = fma(s3, b1, a3_1);
+                a3_2 = fma(s3, b2, a3_2);
+                a3_3 = fma(s3, b3, a3_3);
+                let s4 = vec4<f32>(k4.y);
+                a4_0 = fma(s4, b0, a4_0);
+                a4_1 = fma(s4, b1, a4_1);
+                a4_2 = fma(s4, b2, a4_2);
+                a4_3 = fma(s4, b3, a4_3);
+                let s5 = vec4<f32>(k5.y);
+                a5_0 = fma(s5, b0, a5_0);
+                a5_1 = fma(s5, b1, a5_1);
+                a5_2 = fma(s5, b2, a5_2);
+                a5_3 = fma(s5, b3, a5_3);
+                let s6 = vec4<f32>(k6.y);
+                a6_0 = fma(s6, b0, a6_0);
+                a6_1 = fma(s6, b1, a6_1);
+                a6_2 = fma(s6, b2, a6_2);
+                a6_3 = fma(s6, b3, a6_3);
+                let s7 = vec4<f32>(k7.y);
+                a7_0 = fma(s7, b0, a7_0);
+                a7_1 = fma(s7, b1, a7_1);
+                a7_2 = fma(s7, b2, a7_2);
+                a7_3 = fma(s7, b3, a7_3);
+                let s8 = vec4<f32>(k8.y);
+                a8_0 = fma(s8, b0, a8_0);
+                a8_1 = fma(s8, b1, a8_1);
+                a8_2 = fma(s8, b2, a8_2);
+                a8_3 = fma(s8, b3, a8_3);
+                let s9 = vec4<f32>(k9.y);
+                a9_0 = fma(s9, b0, a9_0);
+                a9_1 = fma(s9, b1, a9_1);
+                a9_2 = fma(s9, b2, a9_2);
+                a9_3 = fma(s9, b3, a9_3);
+                let s10 = vec4<f32>(k10.y);
+                a10_0 = fma(s10, b0, a10_0);
+                a10_1 = fma(s10, b1, a10_1);
+                a10_2 = fma(s10, b2, a10_2);
+                a10_3 = fma(s10, b3, a10_3);
+                let s11 = vec4<f32>(k11.y);
+                a11_0 = fma(s11, b0, a11_0);
+                a11_1 = fma(s11, b1, a11_1);
+                a11_2 = fma(s11, b2, a11_2);
+                a11_3 = fma(s11, b3, a11_3);
+                let s12 = vec4<f32>(k12.y);
+                a12_0 = fma(s12, b0, a12_0);
+                a12_1 = fma(s12, b1, a12_1);
+                a12_2 = fma(s12, b2, a12_2);
+                a12_3 = fma(s12, b3, a12_3);
+                let s13 = vec4<f32>(k13.y);
+                a13_0 = fma(s13, b0, a13_0);
+                a13_1 = fma(s13, b1, a13_1);
+                a13_2 = fma(s13, b2, a13_2);
+                a13_3 = fma(s13, b3, a13_3);
+                let s14 = vec4<f32>(k14.y);
+                a14_0 = fma(s14, b0, a14_0);
+                a14_1 = fma(s14, b1, a14_1);
+                a14_2 = fma(s14, b2, a14_2);
+                a14_3 = fma(s14, b3, a14_3);
+                let s15 = vec4<f32>(k15.y);
+                a15_0 = fma(s15, b0, a15_0);
+                a15_1 = fma(s15, b1, a15_1);
+                a15_2 = fma(s15, b2, a15_2);
+                a15_3 = fma(s15, b3, a15_3);
+            }
+            {
+                let xc = xb + (c + 2u) * hw;
+                let b0 = vec4<f32>(select(0.0, x[xc + o0], m0), select(0.0, x[xc + o1], m1), select(0.0, x[xc + o2], m2), select(0.0, x[xc + o3], m3));
+                let b1 = vec4<f32>(select(0.0, x[xc + o4], m4), select(0.0, x[xc + o5], m5), select(0.0, x[xc + o6], m6), select(0.0, x[xc + o7], m7));
+                let b2 = vec4<f32>(select(0.0, x[xc + o8], m8), select(0.0, x[xc + o9], m9), select(0.0, x[xc + o10], m10), select(0.0, x[xc + o11], m11));
+                let b3 = vec4<f32>(select(0.0, x[xc + o12], m12), select(0.0, x[xc + o13], m13), select(0.0, x[xc + o14], m14), select(0.0, x[xc + o15], m15));
+                let s0 = vec4<f32>(k0.z);
+                a0_0 = fma(s0, b0, a0_0);
+                a0_1 = fma(s0, b1, a0_1);
+                a0_2 = fma(s0, b2, a0_2);
+                a0_3 = fma(s0, b3, a0_3);
+                let s1 = vec4<f32>(k1.z);
+                a1_0 = fma(s1, b0, a1_0);
+                a1_1 = fma(s1, b1, a1_1);
+                a1_2 = fma(s1, b2, a1_2);
+                a1_3 = fma(s1, b3, a1_3);
+                let s2 = vec4<f32>(k2.z);
+                a2_0 = fma(s2, b0, a2_0);
+                a2_1 = fma(s2, b1, a2_1);
+                a2_2 = fma(s2, b2, a2_2);
+                a2_3 = fma(s2, b3, a2_3);
+                let s3 = vec4<f32>(k3.z);
+                a3_0 = fma(s3, b0, a3_0);
+                a3_1 = fma(s3, b1, a3_1);
+                a3_2 = fma(s3, b2, a3_2);
+                a3_3 = fma(s3, b3, a3_3);
+                let s4 = vec4<f32>(k4.z);
+                a4_0 = fma(s4, b0, a4_0);
+                a4_1 = fma(s4, b1, a4_1);
+                a4_2 = fma(s4, b2, a4_2);
+                a4_3 = fma(s4, b3, a4_3);
+                let s5 = vec4<f32>(k5.z);
+                a5_0 = fma(s5, b0, a5_0);
+                a5_1 = fma(s5, b1, a5_1);
+                a5_2 = fma(s5, b2, a5_2);
+                a5_3 = fma(s5, b3, a5_3);
+                let s6 = vec4<f32>(k6.z);
+                a6_0 = fma(s6, b0, a6_0);
+                a6_1 = fma(s6, b1, a6_1);
+                a6_2 = fma(s6, b2, a6_2);
+                a6_3 = fma(s6, b3, a6_3);
+                let s7 = vec4<f32>(k7.z);
+                a7_0 = fma(s7, b0, a7_0);
+                a7_1 = fma(s7, b1, a7_1);
+                a7_2 = fma(s7, b2, a7_2);
+                a7_3 = fma(s7, b3, a7_3);
+                let s8 = vec4<f32>(k8.z);
+                a8_0 = fma(s8, b0, a8_0);
+                a8_1 = fma(s8, b1, a8_1);
+                a8_2 = fma(s8, b2, a8_2);
+                a8_3 = fma(s8, b3, a8_3);
+                let s9 = vec4<f32>(k9.z);
+                a9_0 = fma(s9, b0, a9_0);
+                a9_1 = fma(s9, b1, a9_1);
+                a9_2 = fma(s9, b2, a9_2);
+                a9_3 = fma(s9, b3, a9_3);
+                let s10 = vec4<f32>(k10.z);
+                a10_0 = fma(s10, b0, a10_0);
+                a10_1 = fma(s10, b1, a10_1);
+                a10_2 = fma(s10, b2, a10_2);
+                a10_3 = fma(s10, b3, a10_3);
+                let s11 = vec4<f32>(k11.z);
+                a11_0 = fma(s11, b0, a11_0);
+                a11_1 = fma(s11, b1, a11_1);
+                a11_2 = fma(s11, b2, a11_2);
+                a11_3 = fma(s11, b3, a11_3);
+                let s12 = vec4<f32>(k12.z);
+                a12_0 = fma(s12, b0, a12_0);
+                a12_1 = fma(s12, b1, a12_1);
+                a12_2 = fma(s12, b2, a12_2);
+                a12_3 = fma(s12, b3, a12_3);
+                let s13 = vec4<f32>(k13.z);
+                a13_0 = fma(s13, b0, a13_0);
+                a13_1 = fma(s13, b1, a13_1);
+                a13_2 = fma(s13, b2, a13_2);
+                a13_3 = fma(s13, b3, a13_3);
+                let s14 = vec4<f32>(k14.z);
+                a14_0 = fma(s14, b0, a14_0);
+                a14_1 = fma(s14, b1, a14_1);
+                a14_2 = fma(s14, b2, a14_2);
+                a14_3 = fma(s14, b3, a14_3);
+                let s15 = vec4<f32>(k15.z);
+                a15_0 = fma(s15, b0, a15_0);
+                a15_1 = fma(s15, b1, a15_1);
+                a15_2 = fma(s15, b2, a15_2);
+                a15_3 = fma(s15, b3, a15_3);
+            }
+            {
+                let xc = xb + (c + 3u) * hw;
+                let b0 = vec4<f32>(select(0.0, x[xc + o0], m0), select(0.0, x[xc + o1], m1), select(0.0, x[xc + o2], m2), select(0.0, x[xc + o3], m3));
+                let b1 = vec4<f32>(select(0.0, x[xc + o4], m4), select(0.0, x[xc + o5], m5), select(0.0, x[xc + o6], m6), select(0.0, x[xc + o7], m7));
+                let b2 = vec4<f32>(select(0.0, x[xc + o8], m8), select(0.0, x[xc + o9], m9), select(0.0, x[xc + o10], m10), select(0.0, x[xc + o11], m11));
+                let b3 = vec4<f32>(select(0.0, x[xc + o12], m12), select(0.0, x[xc + o13], m13), select(0.0, x[xc + o14], m14), select(0.0, x[xc + o15], m15));
+                let s0 = vec4<f32>(k0.w);
+                a0_0 = fma(s0, b0, a0_0);
+                a0_1 = fma(s0, b1, a0_1);
+                a0_2 = fma(s0, b2, a0_2);
+                a0_3 = fma(s0, b3, a0_3);
+                let s1 = vec4<f32>(k1.w);
+                a1_0 = fma(s1, b0, a1_0);
+                a1_1 = fma(s1, b1, a1_1);
+                a1_2 = fma(s1, b2, a1_2);
+                a1_3 = fma(s1, b3, a1_3);
+                let s2 = vec4<f32>(k2.w);
+                a2_0 = fma(s2, b0, a2_0);
+                a2_1 = fma(s2, b1, a2_1);
+                a2_2 = fma(s2, b2, a2_2);
+                a2_3 = fma(s2, b3, a2_3);
+                let s3 = vec4<f32>(k3.w);
+                a3_0 = fma(s3, b0, a3_0);
+                a3_1 = fma(s3, b1, a3_1);
+                a3_2 = fma(s3, b2, a3_2);
+                a3_3 = fma(s3, b3, a3_3);
+                let s4 = vec4<f32>(k4.w);
+                a4_0 = fma(s4, b0, a4_0);
+                a4_1 = fma(s4, b1, a4_1);
+                a4_2 = fma(s4, b2, a4_2);
+                a4_3 = fma(s4, b3, a4_3);
+                let s5 = vec4<f32>(k5.w);
+                a5_0 = fma(s5, b0, a5_0);
+                a5_1 = fma(s5, b1, a5_1);
+                a5_2 = fma(s5, b2, a5_2);
+                a5_3 = fma(s5, b3, a5_3);
+                let s6 = vec4<f32>(k6.w);
+                a6_0 = fma(s6, b0, a6_0);
+                a6_1 = fma(s6, b1, a6_1);
+                a6_2 = fma(s6, b2, a6_2);
+                a6_3 = fma(s6, b3, a6_3);
+                let s7 = vec4<f32>(k7.w);
+                a7_0 = fma(s7, b0, a7_0);
+                a7_1 = fma(s7, b1, a7_1);
+                a7_2 = fma(s7, b2, a7_2);
+                a7_3 = fma(s7, b3, a7_3);
+                let s8 = vec4<f32>(k8.w);
+                a8_0 = fma(s8, b0, a8_0);
+                a8_1 = fma(s8, b1, a8_1);
+                a8_2 = fma(s8, b2, a8_2);
+                a8_3 = fma(s8, b3, a8_3);
+                let s9 = vec4<f32>(k9.w);
+                a9_0 = fma(s9, b0, a9_0);
+                a9_1 = fma(s9, b1, a9_1);
+                a9_2 = fma(s9, b2, a9_2);
+                a9_3 = fma(s9, b3, a9_3);
+                let s10 = vec4<f32>(k10.w);
+                a10_0 = fma(s10, b0, a10_0);
+                a10_1 = fma(s10, b1, a10_1);
+                a10_2 = fma(s10, b2, a10_2);
+                a10_3 = fma(s10, b3, a10_3);
+                let s11 = vec4<f32>(k11.w);
+                a11_0 = fma(s11, b0, a11_0);
+                a11_1 = fma(s11, b1, a11_1);
+                a11_2 = fma(s11, b2, a11_2);
+                a11_3 = fma(s11, b3, a11_3);
+                let s12 = vec4<f32>(k12.w);
+                a12_0 = fma(s12, b0, a12_0);
+                a12_1 = fma(s12, b1, a12_1);
+                a12_2 = fma(s12, b2, a12_2);
+                a12_3 = fma(s12, b3, a12_3);
+                let s13 = vec4<f32>(k13.w);
+                a13_0 = fma(s13, b0, a13_0);
+                a13_1 = fma(s13, b1, a13_1);
+                a13_2 = fma(s13, b2, a13_2);
+                a13_3 = fma(s13, b3, a13_3);
+                let s14 = vec4<f32>(k14.w);
+                a14_0 = fma(s14, b0, a14_0);
+                a14_1 = fma(s14, b1, a14_1);
+                a14_2 = fma(s14, b2, a14_2);
+                a14_3 = fma(s14, b3, a14_3);
+                let s15 = vec4<f32>(k15.w);
+                a15_0 = fma(s15, b0, a15_0);
+                a15_1 = fma(s15, b1, a15_1);
+                a15_2 = fma(s15, b2, a15_2);
+                a15_3 = fma(s15, b3, a15_3);
+            }
+        }
+    }
+    if (rb + 0u < n_rows) { store_rl(img, rb + 0u, oy, ox0, q0, a0_0, a0_1, a0_2, a0_3); }
+    if (rb + 1u < n_rows) { store_rl(img, rb + 1u, oy, ox0, q0, a1_0, a1_1, a1_2, a1_3); }
+    if (rb + 2u < n_rows) { store_rl(img, rb + 2u, oy, ox0, q0, a2_0, a2_1, a2_2, a2_3); }
+    if (rb + 3u < n_rows) { store_rl(img, rb + 3u, oy, ox0, q0, a3_0, a3_1, a3_2, a3_3); }
+    if (rb + 4u < n_rows) { store_rl(img, rb + 4u, oy, ox0, q0, a4_0, a4_1, a4_2, a4_3); }
+    if (rb + 5u < n_rows) { store_rl(img, rb + 5u, oy, ox0, q0, a5_0, a5_1, a5_2, a5_3); }
+    if (rb + 6u < n_rows) { store_rl(img, rb + 6u, oy, ox0, q0, a6_0, a6_1, a6_2, a6_3); }
+    if (rb + 7u < n_rows) { store_rl(img, rb + 7u, oy, ox0, q0, a7_0, a7_1, a7_2, a7_3); }
+    if (rb + 8u < n_rows) { store_rl(img, rb + 8u, oy, ox0, q0, a8_0, a8_1, a8_2, a8_3); }
+    if (rb + 9u < n_rows) { store_rl(img, rb + 9u, oy, ox0, q0, a9_0, a9_1, a9_2, a9_3); }
+    if (rb + 10u < n_rows) { store_rl(img, rb + 10u, oy, ox0, q0, a10_0, a10_1, a10_2, a10_3); }
+    if (rb + 11u < n_rows) { store_rl(img, rb + 11u, oy, ox0, q0, a11_0, a11_1, a11_2, a11_3); }
+    if (rb + 12u < n_rows) { store_rl(img, rb + 12u, oy, ox0, q0, a12_0, a12_1, a12_2, a12_3); }
+    if (rb + 13u < n_rows) { store_rl(img, rb + 13u, oy, ox0, q0, a13_0, a13_1, a13_2, a13_3); }
+    if (rb + 14u < n_rows) { store_rl(img, rb + 14u, oy, ox0, q0, a14_0, a14_1, a14_2, a14_3); }
+    if (rb + 15u < n_rows) { store_rl(img, rb + 15u, oy, ox0, q0, a15_0, a15_1, a15_2, a15_3); }
+}
+
+fn store_rl(img: u32, row: u32, oy: u32, ox0: u32, q0: u32, a0: vec4<f32>, a1: vec4<f32>, a2: vec4<f32>, a3: vec4<f32>) {
+    let v = array<f32, 16>(a0.x, a0.y, a0.z, a0.w, a1.x, a1.y, a1.z, a1.w, a2.x, a2.y, a2.z, a2.w, a3.x, a3.y, a3.z, a3.w);
+    let hwo = p.ho * p.wo;
+    let k = p.kh;
+    let kk = p.kh * p.kw;
+    var n = 0u;
+    var ob = 0u;
+    var add = 0.0;
+    if (p.mode == 0u) {
+        n = min(16u, p.wo - ox0);
+        ob = p.sy + (img * p.co_total + row) * hwo + oy * p.wo + ox0;
+        add = bias_of(row);
+    } else if (p.mode == 1u) {
+        n = min(16u, hwo - q0);
+        ob = p.sy + (img * p.co_total + row) * hwo + q0;
+        add = bias_of(row);
+    } else {
+        n = min(16u, p.h * p.w - q0);
+        add = bias_of(row / kk);
+    }
+    for (var j = 0u; j < n; j++) {
+        var oi = ob + j;
+        if (p.mode == 2u) {
+            let o = row / kk;
+            let dy = (row % kk) / k;
+            let dx = row % k;
+            let q = q0 + j;
+            oi = p.sy + (img * p.co_total + o) * hwo + ((q / p.w) * k + dy) * p.wo + (q % p.w) * k + dx;
+        }
+        var r = v[j] + add;
         if (p.accumulate != 0u) {
             r += y[oi];
         }

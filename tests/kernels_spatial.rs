@@ -16,6 +16,7 @@
 mod common;
 
 use davggt::GpuOptions;
+use davggt::gpu::AdapterClass;
 use davggt::ops::{Backend, cpu::Cpu};
 
 fn cpu() -> Cpu {
@@ -27,6 +28,28 @@ fn small_binding_gpu() -> Option<davggt::Gpu> {
         max_binding_override: Some(1 << 16),
         ..Default::default()
     })
+}
+
+/// The adapter as it is, plus the same adapter forced to the other kernel class, so that both
+/// the lavapipe-shaped kernels (conv_rl) and the GPU-shaped ones are checked on every case.
+fn both_classes(max_binding: Option<u64>) -> Vec<davggt::Gpu> {
+    let Some(g) = common::gpu_with(GpuOptions {
+        max_binding_override: max_binding,
+        ..Default::default()
+    }) else {
+        return Vec::new();
+    };
+    let other = match g.class {
+        AdapterClass::Cpu => AdapterClass::Gpu,
+        AdapterClass::Gpu => AdapterClass::Cpu,
+    };
+    let h = common::gpu_with(GpuOptions {
+        max_binding_override: max_binding,
+        force_class: Some(other),
+        ..Default::default()
+    })
+    .expect("the same adapter opens twice");
+    vec![g, h]
 }
 
 fn f16_round(v: &[f32]) -> Vec<f32> {
@@ -83,7 +106,13 @@ fn check_conv(gpu: &davggt::Gpu, c: ConvCase, seed: u64, weights_f16: bool) -> f
     let want = conv_on(&cpu(), c, &x, &wr, &br, false);
     let got = conv_on(gpu, c, &x, &w, &b, weights_f16);
     let k = (c.ci * c.k * c.k) as f32;
-    common::assert_close(&format!("conv2d {c:?}"), &got, &want, 4e-7 * k, 1e-5)
+    common::assert_close(
+        &format!("conv2d {c:?} {:?}", gpu.class),
+        &got,
+        &want,
+        4e-7 * k,
+        1e-5,
+    )
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -113,7 +142,6 @@ fn cc(
 
 #[test]
 fn conv2d_matches_cpu_on_odd_shapes() {
-    let Some(gpu) = common::gpu() else { return };
     let cases = [
         cc(2, 3, 7, 9, 5, 3, 1, 1, true),      // 3×3 path, odd map, Cout < 8
         cc(1, 1, 1, 1, 1, 3, 1, 1, false),     // 1×1 map, single channel
@@ -126,39 +154,55 @@ fn conv2d_matches_cpu_on_odd_shapes() {
         cc(3, 4, 4, 5, 8, 3, 1, 0, true),      // 3×3 without padding
         cc(1, 3, 7, 9, 4, 1, 2, 0, true),      // 1×1 with stride 2 (general kernel)
         cc(1, 9, 17, 19, 24, 3, 1, 1, true),   // several pixel runs per row and channel blocks
+        // Cin a multiple of 4 and ≥ 32 output channels: conv_rl on CPU adapters.
+        cc(1, 8, 7, 9, 33, 3, 1, 1, true),
+        cc(2, 12, 5, 7, 40, 1, 1, 0, true),
+        cc(1, 4, 7, 9, 35, 3, 2, 1, true),
+        cc(1, 16, 1, 1, 130, 3, 1, 1, false),
+        cc(1, 4, 1, 19, 32, 3, 1, 1, true),
+        cc(1, 8, 6, 1, 37, 3, 1, 1, true),
+        cc(1, 8, 7, 9, 34, 1, 2, 0, true),
+        cc(2, 20, 9, 37, 129, 3, 1, 1, true),
     ];
-    for (i, c) in cases.into_iter().enumerate() {
-        check_conv(&gpu, c, 10 + i as u64 * 7, false);
+    for gpu in both_classes(None) {
+        for (i, c) in cases.into_iter().enumerate() {
+            check_conv(&gpu, c, 10 + i as u64 * 7, false);
+        }
     }
 }
 
 #[test]
 fn conv2d_f16_weights() {
-    let Some(gpu) = common::gpu() else { return };
-    if !gpu.set_weights_f16(true) {
-        eprintln!("SKIPPED: adapter has no SHADER_F16");
-        return;
+    for gpu in both_classes(None) {
+        if !gpu.set_weights_f16(true) {
+            eprintln!("SKIPPED: adapter has no SHADER_F16");
+            return;
+        }
+        for (i, c) in [
+            cc(2, 5, 7, 9, 11, 3, 1, 1, true),
+            cc(1, 6, 5, 7, 9, 1, 1, 0, true),
+            cc(1, 5, 7, 9, 6, 3, 2, 1, false),
+            cc(1, 8, 7, 9, 33, 3, 1, 1, true),
+            cc(1, 12, 5, 7, 40, 1, 1, 0, false),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            check_conv(&gpu, c, 100 + i as u64, true);
+        }
+        for (i, (ci, co, k)) in [(5, 6, 4), (8, 9, 4)].into_iter().enumerate() {
+            let ct = CtCase {
+                n: 1,
+                ci,
+                h: 3,
+                w: 7,
+                co,
+                k,
+                bias: true,
+            };
+            check_convt(&gpu, ct, 200 + i as u64, true);
+        }
     }
-    for (i, c) in [
-        cc(2, 5, 7, 9, 11, 3, 1, 1, true),
-        cc(1, 6, 5, 7, 9, 1, 1, 0, true),
-        cc(1, 5, 7, 9, 6, 3, 2, 1, false),
-    ]
-    .into_iter()
-    .enumerate()
-    {
-        check_conv(&gpu, c, 100 + i as u64, true);
-    }
-    let ct = CtCase {
-        n: 1,
-        ci: 5,
-        h: 3,
-        w: 7,
-        co: 6,
-        k: 4,
-        bias: true,
-    };
-    check_convt(&gpu, ct, 200, true);
 }
 
 /// Reductions that a design with one output per invocation and a loop over Cin·kh·kw would run
@@ -166,18 +210,19 @@ fn conv2d_f16_weights() {
 /// DPT shapes (3×3 over 1024 channels, 1×1 over 4096).
 #[test]
 fn conv2d_long_reductions() {
-    let Some(gpu) = common::gpu() else { return };
-    for (i, c) in [
-        cc(1, 8192, 3, 4, 3, 3, 1, 1, true),
-        cc(1, 66_000, 2, 3, 4, 1, 1, 0, true),
-        cc(1, 1024, 5, 6, 10, 3, 1, 1, true),
-        cc(1, 4096, 3, 5, 9, 1, 1, 0, false),
-        cc(1, 1024, 5, 7, 5, 3, 2, 1, true),
-    ]
-    .into_iter()
-    .enumerate()
-    {
-        check_conv(&gpu, c, 300 + i as u64, false);
+    for gpu in both_classes(None) {
+        for (i, c) in [
+            cc(1, 8192, 3, 4, 33, 3, 1, 1, true),
+            cc(1, 66_000, 2, 3, 32, 1, 1, 0, true),
+            cc(1, 1024, 5, 6, 40, 3, 1, 1, true),
+            cc(1, 4096, 3, 5, 36, 1, 1, 0, false),
+            cc(1, 1024, 5, 7, 33, 3, 2, 1, true),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            check_conv(&gpu, c, 300 + i as u64, false);
+        }
     }
 }
 
@@ -227,7 +272,7 @@ fn check_convt(gpu: &davggt::Gpu, c: CtCase, seed: u64, weights_f16: bool) -> f6
     let want = convt_on(&cpu(), c, &x, &wr, &br, false);
     let got = convt_on(gpu, c, &x, &w, &b, weights_f16);
     common::assert_close(
-        &format!("conv_transpose2d {c:?}"),
+        &format!("conv_transpose2d {c:?} {:?}", gpu.class),
         &got,
         &want,
         4e-7 * c.ci as f32,
@@ -237,7 +282,6 @@ fn check_convt(gpu: &davggt::Gpu, c: CtCase, seed: u64, weights_f16: bool) -> f6
 
 #[test]
 fn conv_transpose2d_matches_cpu() {
-    let Some(gpu) = common::gpu() else { return };
     let ct = |n, ci, h, w, co, k, bias| CtCase {
         n,
         ci,
@@ -247,18 +291,23 @@ fn conv_transpose2d_matches_cpu() {
         k,
         bias,
     };
-    for (i, c) in [
+    let cases = [
         ct(2, 5, 3, 7, 6, 2, true),
         ct(1, 3, 1, 1, 4, 4, true),
         ct(1, 9, 5, 3, 3, 4, false),
         ct(1, 1, 1, 9, 1, 2, true),
         ct(1, 13, 7, 5, 11, 4, true),
         ct(1, 700, 3, 2, 5, 2, true),
-    ]
-    .into_iter()
-    .enumerate()
-    {
-        check_convt(&gpu, c, 400 + i as u64, false);
+        // Cin a multiple of 4, ≥ 32 GEMM rows: conv_rl on CPU adapters.
+        ct(1, 8, 5, 3, 8, 2, true),
+        ct(2, 12, 7, 5, 11, 4, false),
+        ct(1, 4, 1, 1, 9, 4, true),
+        ct(1, 16, 3, 19, 40, 2, true),
+    ];
+    for gpu in both_classes(None) {
+        for (i, c) in cases.iter().enumerate() {
+            check_convt(&gpu, *c, 400 + i as u64, false);
+        }
     }
 }
 

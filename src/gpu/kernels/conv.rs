@@ -7,7 +7,7 @@
 //! Cin chunks accumulate onto the output.
 use std::sync::OnceLock;
 
-use crate::gpu::{Access, DType, Gpu, GpuError, Kernel, Result, Tensor};
+use crate::gpu::{Access, AdapterClass, DType, Gpu, GpuError, Kernel, Result, Tensor};
 
 const SRC: &str = include_str!("../../../shaders/conv.wgsl");
 const ACCESS: &[Access] = &[Access::Read, Access::Read, Access::Read, Access::ReadWrite];
@@ -74,7 +74,20 @@ enum Op {
     Conv1x1,
     ConvAny,
     ConvT,
+    /// conv_rl (lavapipe design); the mode selects conv by output rows, flat 1×1, or transposed.
+    Rl(RlMode),
 }
+
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum RlMode {
+    Rows = 0,
+    Flat = 1,
+    Transposed = 2,
+}
+
+/// Rows per lane × lanes of conv_rl, and its output pixels per workgroup.
+const RL_ROWS: usize = 128;
+const RL_PIXELS: usize = 16;
 
 impl Op {
     fn entry(self) -> &'static str {
@@ -83,6 +96,7 @@ impl Op {
             Op::Conv1x1 => "conv1x1",
             Op::ConvAny => "conv_any",
             Op::ConvT => "convt",
+            Op::Rl(_) => "conv_rl",
         }
     }
 }
@@ -110,28 +124,50 @@ impl Geometry {
             Op::Conv3x3 => 4,
             Op::Conv1x1 | Op::ConvT => 1,
             Op::ConvAny => self.kh * (self.kw + 1) + 1,
+            // One iteration per 4 channels per tap (rounded up: the tap loop counts too).
+            Op::Rl(_) => self.taps().div_ceil(4),
         }
+    }
+    fn taps(&self) -> usize {
+        match self.op {
+            Op::Rl(RlMode::Transposed) => 1,
+            _ => self.kh * self.kw,
+        }
+    }
+    fn is_transposed(&self) -> bool {
+        matches!(self.op, Op::ConvT | Op::Rl(RlMode::Transposed))
     }
     /// Pixel runs per output row (conv3x3: 8 per lane, conv_any: 4).
     fn nbx(&self) -> usize {
         match self.op {
             Op::Conv3x3 => self.wo.div_ceil(8),
             Op::ConvAny => self.wo.div_ceil(4),
-            Op::Conv1x1 | Op::ConvT => 0,
+            Op::Rl(RlMode::Rows) => self.wo.div_ceil(RL_PIXELS),
+            Op::Conv1x1 | Op::ConvT | Op::Rl(_) => 0,
         }
     }
-    /// Lanes one image needs.
-    fn lanes(&self) -> usize {
+    /// Workgroups along x for one image.
+    fn groups_x(&self) -> usize {
         match self.op {
-            Op::Conv3x3 | Op::ConvAny => self.ho * self.nbx(),
-            Op::Conv1x1 | Op::ConvT => (self.h * self.w).div_ceil(8),
+            Op::Conv3x3 | Op::ConvAny => (self.ho * self.nbx()).div_ceil(WG),
+            Op::Conv1x1 | Op::ConvT => (self.h * self.w).div_ceil(8).div_ceil(WG),
+            Op::Rl(RlMode::Rows) => self.ho * self.nbx(),
+            Op::Rl(_) => (self.h * self.w).div_ceil(RL_PIXELS),
+        }
+    }
+    /// Workgroups along y for `co` output channels.
+    fn groups_y(&self, co: usize) -> usize {
+        match self.op {
+            Op::Rl(_) => (co * self.cols_per_co()).div_ceil(RL_ROWS),
+            _ => (co * self.cols_per_co()).div_ceil(CO_BLOCK),
         }
     }
     /// Columns of the GEMM per output channel.
     fn cols_per_co(&self) -> usize {
-        match self.op {
-            Op::ConvT => self.kh * self.kw,
-            _ => 1,
+        if self.is_transposed() {
+            self.kh * self.kw
+        } else {
+            1
         }
     }
 }
@@ -189,7 +225,13 @@ pub fn conv2d(
     }
     let ho = (h + 2 * padding - kh) / stride + 1;
     let wo = (wd + 2 * padding - kw) / stride + 1;
-    let op = if kh == 3 && kw == 3 && stride == 1 {
+    let op = if use_rl(gpu, ci, co) {
+        if kh == 1 && kw == 1 && stride == 1 && padding == 0 {
+            Op::Rl(RlMode::Flat)
+        } else {
+            Op::Rl(RlMode::Rows)
+        }
+    } else if kh == 3 && kw == 3 && stride == 1 {
         Op::Conv3x3
     } else if kh == 1 && kw == 1 && stride == 1 && padding == 0 {
         Op::Conv1x1
@@ -225,8 +267,13 @@ pub fn conv_transpose2d(gpu: &Gpu, x: &Tensor, w: &Tensor, b: Option<&Tensor>) -
     let (n, ci, h, wd) = (x.dim(0), x.dim(1), x.dim(2), x.dim(3));
     let (co, k) = (w.dim(1), w.dim(2));
     check_bias(OP, b, co)?;
+    let op = if use_rl(gpu, ci, co * k * k) {
+        Op::Rl(RlMode::Transposed)
+    } else {
+        Op::ConvT
+    };
     let g = Geometry {
-        op: Op::ConvT,
+        op,
         n,
         ci,
         co,
@@ -242,6 +289,12 @@ pub fn conv_transpose2d(gpu: &Gpu, x: &Tensor, w: &Tensor, b: Option<&Tensor>) -
     run(gpu, &g, x, w, b)
 }
 
+/// Whether conv_rl runs: on CPU adapters (its design targets lavapipe), for Cin a multiple of 4
+/// (it reduces 4 channels per step) and enough GEMM rows to fill its 128-row workgroups.
+fn use_rl(gpu: &Gpu, ci: usize, rows: usize) -> bool {
+    gpu.class == AdapterClass::Cpu && ci % 4 == 0 && rows >= 32
+}
+
 /// Chunk sizes: images per dispatch, output channels and input channels per dispatch.
 struct Plan {
     imgs: usize,
@@ -250,7 +303,7 @@ struct Plan {
 }
 
 fn plan(gpu: &Gpu, g: &Geometry, wdt: DType) -> Result<Plan> {
-    let op = if g.op == Op::ConvT {
+    let op = if g.is_transposed() {
         "conv_transpose2d"
     } else {
         "conv2d"
@@ -269,10 +322,13 @@ fn plan(gpu: &Gpu, g: &Geometry, wdt: DType) -> Result<Plan> {
             ),
         )
     };
-    let mut ci = g.ci.min(MAX_TRIPS / g.trips_per_ci()).max(1);
+    // conv_rl reduces whole groups of 4 channels.
+    let quantum = if matches!(g.op, Op::Rl(_)) { 4 } else { 1 };
+    let mut ci = g.ci.min(MAX_TRIPS / g.trips_per_ci()).max(quantum);
     if ci * hw > max_f {
         ci = max_f / hw.max(1);
     }
+    ci -= ci % quantum;
     if ci == 0 {
         return Err(too_big("one input channel plane"));
     }
@@ -282,7 +338,8 @@ fn plan(gpu: &Gpu, g: &Geometry, wdt: DType) -> Result<Plan> {
     }
     match g.op {
         // The weight binding covers [co chunk, all Cin, k, k].
-        Op::Conv3x3 | Op::Conv1x1 | Op::ConvAny => {
+        // (conv_rl's packed weights, [rows, taps, Cin], likewise cover whole rows.)
+        Op::Conv3x3 | Op::Conv1x1 | Op::ConvAny | Op::Rl(_) => {
             if co * g.ci * kk > max_w {
                 co = co.min(max_w / (g.ci * kk));
             }
@@ -304,11 +361,10 @@ fn plan(gpu: &Gpu, g: &Geometry, wdt: DType) -> Result<Plan> {
         co -= co % CO_BLOCK;
     }
     let lim = gpu.limits.max_workgroups_per_dim as usize;
-    let co_groups = (co * g.cols_per_co()).div_ceil(CO_BLOCK);
-    if co_groups > lim {
+    if g.groups_y(co) > lim {
         co = (lim * CO_BLOCK / g.cols_per_co()).max(1);
     }
-    if g.lanes().div_ceil(WG) > lim {
+    if g.groups_x() > lim {
         return Err(shape_err(
             op,
             format!("an image of {}x{} needs too many workgroups", g.h, g.w),
@@ -341,6 +397,20 @@ fn run(gpu: &Gpu, g: &Geometry, x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> R
     };
     let k = kernel(g.op.entry(), v);
     let pl = plan(gpu, g, w.dtype())?;
+    // conv_rl reads the weight as [rows, taps, Cin]: a transpose of Conv2d's [Cout, Cin, kh·kw]
+    // (nothing to do for 1×1) and of ConvTranspose2d's [Cin, Cout·k·k].
+    let packed;
+    let w = match g.op {
+        Op::Rl(RlMode::Transposed) => {
+            packed = super::layout::transpose12(gpu, &w.reshape(&[1, g.ci, g.co * g.kh * g.kw])?)?;
+            &packed
+        }
+        Op::Rl(_) if g.kh * g.kw > 1 => {
+            packed = super::layout::transpose12(gpu, &w.reshape(&[g.co, g.ci, g.kh * g.kw])?)?;
+            &packed
+        }
+        _ => w,
+    };
     let (hw, hwo, kk) = (g.h * g.w, g.ho * g.wo, g.kh * g.kw);
     let bb = match b {
         Some(b) => b.bind(gpu)?,
@@ -362,6 +432,10 @@ fn run(gpu: &Gpu, g: &Geometry, x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> R
                 let wb = match g.op {
                     Op::ConvT => w.bind_elems(gpu, ci0 * g.co * kk, nci * g.co * kk)?,
                     _ => w.bind_elems(gpu, co0 * g.ci * kk, nco * g.ci * kk)?,
+                };
+                let mode = match g.op {
+                    Op::Rl(m) => m as u32,
+                    _ => 0,
                 };
                 let params: [u32; 24] = [
                     nci as u32,
@@ -385,15 +459,11 @@ fn run(gpu: &Gpu, g: &Geometry, x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> R
                     wb.elem_shift,
                     bb.elem_shift,
                     yb.elem_shift,
-                    0,
+                    mode,
                     0,
                     0,
                 ];
-                let groups = [
-                    g.lanes().div_ceil(WG) as u32,
-                    (nco * g.cols_per_co()).div_ceil(CO_BLOCK) as u32,
-                    ni as u32,
-                ];
+                let groups = [g.groups_x() as u32, g.groups_y(nco) as u32, ni as u32];
                 gpu.launch(
                     &k,
                     &[],
@@ -405,4 +475,78 @@ fn run(gpu: &Gpu, g: &Geometry, x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> R
         }
     }
     Ok(y)
+}
+
+/// Figures for `davggt bench kernels`: (label, GFLOP/s) for the DPT head's expensive shapes,
+/// best of a few runs after a warm-up (which also pays the shader JIT). Convolutions count
+/// 2·Cout·Cin·kh·kw FLOP per output pixel (2·Cin per output element for the transposed conv);
+/// the resize counts 9 FLOP per output element (three lerps). Inputs are random; errors are
+/// skipped as a failed figure (NaN) rather than aborting the benchmark.
+pub fn bench(gpu: &Gpu) -> Vec<(String, f64)> {
+    use super::resize::resize_bilinear;
+    let rnd = |n: usize, seed: u32| -> Vec<f32> {
+        let mut s = seed.wrapping_mul(2_654_435_761).wrapping_add(1);
+        (0..n)
+            .map(|_| {
+                s ^= s << 13;
+                s ^= s >> 17;
+                s ^= s << 5;
+                (s >> 8) as f32 / (1u32 << 24) as f32 - 0.5
+            })
+            .collect()
+    };
+    let time = |f: &dyn Fn() -> Result<Tensor>| -> Result<f64> {
+        drop(f()?);
+        gpu.sync()?;
+        let mut best = f64::INFINITY;
+        for _ in 0..3 {
+            let t = std::time::Instant::now();
+            let y = f()?;
+            gpu.sync()?;
+            best = best.min(t.elapsed().as_secs_f64());
+            drop(y);
+        }
+        Ok(best)
+    };
+    let mut out = Vec::new();
+    let mut record = |label: String, flop: f64, r: Result<f64>| {
+        out.push((label, r.map_or(f64::NAN, |s| flop / s / 1e9)));
+    };
+    let conv = |ci: usize, co: usize, k: usize, h: usize, w: usize| -> Result<f64> {
+        let x = Tensor::from_f32(gpu, &rnd(ci * h * w, 1), &[1, ci, h, w])?;
+        let wt = Tensor::from_f32(gpu, &rnd(co * ci * k * k, 2), &[co, ci, k, k])?;
+        let b = Tensor::from_f32(gpu, &rnd(co, 3), &[co])?;
+        time(&|| conv2d(gpu, &x, &wt, Some(&b), 1, k / 2))
+    };
+    record(
+        "conv2d 3x3 256->256 @112x148".into(),
+        2.0 * 256.0 * 256.0 * 9.0 * 112.0 * 148.0,
+        conv(256, 256, 3, 112, 148),
+    );
+    record(
+        "conv2d 1x1 2048->1024 @28x37".into(),
+        2.0 * 2048.0 * 1024.0 * 28.0 * 37.0,
+        conv(2048, 1024, 1, 28, 37),
+    );
+    let convt = || -> Result<f64> {
+        let x = Tensor::from_f32(gpu, &rnd(256 * 28 * 37, 4), &[1, 256, 28, 37])?;
+        let wt = Tensor::from_f32(gpu, &rnd(256 * 256 * 16, 5), &[256, 256, 4, 4])?;
+        let b = Tensor::from_f32(gpu, &rnd(256, 6), &[256])?;
+        time(&|| conv_transpose2d(gpu, &x, &wt, Some(&b)))
+    };
+    record(
+        "conv_transpose2d 4x4/4 256->256 @28x37".into(),
+        2.0 * 256.0 * 256.0 * 16.0 * 28.0 * 37.0,
+        convt(),
+    );
+    let resize = || -> Result<f64> {
+        let x = Tensor::from_f32(gpu, &rnd(128 * 224 * 296, 7), &[1, 128, 224, 296])?;
+        time(&|| resize_bilinear(gpu, &x, 392, 518))
+    };
+    record(
+        "resize_bilinear 128ch 224x296->392x518".into(),
+        9.0 * 128.0 * 392.0 * 518.0,
+        resize(),
+    );
+    out
 }
