@@ -343,7 +343,8 @@ fn resize_bilinear_matches_cpu() {
         ([1, 1, 1, 9], 3, 17),    // one input row
         ([1, 3, 7, 9], 7, 9),     // identity size
         ([1, 1, 4, 5], 1, 13),    // one output row
-        ([1, 1, 9, 4], 18, 8),    // exact 2× (int(2h), int(2w)) fusion size
+        ([1, 1, 9, 4], 18, 8),
+        ([2, 20, 5, 7], 9, 4), // 40 planes: several per invocation, with a remainder    // exact 2× (int(2h), int(2w)) fusion size
     ];
     for (i, (s, ho, wo)) in cases.into_iter().enumerate() {
         check_resize(&gpu, s, ho, wo, 500 + i as u64);

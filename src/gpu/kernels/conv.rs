@@ -292,7 +292,7 @@ pub fn conv_transpose2d(gpu: &Gpu, x: &Tensor, w: &Tensor, b: Option<&Tensor>) -
 /// Whether conv_rl runs: on CPU adapters (its design targets lavapipe), for Cin a multiple of 4
 /// (it reduces 4 channels per step) and enough GEMM rows to fill its 128-row workgroups.
 fn use_rl(gpu: &Gpu, ci: usize, rows: usize) -> bool {
-    gpu.class == AdapterClass::Cpu && ci % 4 == 0 && rows >= 32
+    gpu.class == AdapterClass::Cpu && ci.is_multiple_of(4) && rows >= 32
 }
 
 /// Chunk sizes: images per dispatch, output channels and input channels per dispatch.
