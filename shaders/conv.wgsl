@@ -43,7 +43,10 @@ struct Params {
 @group(0) @binding(1) var<storage, read> w: array<wtype>;
 @group(0) @binding(2) var<storage, read> bias: array<btype>;
 @group(0) @binding(3) var<storage, read_write> y: array<f32>;
-@group(0) @binding(4) var<uniform> p: Params;
+// conv_rl's view of the (packed) weight as vec4s along Cin; the other kernels get w bound here
+// too and ignore it.
+@group(0) @binding(4) var<storage, read> wv: array<vec4<wtype>>;
+@group(0) @binding(5) var<uniform> p: Params;
 
 override WG: u32 = 64u;
 
@@ -531,22 +534,22 @@ fn conv_rl(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_inde
     } else {
         q0 = wid.x * 16u;
     }
-    let w0 = p.sw + min(rb + 0u, n_rows - 1u) * wstride + p.ci0;
-    let w1 = p.sw + min(rb + 1u, n_rows - 1u) * wstride + p.ci0;
-    let w2 = p.sw + min(rb + 2u, n_rows - 1u) * wstride + p.ci0;
-    let w3 = p.sw + min(rb + 3u, n_rows - 1u) * wstride + p.ci0;
-    let w4 = p.sw + min(rb + 4u, n_rows - 1u) * wstride + p.ci0;
-    let w5 = p.sw + min(rb + 5u, n_rows - 1u) * wstride + p.ci0;
-    let w6 = p.sw + min(rb + 6u, n_rows - 1u) * wstride + p.ci0;
-    let w7 = p.sw + min(rb + 7u, n_rows - 1u) * wstride + p.ci0;
-    let w8 = p.sw + min(rb + 8u, n_rows - 1u) * wstride + p.ci0;
-    let w9 = p.sw + min(rb + 9u, n_rows - 1u) * wstride + p.ci0;
-    let w10 = p.sw + min(rb + 10u, n_rows - 1u) * wstride + p.ci0;
-    let w11 = p.sw + min(rb + 11u, n_rows - 1u) * wstride + p.ci0;
-    let w12 = p.sw + min(rb + 12u, n_rows - 1u) * wstride + p.ci0;
-    let w13 = p.sw + min(rb + 13u, n_rows - 1u) * wstride + p.ci0;
-    let w14 = p.sw + min(rb + 14u, n_rows - 1u) * wstride + p.ci0;
-    let w15 = p.sw + min(rb + 15u, n_rows - 1u) * wstride + p.ci0;
+    let w0 = (p.sw + min(rb + 0u, n_rows - 1u) * wstride + p.ci0) / 4u;
+    let w1 = (p.sw + min(rb + 1u, n_rows - 1u) * wstride + p.ci0) / 4u;
+    let w2 = (p.sw + min(rb + 2u, n_rows - 1u) * wstride + p.ci0) / 4u;
+    let w3 = (p.sw + min(rb + 3u, n_rows - 1u) * wstride + p.ci0) / 4u;
+    let w4 = (p.sw + min(rb + 4u, n_rows - 1u) * wstride + p.ci0) / 4u;
+    let w5 = (p.sw + min(rb + 5u, n_rows - 1u) * wstride + p.ci0) / 4u;
+    let w6 = (p.sw + min(rb + 6u, n_rows - 1u) * wstride + p.ci0) / 4u;
+    let w7 = (p.sw + min(rb + 7u, n_rows - 1u) * wstride + p.ci0) / 4u;
+    let w8 = (p.sw + min(rb + 8u, n_rows - 1u) * wstride + p.ci0) / 4u;
+    let w9 = (p.sw + min(rb + 9u, n_rows - 1u) * wstride + p.ci0) / 4u;
+    let w10 = (p.sw + min(rb + 10u, n_rows - 1u) * wstride + p.ci0) / 4u;
+    let w11 = (p.sw + min(rb + 11u, n_rows - 1u) * wstride + p.ci0) / 4u;
+    let w12 = (p.sw + min(rb + 12u, n_rows - 1u) * wstride + p.ci0) / 4u;
+    let w13 = (p.sw + min(rb + 13u, n_rows - 1u) * wstride + p.ci0) / 4u;
+    let w14 = (p.sw + min(rb + 14u, n_rows - 1u) * wstride + p.ci0) / 4u;
+    let w15 = (p.sw + min(rb + 15u, n_rows - 1u) * wstride + p.ci0) / 4u;
     var a0_0 = vec4<f32>(0.0);
     var a0_1 = vec4<f32>(0.0);
     var a0_2 = vec4<f32>(0.0);
@@ -665,24 +668,24 @@ fn conv_rl(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_inde
         let ix15 = i32((ox0 + 15u) * p.stride + dx) - i32(p.pad);
         let m15 = p.mode != 0u || (row_ok && ix15 >= 0 && ix15 < i32(p.w));
         let o15 = select(row + u32(clamp(ix15, 0, i32(p.w) - 1)), min(q0 + 15u, hw - 1u), p.mode != 0u);
-        let wt = t * p.ci_total;
+        let wt = t * p.ci_total / 4u;
         for (var c = 0u; c < p.n_ci; c += 4u) {
-            let k0 = vec4<f32>(wl(w0 + wt + c), wl(w0 + wt + c + 1u), wl(w0 + wt + c + 2u), wl(w0 + wt + c + 3u));
-            let k1 = vec4<f32>(wl(w1 + wt + c), wl(w1 + wt + c + 1u), wl(w1 + wt + c + 2u), wl(w1 + wt + c + 3u));
-            let k2 = vec4<f32>(wl(w2 + wt + c), wl(w2 + wt + c + 1u), wl(w2 + wt + c + 2u), wl(w2 + wt + c + 3u));
-            let k3 = vec4<f32>(wl(w3 + wt + c), wl(w3 + wt + c + 1u), wl(w3 + wt + c + 2u), wl(w3 + wt + c + 3u));
-            let k4 = vec4<f32>(wl(w4 + wt + c), wl(w4 + wt + c + 1u), wl(w4 + wt + c + 2u), wl(w4 + wt + c + 3u));
-            let k5 = vec4<f32>(wl(w5 + wt + c), wl(w5 + wt + c + 1u), wl(w5 + wt + c + 2u), wl(w5 + wt + c + 3u));
-            let k6 = vec4<f32>(wl(w6 + wt + c), wl(w6 + wt + c + 1u), wl(w6 + wt + c + 2u), wl(w6 + wt + c + 3u));
-            let k7 = vec4<f32>(wl(w7 + wt + c), wl(w7 + wt + c + 1u), wl(w7 + wt + c + 2u), wl(w7 + wt + c + 3u));
-            let k8 = vec4<f32>(wl(w8 + wt + c), wl(w8 + wt + c + 1u), wl(w8 + wt + c + 2u), wl(w8 + wt + c + 3u));
-            let k9 = vec4<f32>(wl(w9 + wt + c), wl(w9 + wt + c + 1u), wl(w9 + wt + c + 2u), wl(w9 + wt + c + 3u));
-            let k10 = vec4<f32>(wl(w10 + wt + c), wl(w10 + wt + c + 1u), wl(w10 + wt + c + 2u), wl(w10 + wt + c + 3u));
-            let k11 = vec4<f32>(wl(w11 + wt + c), wl(w11 + wt + c + 1u), wl(w11 + wt + c + 2u), wl(w11 + wt + c + 3u));
-            let k12 = vec4<f32>(wl(w12 + wt + c), wl(w12 + wt + c + 1u), wl(w12 + wt + c + 2u), wl(w12 + wt + c + 3u));
-            let k13 = vec4<f32>(wl(w13 + wt + c), wl(w13 + wt + c + 1u), wl(w13 + wt + c + 2u), wl(w13 + wt + c + 3u));
-            let k14 = vec4<f32>(wl(w14 + wt + c), wl(w14 + wt + c + 1u), wl(w14 + wt + c + 2u), wl(w14 + wt + c + 3u));
-            let k15 = vec4<f32>(wl(w15 + wt + c), wl(w15 + wt + c + 1u), wl(w15 + wt + c + 2u), wl(w15 + wt + c + 3u));
+            let k0 = vec4<f32>(wv[w0 + wt + c / 4u]);
+            let k1 = vec4<f32>(wv[w1 + wt + c / 4u]);
+            let k2 = vec4<f32>(wv[w2 + wt + c / 4u]);
+            let k3 = vec4<f32>(wv[w3 + wt + c / 4u]);
+            let k4 = vec4<f32>(wv[w4 + wt + c / 4u]);
+            let k5 = vec4<f32>(wv[w5 + wt + c / 4u]);
+            let k6 = vec4<f32>(wv[w6 + wt + c / 4u]);
+            let k7 = vec4<f32>(wv[w7 + wt + c / 4u]);
+            let k8 = vec4<f32>(wv[w8 + wt + c / 4u]);
+            let k9 = vec4<f32>(wv[w9 + wt + c / 4u]);
+            let k10 = vec4<f32>(wv[w10 + wt + c / 4u]);
+            let k11 = vec4<f32>(wv[w11 + wt + c / 4u]);
+            let k12 = vec4<f32>(wv[w12 + wt + c / 4u]);
+            let k13 = vec4<f32>(wv[w13 + wt + c / 4u]);
+            let k14 = vec4<f32>(wv[w14 + wt + c / 4u]);
+            let k15 = vec4<f32>(wv[w15 + wt + c / 4u]);
             {
                 let xc = xb + (c + 0u) * hw;
                 let b0 = vec4<f32>(select(0.0, x[xc + o0], m0), select(0.0, x[xc + o1], m1), select(0.0, x[xc + o2], m2), select(0.0, x[xc + o3], m3));

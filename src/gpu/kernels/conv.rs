@@ -10,7 +10,13 @@ use std::sync::OnceLock;
 use crate::gpu::{Access, AdapterClass, DType, Gpu, GpuError, Kernel, Result, Tensor};
 
 const SRC: &str = include_str!("../../../shaders/conv.wgsl");
-const ACCESS: &[Access] = &[Access::Read, Access::Read, Access::Read, Access::ReadWrite];
+const ACCESS: &[Access] = &[
+    Access::Read,
+    Access::Read,
+    Access::Read,
+    Access::ReadWrite,
+    Access::Read,
+];
 /// Output channels per workgroup (the `8` unrolled in conv.wgsl).
 const CO_BLOCK: usize = 8;
 /// Lanes per workgroup (`WG` in conv.wgsl).
@@ -405,7 +411,8 @@ fn run(gpu: &Gpu, g: &Geometry, x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> R
             packed = super::layout::transpose12(gpu, &w.reshape(&[1, g.ci, g.co * g.kh * g.kw])?)?;
             &packed
         }
-        Op::Rl(_) if g.kh * g.kw > 1 => {
+        // The vec4 view needs every row to start on a multiple of 4 elements.
+        Op::Rl(_) if g.kh * g.kw > 1 || w.offset() % 4 != 0 => {
             packed = super::layout::transpose12(gpu, &w.reshape(&[g.co, g.ci, g.kh * g.kw])?)?;
             &packed
         }
@@ -467,7 +474,7 @@ fn run(gpu: &Gpu, g: &Geometry, x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> R
                 gpu.launch(
                     &k,
                     &[],
-                    &[&xb, &wb, &bb, &yb],
+                    &[&xb, &wb, &bb, &yb, &wb],
                     bytemuck::cast_slice(&params),
                     groups,
                 )?;
