@@ -506,3 +506,49 @@ fn spatial_ops_split_over_small_bindings() {
         *c.cat1(&[&zc, &zc]).unwrap().data
     );
 }
+
+/// Weights and inputs that are views starting at an odd element (conv_rl's vec4 weight view
+/// must repack them).
+#[test]
+fn conv2d_on_unaligned_views() {
+    use davggt::Tensor;
+    use davggt::gpu::kernels::conv;
+    let (ci, co, h, w) = (8, 36, 5, 7);
+    for gpu in both_classes(None) {
+        let xs = common::rand_vec(1 + ci * h * w, 900);
+        let ws = common::rand_vec(3 + co * ci, 901);
+        let xv = Tensor::from_f32(&gpu, &xs, &[xs.len()])
+            .unwrap()
+            .narrow0(1, ci * h * w)
+            .unwrap()
+            .reshape(&[1, ci, h, w])
+            .unwrap();
+        let wv = Tensor::from_f32(&gpu, &ws, &[ws.len()])
+            .unwrap()
+            .narrow0(3, co * ci)
+            .unwrap()
+            .reshape(&[co, ci, 1, 1])
+            .unwrap();
+        let got = conv::conv2d(&gpu, &xv, &wv, None, 1, 0)
+            .unwrap()
+            .to_vec(&gpu)
+            .unwrap();
+        let c = cpu();
+        let want = c
+            .conv2d(
+                &c.upload(&xs[1..], &[1, ci, h, w]).unwrap(),
+                &c.upload(&ws[3..], &[co, ci, 1, 1]).unwrap(),
+                None,
+                1,
+                0,
+            )
+            .unwrap();
+        common::assert_close(
+            &format!("conv2d on views {:?}", gpu.class),
+            &got,
+            &want.data,
+            4e-7 * ci as f32,
+            1e-5,
+        );
+    }
+}

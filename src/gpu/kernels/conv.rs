@@ -412,7 +412,7 @@ fn run(gpu: &Gpu, g: &Geometry, x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> R
             &packed
         }
         // The vec4 view needs every row to start on a multiple of 4 elements.
-        Op::Rl(_) if g.kh * g.kw > 1 || w.offset() % 4 != 0 => {
+        Op::Rl(_) if g.kh * g.kw > 1 || !w.offset().is_multiple_of(4) => {
             packed = super::layout::transpose12(gpu, &w.reshape(&[g.co, g.ci, g.kh * g.kw])?)?;
             &packed
         }
