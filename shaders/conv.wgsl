@@ -34,7 +34,7 @@ struct Params {
     sw: u32,
     sb: u32,
     sy: u32,
-    mode: u32,       // conv_rl: 0 rows of output pixels, 1 flat pixels (1×1), 2 transposed conv
+    mode: u32,       // conv_rl: 0 conv, 2 transposed conv
 }
 
 // x binding starts at x[img0, ci0]; w binding at w[co0] (conv) or w[ci0] (transposed);
@@ -525,15 +525,59 @@ fn conv_rl(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_inde
     let hw = p.h * p.w;
     let xb = p.sx + img * p.ci_total * hw;
     let wstride = taps * p.ci_total;
-    var oy = 0u;
-    var ox0 = 0u;
-    var q0 = 0u;
-    if (p.mode == 0u) {
-        oy = wid.x / p.nbx;
-        ox0 = (wid.x % p.nbx) * 16u;
-    } else {
-        q0 = wid.x * 16u;
-    }
+    // The workgroup's 16 output pixels run on in row-major order across row ends (no padding
+    // waste on narrow maps); their positions are uniform.
+    let q0 = wid.x * 16u;
+    let hwo = p.ho * p.wo;
+    let last_q = select(hwo, hw, transposed) - 1u;
+    let px0 = min(q0 + 0u, last_q);
+    let oy0 = px0 / p.wo;
+    let ox0 = px0 % p.wo;
+    let px1 = min(q0 + 1u, last_q);
+    let oy1 = px1 / p.wo;
+    let ox1 = px1 % p.wo;
+    let px2 = min(q0 + 2u, last_q);
+    let oy2 = px2 / p.wo;
+    let ox2 = px2 % p.wo;
+    let px3 = min(q0 + 3u, last_q);
+    let oy3 = px3 / p.wo;
+    let ox3 = px3 % p.wo;
+    let px4 = min(q0 + 4u, last_q);
+    let oy4 = px4 / p.wo;
+    let ox4 = px4 % p.wo;
+    let px5 = min(q0 + 5u, last_q);
+    let oy5 = px5 / p.wo;
+    let ox5 = px5 % p.wo;
+    let px6 = min(q0 + 6u, last_q);
+    let oy6 = px6 / p.wo;
+    let ox6 = px6 % p.wo;
+    let px7 = min(q0 + 7u, last_q);
+    let oy7 = px7 / p.wo;
+    let ox7 = px7 % p.wo;
+    let px8 = min(q0 + 8u, last_q);
+    let oy8 = px8 / p.wo;
+    let ox8 = px8 % p.wo;
+    let px9 = min(q0 + 9u, last_q);
+    let oy9 = px9 / p.wo;
+    let ox9 = px9 % p.wo;
+    let px10 = min(q0 + 10u, last_q);
+    let oy10 = px10 / p.wo;
+    let ox10 = px10 % p.wo;
+    let px11 = min(q0 + 11u, last_q);
+    let oy11 = px11 / p.wo;
+    let ox11 = px11 % p.wo;
+    let px12 = min(q0 + 12u, last_q);
+    let oy12 = px12 / p.wo;
+    let ox12 = px12 % p.wo;
+    let px13 = min(q0 + 13u, last_q);
+    let oy13 = px13 / p.wo;
+    let ox13 = px13 % p.wo;
+    let px14 = min(q0 + 14u, last_q);
+    let oy14 = px14 / p.wo;
+    let ox14 = px14 % p.wo;
+    let px15 = min(q0 + 15u, last_q);
+    let oy15 = px15 / p.wo;
+    let ox15 = px15 % p.wo;
     let w0 = (p.sw + min(rb + 0u, n_rows - 1u) * wstride + p.ci0) / 4u;
     let w1 = (p.sw + min(rb + 1u, n_rows - 1u) * wstride + p.ci0) / 4u;
     let w2 = (p.sw + min(rb + 2u, n_rows - 1u) * wstride + p.ci0) / 4u;
@@ -617,57 +661,71 @@ fn conv_rl(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_inde
     for (var t = 0u; t < taps; t++) {
         let dy = t / p.kw;
         let dx = t % p.kw;
-        let iy = i32(oy * p.stride + dy) - i32(p.pad);
-        let row_ok = iy >= 0 && iy < i32(p.h);
-        let row = u32(clamp(iy, 0, i32(p.h) - 1)) * p.w;
-        let ix0 = i32((ox0 + 0u) * p.stride + dx) - i32(p.pad);
-        let m0 = p.mode != 0u || (row_ok && ix0 >= 0 && ix0 < i32(p.w));
-        let o0 = select(row + u32(clamp(ix0, 0, i32(p.w) - 1)), min(q0 + 0u, hw - 1u), p.mode != 0u);
-        let ix1 = i32((ox0 + 1u) * p.stride + dx) - i32(p.pad);
-        let m1 = p.mode != 0u || (row_ok && ix1 >= 0 && ix1 < i32(p.w));
-        let o1 = select(row + u32(clamp(ix1, 0, i32(p.w) - 1)), min(q0 + 1u, hw - 1u), p.mode != 0u);
-        let ix2 = i32((ox0 + 2u) * p.stride + dx) - i32(p.pad);
-        let m2 = p.mode != 0u || (row_ok && ix2 >= 0 && ix2 < i32(p.w));
-        let o2 = select(row + u32(clamp(ix2, 0, i32(p.w) - 1)), min(q0 + 2u, hw - 1u), p.mode != 0u);
-        let ix3 = i32((ox0 + 3u) * p.stride + dx) - i32(p.pad);
-        let m3 = p.mode != 0u || (row_ok && ix3 >= 0 && ix3 < i32(p.w));
-        let o3 = select(row + u32(clamp(ix3, 0, i32(p.w) - 1)), min(q0 + 3u, hw - 1u), p.mode != 0u);
-        let ix4 = i32((ox0 + 4u) * p.stride + dx) - i32(p.pad);
-        let m4 = p.mode != 0u || (row_ok && ix4 >= 0 && ix4 < i32(p.w));
-        let o4 = select(row + u32(clamp(ix4, 0, i32(p.w) - 1)), min(q0 + 4u, hw - 1u), p.mode != 0u);
-        let ix5 = i32((ox0 + 5u) * p.stride + dx) - i32(p.pad);
-        let m5 = p.mode != 0u || (row_ok && ix5 >= 0 && ix5 < i32(p.w));
-        let o5 = select(row + u32(clamp(ix5, 0, i32(p.w) - 1)), min(q0 + 5u, hw - 1u), p.mode != 0u);
-        let ix6 = i32((ox0 + 6u) * p.stride + dx) - i32(p.pad);
-        let m6 = p.mode != 0u || (row_ok && ix6 >= 0 && ix6 < i32(p.w));
-        let o6 = select(row + u32(clamp(ix6, 0, i32(p.w) - 1)), min(q0 + 6u, hw - 1u), p.mode != 0u);
-        let ix7 = i32((ox0 + 7u) * p.stride + dx) - i32(p.pad);
-        let m7 = p.mode != 0u || (row_ok && ix7 >= 0 && ix7 < i32(p.w));
-        let o7 = select(row + u32(clamp(ix7, 0, i32(p.w) - 1)), min(q0 + 7u, hw - 1u), p.mode != 0u);
-        let ix8 = i32((ox0 + 8u) * p.stride + dx) - i32(p.pad);
-        let m8 = p.mode != 0u || (row_ok && ix8 >= 0 && ix8 < i32(p.w));
-        let o8 = select(row + u32(clamp(ix8, 0, i32(p.w) - 1)), min(q0 + 8u, hw - 1u), p.mode != 0u);
-        let ix9 = i32((ox0 + 9u) * p.stride + dx) - i32(p.pad);
-        let m9 = p.mode != 0u || (row_ok && ix9 >= 0 && ix9 < i32(p.w));
-        let o9 = select(row + u32(clamp(ix9, 0, i32(p.w) - 1)), min(q0 + 9u, hw - 1u), p.mode != 0u);
-        let ix10 = i32((ox0 + 10u) * p.stride + dx) - i32(p.pad);
-        let m10 = p.mode != 0u || (row_ok && ix10 >= 0 && ix10 < i32(p.w));
-        let o10 = select(row + u32(clamp(ix10, 0, i32(p.w) - 1)), min(q0 + 10u, hw - 1u), p.mode != 0u);
-        let ix11 = i32((ox0 + 11u) * p.stride + dx) - i32(p.pad);
-        let m11 = p.mode != 0u || (row_ok && ix11 >= 0 && ix11 < i32(p.w));
-        let o11 = select(row + u32(clamp(ix11, 0, i32(p.w) - 1)), min(q0 + 11u, hw - 1u), p.mode != 0u);
-        let ix12 = i32((ox0 + 12u) * p.stride + dx) - i32(p.pad);
-        let m12 = p.mode != 0u || (row_ok && ix12 >= 0 && ix12 < i32(p.w));
-        let o12 = select(row + u32(clamp(ix12, 0, i32(p.w) - 1)), min(q0 + 12u, hw - 1u), p.mode != 0u);
-        let ix13 = i32((ox0 + 13u) * p.stride + dx) - i32(p.pad);
-        let m13 = p.mode != 0u || (row_ok && ix13 >= 0 && ix13 < i32(p.w));
-        let o13 = select(row + u32(clamp(ix13, 0, i32(p.w) - 1)), min(q0 + 13u, hw - 1u), p.mode != 0u);
-        let ix14 = i32((ox0 + 14u) * p.stride + dx) - i32(p.pad);
-        let m14 = p.mode != 0u || (row_ok && ix14 >= 0 && ix14 < i32(p.w));
-        let o14 = select(row + u32(clamp(ix14, 0, i32(p.w) - 1)), min(q0 + 14u, hw - 1u), p.mode != 0u);
-        let ix15 = i32((ox0 + 15u) * p.stride + dx) - i32(p.pad);
-        let m15 = p.mode != 0u || (row_ok && ix15 >= 0 && ix15 < i32(p.w));
-        let o15 = select(row + u32(clamp(ix15, 0, i32(p.w) - 1)), min(q0 + 15u, hw - 1u), p.mode != 0u);
+
+        let iy0 = i32(oy0 * p.stride + dy) - i32(p.pad);
+        let ix0 = i32(ox0 * p.stride + dx) - i32(p.pad);
+        let m0 = transposed || (iy0 >= 0 && iy0 < i32(p.h) && ix0 >= 0 && ix0 < i32(p.w));
+        let o0 = select(u32(clamp(iy0, 0, i32(p.h) - 1)) * p.w + u32(clamp(ix0, 0, i32(p.w) - 1)), px0, transposed);
+        let iy1 = i32(oy1 * p.stride + dy) - i32(p.pad);
+        let ix1 = i32(ox1 * p.stride + dx) - i32(p.pad);
+        let m1 = transposed || (iy1 >= 0 && iy1 < i32(p.h) && ix1 >= 0 && ix1 < i32(p.w));
+        let o1 = select(u32(clamp(iy1, 0, i32(p.h) - 1)) * p.w + u32(clamp(ix1, 0, i32(p.w) - 1)), px1, transposed);
+        let iy2 = i32(oy2 * p.stride + dy) - i32(p.pad);
+        let ix2 = i32(ox2 * p.stride + dx) - i32(p.pad);
+        let m2 = transposed || (iy2 >= 0 && iy2 < i32(p.h) && ix2 >= 0 && ix2 < i32(p.w));
+        let o2 = select(u32(clamp(iy2, 0, i32(p.h) - 1)) * p.w + u32(clamp(ix2, 0, i32(p.w) - 1)), px2, transposed);
+        let iy3 = i32(oy3 * p.stride + dy) - i32(p.pad);
+        let ix3 = i32(ox3 * p.stride + dx) - i32(p.pad);
+        let m3 = transposed || (iy3 >= 0 && iy3 < i32(p.h) && ix3 >= 0 && ix3 < i32(p.w));
+        let o3 = select(u32(clamp(iy3, 0, i32(p.h) - 1)) * p.w + u32(clamp(ix3, 0, i32(p.w) - 1)), px3, transposed);
+        let iy4 = i32(oy4 * p.stride + dy) - i32(p.pad);
+        let ix4 = i32(ox4 * p.stride + dx) - i32(p.pad);
+        let m4 = transposed || (iy4 >= 0 && iy4 < i32(p.h) && ix4 >= 0 && ix4 < i32(p.w));
+        let o4 = select(u32(clamp(iy4, 0, i32(p.h) - 1)) * p.w + u32(clamp(ix4, 0, i32(p.w) - 1)), px4, transposed);
+        let iy5 = i32(oy5 * p.stride + dy) - i32(p.pad);
+        let ix5 = i32(ox5 * p.stride + dx) - i32(p.pad);
+        let m5 = transposed || (iy5 >= 0 && iy5 < i32(p.h) && ix5 >= 0 && ix5 < i32(p.w));
+        let o5 = select(u32(clamp(iy5, 0, i32(p.h) - 1)) * p.w + u32(clamp(ix5, 0, i32(p.w) - 1)), px5, transposed);
+        let iy6 = i32(oy6 * p.stride + dy) - i32(p.pad);
+        let ix6 = i32(ox6 * p.stride + dx) - i32(p.pad);
+        let m6 = transposed || (iy6 >= 0 && iy6 < i32(p.h) && ix6 >= 0 && ix6 < i32(p.w));
+        let o6 = select(u32(clamp(iy6, 0, i32(p.h) - 1)) * p.w + u32(clamp(ix6, 0, i32(p.w) - 1)), px6, transposed);
+        let iy7 = i32(oy7 * p.stride + dy) - i32(p.pad);
+        let ix7 = i32(ox7 * p.stride + dx) - i32(p.pad);
+        let m7 = transposed || (iy7 >= 0 && iy7 < i32(p.h) && ix7 >= 0 && ix7 < i32(p.w));
+        let o7 = select(u32(clamp(iy7, 0, i32(p.h) - 1)) * p.w + u32(clamp(ix7, 0, i32(p.w) - 1)), px7, transposed);
+        let iy8 = i32(oy8 * p.stride + dy) - i32(p.pad);
+        let ix8 = i32(ox8 * p.stride + dx) - i32(p.pad);
+        let m8 = transposed || (iy8 >= 0 && iy8 < i32(p.h) && ix8 >= 0 && ix8 < i32(p.w));
+        let o8 = select(u32(clamp(iy8, 0, i32(p.h) - 1)) * p.w + u32(clamp(ix8, 0, i32(p.w) - 1)), px8, transposed);
+        let iy9 = i32(oy9 * p.stride + dy) - i32(p.pad);
+        let ix9 = i32(ox9 * p.stride + dx) - i32(p.pad);
+        let m9 = transposed || (iy9 >= 0 && iy9 < i32(p.h) && ix9 >= 0 && ix9 < i32(p.w));
+        let o9 = select(u32(clamp(iy9, 0, i32(p.h) - 1)) * p.w + u32(clamp(ix9, 0, i32(p.w) - 1)), px9, transposed);
+        let iy10 = i32(oy10 * p.stride + dy) - i32(p.pad);
+        let ix10 = i32(ox10 * p.stride + dx) - i32(p.pad);
+        let m10 = transposed || (iy10 >= 0 && iy10 < i32(p.h) && ix10 >= 0 && ix10 < i32(p.w));
+        let o10 = select(u32(clamp(iy10, 0, i32(p.h) - 1)) * p.w + u32(clamp(ix10, 0, i32(p.w) - 1)), px10, transposed);
+        let iy11 = i32(oy11 * p.stride + dy) - i32(p.pad);
+        let ix11 = i32(ox11 * p.stride + dx) - i32(p.pad);
+        let m11 = transposed || (iy11 >= 0 && iy11 < i32(p.h) && ix11 >= 0 && ix11 < i32(p.w));
+        let o11 = select(u32(clamp(iy11, 0, i32(p.h) - 1)) * p.w + u32(clamp(ix11, 0, i32(p.w) - 1)), px11, transposed);
+        let iy12 = i32(oy12 * p.stride + dy) - i32(p.pad);
+        let ix12 = i32(ox12 * p.stride + dx) - i32(p.pad);
+        let m12 = transposed || (iy12 >= 0 && iy12 < i32(p.h) && ix12 >= 0 && ix12 < i32(p.w));
+        let o12 = select(u32(clamp(iy12, 0, i32(p.h) - 1)) * p.w + u32(clamp(ix12, 0, i32(p.w) - 1)), px12, transposed);
+        let iy13 = i32(oy13 * p.stride + dy) - i32(p.pad);
+        let ix13 = i32(ox13 * p.stride + dx) - i32(p.pad);
+        let m13 = transposed || (iy13 >= 0 && iy13 < i32(p.h) && ix13 >= 0 && ix13 < i32(p.w));
+        let o13 = select(u32(clamp(iy13, 0, i32(p.h) - 1)) * p.w + u32(clamp(ix13, 0, i32(p.w) - 1)), px13, transposed);
+        let iy14 = i32(oy14 * p.stride + dy) - i32(p.pad);
+        let ix14 = i32(ox14 * p.stride + dx) - i32(p.pad);
+        let m14 = transposed || (iy14 >= 0 && iy14 < i32(p.h) && ix14 >= 0 && ix14 < i32(p.w));
+        let o14 = select(u32(clamp(iy14, 0, i32(p.h) - 1)) * p.w + u32(clamp(ix14, 0, i32(p.w) - 1)), px14, transposed);
+        let iy15 = i32(oy15 * p.stride + dy) - i32(p.pad);
+        let ix15 = i32(ox15 * p.stride + dx) - i32(p.pad);
+        let m15 = transposed || (iy15 >= 0 && iy15 < i32(p.h) && ix15 >= 0 && ix15 < i32(p.w));
+        let o15 = select(u32(clamp(iy15, 0, i32(p.h) - 1)) * p.w + u32(clamp(ix15, 0, i32(p.w) - 1)), px15, transposed);
         let wt = t * p.ci_total / 4u;
         for (var c = 0u; c < p.n_ci; c += 4u) {
             let k0 = vec4<f32>(wv[w0 + wt + c / 4u]);
@@ -1036,25 +1094,25 @@ fn conv_rl(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_inde
             }
         }
     }
-    if (rb + 0u < n_rows) { store_rl(img, rb + 0u, oy, ox0, q0, a0_0, a0_1, a0_2, a0_3); }
-    if (rb + 1u < n_rows) { store_rl(img, rb + 1u, oy, ox0, q0, a1_0, a1_1, a1_2, a1_3); }
-    if (rb + 2u < n_rows) { store_rl(img, rb + 2u, oy, ox0, q0, a2_0, a2_1, a2_2, a2_3); }
-    if (rb + 3u < n_rows) { store_rl(img, rb + 3u, oy, ox0, q0, a3_0, a3_1, a3_2, a3_3); }
-    if (rb + 4u < n_rows) { store_rl(img, rb + 4u, oy, ox0, q0, a4_0, a4_1, a4_2, a4_3); }
-    if (rb + 5u < n_rows) { store_rl(img, rb + 5u, oy, ox0, q0, a5_0, a5_1, a5_2, a5_3); }
-    if (rb + 6u < n_rows) { store_rl(img, rb + 6u, oy, ox0, q0, a6_0, a6_1, a6_2, a6_3); }
-    if (rb + 7u < n_rows) { store_rl(img, rb + 7u, oy, ox0, q0, a7_0, a7_1, a7_2, a7_3); }
-    if (rb + 8u < n_rows) { store_rl(img, rb + 8u, oy, ox0, q0, a8_0, a8_1, a8_2, a8_3); }
-    if (rb + 9u < n_rows) { store_rl(img, rb + 9u, oy, ox0, q0, a9_0, a9_1, a9_2, a9_3); }
-    if (rb + 10u < n_rows) { store_rl(img, rb + 10u, oy, ox0, q0, a10_0, a10_1, a10_2, a10_3); }
-    if (rb + 11u < n_rows) { store_rl(img, rb + 11u, oy, ox0, q0, a11_0, a11_1, a11_2, a11_3); }
-    if (rb + 12u < n_rows) { store_rl(img, rb + 12u, oy, ox0, q0, a12_0, a12_1, a12_2, a12_3); }
-    if (rb + 13u < n_rows) { store_rl(img, rb + 13u, oy, ox0, q0, a13_0, a13_1, a13_2, a13_3); }
-    if (rb + 14u < n_rows) { store_rl(img, rb + 14u, oy, ox0, q0, a14_0, a14_1, a14_2, a14_3); }
-    if (rb + 15u < n_rows) { store_rl(img, rb + 15u, oy, ox0, q0, a15_0, a15_1, a15_2, a15_3); }
+    if (rb + 0u < n_rows) { store_rl(img, rb + 0u, q0, a0_0, a0_1, a0_2, a0_3); }
+    if (rb + 1u < n_rows) { store_rl(img, rb + 1u, q0, a1_0, a1_1, a1_2, a1_3); }
+    if (rb + 2u < n_rows) { store_rl(img, rb + 2u, q0, a2_0, a2_1, a2_2, a2_3); }
+    if (rb + 3u < n_rows) { store_rl(img, rb + 3u, q0, a3_0, a3_1, a3_2, a3_3); }
+    if (rb + 4u < n_rows) { store_rl(img, rb + 4u, q0, a4_0, a4_1, a4_2, a4_3); }
+    if (rb + 5u < n_rows) { store_rl(img, rb + 5u, q0, a5_0, a5_1, a5_2, a5_3); }
+    if (rb + 6u < n_rows) { store_rl(img, rb + 6u, q0, a6_0, a6_1, a6_2, a6_3); }
+    if (rb + 7u < n_rows) { store_rl(img, rb + 7u, q0, a7_0, a7_1, a7_2, a7_3); }
+    if (rb + 8u < n_rows) { store_rl(img, rb + 8u, q0, a8_0, a8_1, a8_2, a8_3); }
+    if (rb + 9u < n_rows) { store_rl(img, rb + 9u, q0, a9_0, a9_1, a9_2, a9_3); }
+    if (rb + 10u < n_rows) { store_rl(img, rb + 10u, q0, a10_0, a10_1, a10_2, a10_3); }
+    if (rb + 11u < n_rows) { store_rl(img, rb + 11u, q0, a11_0, a11_1, a11_2, a11_3); }
+    if (rb + 12u < n_rows) { store_rl(img, rb + 12u, q0, a12_0, a12_1, a12_2, a12_3); }
+    if (rb + 13u < n_rows) { store_rl(img, rb + 13u, q0, a13_0, a13_1, a13_2, a13_3); }
+    if (rb + 14u < n_rows) { store_rl(img, rb + 14u, q0, a14_0, a14_1, a14_2, a14_3); }
+    if (rb + 15u < n_rows) { store_rl(img, rb + 15u, q0, a15_0, a15_1, a15_2, a15_3); }
 }
 
-fn store_rl(img: u32, row: u32, oy: u32, ox0: u32, q0: u32, a0: vec4<f32>, a1: vec4<f32>, a2: vec4<f32>, a3: vec4<f32>) {
+fn store_rl(img: u32, row: u32, q0: u32, a0: vec4<f32>, a1: vec4<f32>, a2: vec4<f32>, a3: vec4<f32>) {
     let v = array<f32, 16>(a0.x, a0.y, a0.z, a0.w, a1.x, a1.y, a1.z, a1.w, a2.x, a2.y, a2.z, a2.w, a3.x, a3.y, a3.z, a3.w);
     let hwo = p.ho * p.wo;
     let k = p.kh;
@@ -1062,11 +1120,7 @@ fn store_rl(img: u32, row: u32, oy: u32, ox0: u32, q0: u32, a0: vec4<f32>, a1: v
     var n = 0u;
     var ob = 0u;
     var add = 0.0;
-    if (p.mode == 0u) {
-        n = min(16u, p.wo - ox0);
-        ob = p.sy + (img * p.co_total + row) * hwo + oy * p.wo + ox0;
-        add = bias_of(row);
-    } else if (p.mode == 1u) {
+    if (p.mode != 2u) {
         n = min(16u, hwo - q0);
         ob = p.sy + (img * p.co_total + row) * hwo + q0;
         add = bias_of(row);

@@ -86,8 +86,7 @@ enum Op {
 
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum RlMode {
-    Rows = 0,
-    Flat = 1,
+    Conv = 0,
     Transposed = 2,
 }
 
@@ -148,7 +147,6 @@ impl Geometry {
         match self.op {
             Op::Conv3x3 => self.wo.div_ceil(8),
             Op::ConvAny => self.wo.div_ceil(4),
-            Op::Rl(RlMode::Rows) => self.wo.div_ceil(RL_PIXELS),
             Op::Conv1x1 | Op::ConvT | Op::Rl(_) => 0,
         }
     }
@@ -157,8 +155,8 @@ impl Geometry {
         match self.op {
             Op::Conv3x3 | Op::ConvAny => (self.ho * self.nbx()).div_ceil(WG),
             Op::Conv1x1 | Op::ConvT => (self.h * self.w).div_ceil(8).div_ceil(WG),
-            Op::Rl(RlMode::Rows) => self.ho * self.nbx(),
-            Op::Rl(_) => (self.h * self.w).div_ceil(RL_PIXELS),
+            Op::Rl(RlMode::Conv) => (self.ho * self.wo).div_ceil(RL_PIXELS),
+            Op::Rl(RlMode::Transposed) => (self.h * self.w).div_ceil(RL_PIXELS),
         }
     }
     /// Workgroups along y for `co` output channels.
@@ -232,11 +230,7 @@ pub fn conv2d(
     let ho = (h + 2 * padding - kh) / stride + 1;
     let wo = (wd + 2 * padding - kw) / stride + 1;
     let op = if use_rl(gpu, ci, co) {
-        if kh == 1 && kw == 1 && stride == 1 && padding == 0 {
-            Op::Rl(RlMode::Flat)
-        } else {
-            Op::Rl(RlMode::Rows)
-        }
+        Op::Rl(RlMode::Conv)
     } else if kh == 3 && kw == 3 && stride == 1 {
         Op::Conv3x3
     } else if kh == 1 && kw == 1 && stride == 1 && padding == 0 {
