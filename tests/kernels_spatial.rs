@@ -154,14 +154,14 @@ fn conv2d_matches_cpu_on_odd_shapes() {
         cc(3, 4, 4, 5, 8, 3, 1, 0, true),      // 3×3 without padding
         cc(1, 3, 7, 9, 4, 1, 2, 0, true),      // 1×1 with stride 2 (general kernel)
         cc(1, 9, 17, 19, 24, 3, 1, 1, true),   // several pixel runs per row and channel blocks
-        // Cin a multiple of 4 and ≥ 32 output channels: conv_rl on CPU adapters.
-        cc(1, 8, 7, 9, 33, 3, 1, 1, true),
-        cc(2, 12, 5, 7, 40, 1, 1, 0, true),
-        cc(1, 4, 7, 9, 35, 3, 2, 1, true),
+        // Cin a multiple of 4, ≥ 128 output channels (3×3/1) or ≥ 64: conv_rl on CPU adapters.
+        cc(1, 8, 7, 9, 130, 3, 1, 1, true),
+        cc(2, 12, 5, 7, 70, 1, 1, 0, true),
+        cc(1, 4, 7, 9, 65, 3, 2, 1, true),
         cc(1, 16, 1, 1, 130, 3, 1, 1, false),
-        cc(1, 4, 1, 19, 32, 3, 1, 1, true),
-        cc(1, 8, 6, 1, 37, 3, 1, 1, true),
-        cc(1, 8, 7, 9, 34, 1, 2, 0, true),
+        cc(1, 4, 1, 19, 128, 3, 1, 1, true),
+        cc(1, 8, 6, 1, 131, 3, 1, 1, true),
+        cc(1, 8, 7, 9, 66, 1, 2, 0, true),
         cc(2, 20, 9, 37, 129, 3, 1, 1, true),
     ];
     for gpu in both_classes(None) {
@@ -182,8 +182,8 @@ fn conv2d_f16_weights() {
             cc(2, 5, 7, 9, 11, 3, 1, 1, true),
             cc(1, 6, 5, 7, 9, 1, 1, 0, true),
             cc(1, 5, 7, 9, 6, 3, 2, 1, false),
-            cc(1, 8, 7, 9, 33, 3, 1, 1, true),
-            cc(1, 12, 5, 7, 40, 1, 1, 0, false),
+            cc(1, 8, 7, 9, 130, 3, 1, 1, true),
+            cc(1, 12, 5, 7, 70, 1, 1, 0, false),
         ]
         .into_iter()
         .enumerate()
@@ -212,11 +212,11 @@ fn conv2d_f16_weights() {
 fn conv2d_long_reductions() {
     for gpu in both_classes(None) {
         for (i, c) in [
-            cc(1, 8192, 3, 4, 33, 3, 1, 1, true),
-            cc(1, 66_000, 2, 3, 32, 1, 1, 0, true),
-            cc(1, 1024, 5, 6, 40, 3, 1, 1, true),
-            cc(1, 4096, 3, 5, 36, 1, 1, 0, false),
-            cc(1, 1024, 5, 7, 33, 3, 2, 1, true),
+            cc(1, 8192, 3, 4, 128, 3, 1, 1, true),
+            cc(1, 66_000, 2, 3, 64, 1, 1, 0, true),
+            cc(1, 1024, 5, 6, 128, 3, 1, 1, true),
+            cc(1, 4096, 3, 5, 64, 1, 1, 0, false),
+            cc(1, 1024, 5, 7, 65, 3, 2, 1, true),
         ]
         .into_iter()
         .enumerate()
@@ -298,8 +298,8 @@ fn conv_transpose2d_matches_cpu() {
         ct(1, 1, 1, 9, 1, 2, true),
         ct(1, 13, 7, 5, 11, 4, true),
         ct(1, 700, 3, 2, 5, 2, true),
-        // Cin a multiple of 4, ≥ 32 GEMM rows: conv_rl on CPU adapters.
-        ct(1, 8, 5, 3, 8, 2, true),
+        // Cin a multiple of 4, ≥ 64 GEMM rows: conv_rl on CPU adapters.
+        ct(1, 8, 5, 3, 16, 2, true),
         ct(2, 12, 7, 5, 11, 4, false),
         ct(1, 4, 1, 1, 9, 4, true),
         ct(1, 16, 3, 19, 40, 2, true),
@@ -440,27 +440,36 @@ fn layout_bad_input_is_an_error() {
 /// over images, channels, planes, row bands and row pieces.
 #[test]
 fn spatial_ops_split_over_small_bindings() {
+    for gpu in both_classes(Some(1 << 16)) {
+        let maxe = davggt::Tensor::max_binding_elems(&gpu, davggt::gpu::DType::F32);
+        assert!(maxe < 16_384);
+        // Images chunked (3 × 6240 elements), then Cin chunks accumulating, then Cout chunks
+        // limited by the weights (140·130·9 elements); each also with enough output channels
+        // for conv_rl.
+        check_conv(&gpu, cc(3, 40, 12, 13, 9, 3, 1, 1, true), 700, false);
+        check_conv(&gpu, cc(3, 40, 12, 13, 130, 3, 1, 1, true), 700, false);
+        check_conv(&gpu, cc(1, 130, 11, 12, 140, 3, 1, 1, true), 701, false);
+        check_conv(&gpu, cc(1, 132, 11, 12, 140, 3, 1, 1, true), 701, false);
+        check_conv(&gpu, cc(2, 150, 11, 10, 20, 1, 1, 0, true), 702, false);
+        check_conv(&gpu, cc(2, 152, 11, 10, 70, 1, 1, 0, true), 702, false);
+        check_conv(&gpu, cc(1, 70, 15, 17, 12, 3, 2, 1, false), 703, false);
+        check_conv(&gpu, cc(1, 72, 15, 17, 70, 3, 2, 1, false), 703, false);
+        for co in [6, 16] {
+            let ct = CtCase {
+                n: 2,
+                ci: 20,
+                h: 30,
+                w: 31,
+                co,
+                k: 2,
+                bias: true,
+            };
+            check_convt(&gpu, ct, 704, false);
+        }
+    }
     let Some(gpu) = small_binding_gpu() else {
         return;
     };
-    let maxe = davggt::Tensor::max_binding_elems(&gpu, davggt::gpu::DType::F32);
-    assert!(maxe < 16_384);
-    // Images chunked (3 × 6240 elements), then Cin chunks accumulating, then Cout chunks limited
-    // by the weights (140·130·9 elements).
-    check_conv(&gpu, cc(3, 40, 12, 13, 9, 3, 1, 1, true), 700, false);
-    check_conv(&gpu, cc(1, 130, 11, 12, 140, 3, 1, 1, true), 701, false);
-    check_conv(&gpu, cc(2, 150, 11, 10, 20, 1, 1, 0, true), 702, false);
-    check_conv(&gpu, cc(1, 70, 15, 17, 12, 3, 2, 1, false), 703, false);
-    let ct = CtCase {
-        n: 2,
-        ci: 20,
-        h: 30,
-        w: 31,
-        co: 6,
-        k: 2,
-        bias: true,
-    };
-    check_convt(&gpu, ct, 704, false);
     // Whole planes per chunk; then single planes split into bands of output rows (up and down).
     check_resize(&gpu, [2, 3, 20, 30], 90, 100, 705);
     check_resize(&gpu, [1, 1, 50, 60], 150, 170, 706);
@@ -513,7 +522,7 @@ fn spatial_ops_split_over_small_bindings() {
 fn conv2d_on_unaligned_views() {
     use davggt::Tensor;
     use davggt::gpu::kernels::conv;
-    let (ci, co, h, w) = (8, 36, 5, 7);
+    let (ci, co, h, w) = (8, 70, 5, 7);
     for gpu in both_classes(None) {
         let xs = common::rand_vec(1 + ci * h * w, 900);
         let ws = common::rand_vec(3 + co * ci, 901);

@@ -229,7 +229,7 @@ pub fn conv2d(
     }
     let ho = (h + 2 * padding - kh) / stride + 1;
     let wo = (wd + 2 * padding - kw) / stride + 1;
-    let op = if use_rl(gpu, ci, co) {
+    let op = if use_rl(gpu, ci, co, kh == 3 && kw == 3 && stride == 1) {
         Op::Rl(RlMode::Conv)
     } else if kh == 3 && kw == 3 && stride == 1 {
         Op::Conv3x3
@@ -267,7 +267,7 @@ pub fn conv_transpose2d(gpu: &Gpu, x: &Tensor, w: &Tensor, b: Option<&Tensor>) -
     let (n, ci, h, wd) = (x.dim(0), x.dim(1), x.dim(2), x.dim(3));
     let (co, k) = (w.dim(1), w.dim(2));
     check_bias(OP, b, co)?;
-    let op = if use_rl(gpu, ci, co * k * k) {
+    let op = if use_rl(gpu, ci, co * k * k, false) {
         Op::Rl(RlMode::Transposed)
     } else {
         Op::ConvT
@@ -290,9 +290,13 @@ pub fn conv_transpose2d(gpu: &Gpu, x: &Tensor, w: &Tensor, b: Option<&Tensor>) -
 }
 
 /// Whether conv_rl runs: on CPU adapters (its design targets lavapipe), for Cin a multiple of 4
-/// (it reduces 4 channels per step) and enough GEMM rows to fill its 128-row workgroups.
-fn use_rl(gpu: &Gpu, ci: usize, rows: usize) -> bool {
-    gpu.class == AdapterClass::Cpu && ci.is_multiple_of(4) && rows >= 32
+/// (it reduces 4 channels per step) and enough GEMM rows to fill its 128-row workgroups. With
+/// fewer rows its idle lanes cost more than the other kernels lose: measured on lavapipe, conv3x3
+/// beats it below 128 rows (128→32 at 392×518: 5.1 vs 2.2 GFLOP per CPU-second), conv1x1 and
+/// conv_any below about 64.
+fn use_rl(gpu: &Gpu, ci: usize, rows: usize, conv3x3: bool) -> bool {
+    let min_rows = if conv3x3 { 128 } else { 64 };
+    gpu.class == AdapterClass::Cpu && ci.is_multiple_of(4) && rows >= min_rows
 }
 
 /// Chunk sizes: images per dispatch, output channels and input channels per dispatch.
