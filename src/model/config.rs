@@ -1,0 +1,360 @@
+//! Model description: the VGGT-1B defaults and a reader for the fixtures' `config.json`
+//! (format `vggt-golden-config/1`, official constructor argument names).
+
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+use serde_json::Value;
+
+/// DINOv2 patch encoder (`aggregator.patch_embed`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DinoConfig {
+    pub img_size: usize,
+    pub patch_size: usize,
+    pub embed_dim: usize,
+    pub depth: usize,
+    pub num_heads: usize,
+    pub mlp_ratio: f64,
+    pub num_register_tokens: usize,
+    pub eps: f32,
+}
+
+/// The alternating-attention aggregator proper.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AggregatorConfig {
+    pub embed_dim: usize,
+    pub depth: usize,
+    pub num_heads: usize,
+    pub mlp_ratio: f64,
+    pub num_register_tokens: usize,
+    pub rope_freq: f32,
+    pub qk_norm: bool,
+    pub eps: f32,
+}
+
+impl AggregatorConfig {
+    /// 1 camera token + the registers: where the patch tokens start in each frame.
+    pub fn patch_start_idx(&self) -> usize {
+        1 + self.num_register_tokens
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraConfig {
+    pub dim_in: usize,
+    pub trunk_depth: usize,
+    pub num_heads: usize,
+    pub mlp_ratio: f64,
+    pub num_iterations: usize,
+}
+
+/// DPT output activation (`vggt/heads/head_act.py`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Activation {
+    Exp,
+    InvLog,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct DptConfig {
+    pub dim_in: usize,
+    pub patch_size: usize,
+    pub output_dim: usize,
+    pub features: usize,
+    pub out_channels: [usize; 4],
+    pub intermediate_layer_idx: [usize; 4],
+    /// Hidden width of `output_conv2` (the official `head_features_2`, hard-coded 32).
+    pub head_features_2: usize,
+    pub activation: Activation,
+}
+
+/// The track head is not run; its config only shapes the expected key list.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrackConfig {
+    pub dim_in: usize,
+    pub features: usize,
+    pub out_channels: [usize; 4],
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Config {
+    pub dino: DinoConfig,
+    pub aggregator: AggregatorConfig,
+    pub camera: CameraConfig,
+    pub depth: DptConfig,
+    pub point: DptConfig,
+    pub track: Option<TrackConfig>,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config::vggt_1b()
+    }
+}
+
+impl Config {
+    /// `VGGT()` with its constructor defaults (img_size 518, patch 14, embed_dim 1024).
+    pub fn vggt_1b() -> Config {
+        let dpt = |output_dim, activation| DptConfig {
+            dim_in: 2048,
+            patch_size: 14,
+            output_dim,
+            features: 256,
+            out_channels: [256, 512, 1024, 1024],
+            intermediate_layer_idx: [4, 11, 17, 23],
+            head_features_2: 32,
+            activation,
+        };
+        Config {
+            dino: DinoConfig {
+                img_size: 518,
+                patch_size: 14,
+                embed_dim: 1024,
+                depth: 24,
+                num_heads: 16,
+                mlp_ratio: 4.0,
+                num_register_tokens: 4,
+                eps: 1e-6,
+            },
+            aggregator: AggregatorConfig {
+                embed_dim: 1024,
+                depth: 24,
+                num_heads: 16,
+                mlp_ratio: 4.0,
+                num_register_tokens: 4,
+                rope_freq: 100.0,
+                qk_norm: true,
+                eps: 1e-5,
+            },
+            camera: CameraConfig {
+                dim_in: 2048,
+                trunk_depth: 4,
+                num_heads: 16,
+                mlp_ratio: 4.0,
+                num_iterations: 4,
+            },
+            depth: dpt(2, Activation::Exp),
+            point: dpt(4, Activation::InvLog),
+            track: Some(TrackConfig {
+                dim_in: 2048,
+                features: 128,
+                out_channels: [256, 512, 1024, 1024],
+            }),
+        }
+    }
+
+    pub fn patch_size(&self) -> usize {
+        self.dino.patch_size
+    }
+
+    /// Aggregator layers some head reads: the DPT levels and the last (camera head).
+    pub fn layers_needed(&self) -> Vec<usize> {
+        let mut v: Vec<usize> = self
+            .depth
+            .intermediate_layer_idx
+            .iter()
+            .chain(self.point.intermediate_layer_idx.iter())
+            .copied()
+            .chain(std::iter::once(self.aggregator.depth - 1))
+            .collect();
+        v.sort_unstable();
+        v.dedup();
+        v
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        let a = &self.aggregator;
+        let d = &self.dino;
+        if d.embed_dim != a.embed_dim {
+            bail!(
+                "config: DINO width {} differs from the aggregator width {}",
+                d.embed_dim,
+                a.embed_dim
+            );
+        }
+        for (what, dim, heads) in [
+            ("patch_embed", d.embed_dim, d.num_heads),
+            ("aggregator", a.embed_dim, a.num_heads),
+            ("camera_head", self.camera.dim_in, self.camera.num_heads),
+        ] {
+            if heads == 0 || dim % heads != 0 {
+                bail!("config: {what} width {dim} is not divisible by {heads} heads");
+            }
+        }
+        if a.embed_dim / a.num_heads % 4 != 0 {
+            bail!("config: aggregator head_dim must be a multiple of 4 for 2-D RoPE");
+        }
+        if a.depth == 0 || d.depth == 0 || d.patch_size == 0 || d.img_size % d.patch_size != 0 {
+            bail!("config: depth and patch size must be positive, img_size a multiple of patch");
+        }
+        for (name, h) in [("depth_head", &self.depth), ("point_head", &self.point)] {
+            if h.dim_in != 2 * a.embed_dim || self.camera.dim_in != 2 * a.embed_dim {
+                bail!("config: {name}/camera_head dim_in must be 2 × aggregator embed_dim");
+            }
+            if let Some(&l) = h.intermediate_layer_idx.iter().find(|&&l| l >= a.depth) {
+                bail!(
+                    "config: {name} reads layer {l} but the aggregator has {} layers",
+                    a.depth
+                );
+            }
+            if h.features % 8 != 0 || h.output_dim < 2 {
+                bail!("config: {name} features must be a multiple of 8 and output_dim ≥ 2");
+            }
+        }
+        Ok(())
+    }
+
+    /// Reads `config.json` in the fixtures' `vggt-golden-config/1` format.
+    pub fn from_json_file(path: &Path) -> Result<Config> {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        Config::from_json_str(&text).with_context(|| format!("in {}", path.display()))
+    }
+
+    pub fn from_json_str(text: &str) -> Result<Config> {
+        let v: Value = serde_json::from_str(text).context("config is not valid JSON")?;
+        match v.get("format").and_then(Value::as_str) {
+            Some("vggt-golden-config/1") => {}
+            other => bail!("config format {other:?} is not \"vggt-golden-config/1\""),
+        }
+        let agg = obj(&v, "aggregator")?;
+        let vit = obj(&v, "patch_embed_vit")?;
+        let cam = obj(&v, "camera_head")?;
+        let eps = v.get("layer_norm_eps");
+        let eps_of = |k: &str, default: f32| -> f32 {
+            eps.and_then(|e| e.get(k))
+                .and_then(Value::as_f64)
+                .map_or(default, |x| x as f32)
+        };
+        let dino = DinoConfig {
+            img_size: uint(vit, "img_size")?,
+            patch_size: uint(vit, "patch_size")?,
+            embed_dim: uint(vit, "embed_dim")?,
+            depth: match v.get("dino_num_blocks") {
+                Some(n) => n.as_u64().context("dino_num_blocks is not an integer")? as usize,
+                None => uint(vit, "depth")?,
+            },
+            num_heads: uint(vit, "num_heads")?,
+            mlp_ratio: float(vit, "mlp_ratio")?,
+            num_register_tokens: uint(vit, "num_register_tokens")?,
+            eps: vit
+                .get("norm_layer_eps")
+                .and_then(Value::as_f64)
+                .map_or(1e-6, |x| x as f32),
+        };
+        let aggregator = AggregatorConfig {
+            embed_dim: uint(agg, "embed_dim")?,
+            depth: uint(agg, "depth")?,
+            num_heads: uint(agg, "num_heads")?,
+            mlp_ratio: float(agg, "mlp_ratio")?,
+            num_register_tokens: uint(agg, "num_register_tokens")?,
+            rope_freq: float(agg, "rope_freq")? as f32,
+            qk_norm: agg.get("qk_norm").and_then(Value::as_bool).unwrap_or(true),
+            eps: eps_of("aggregator blocks (norm1/norm2)", 1e-5),
+        };
+        if !aggregator.qk_norm {
+            bail!("config: aggregator.qk_norm = false is not supported (VGGT uses it)");
+        }
+        let iterations = v
+            .get("forward")
+            .and_then(|f| f.get("camera_head.num_iterations"))
+            .and_then(Value::as_u64)
+            .unwrap_or(4) as usize;
+        let camera = CameraConfig {
+            dim_in: uint(cam, "dim_in")?,
+            trunk_depth: uint(cam, "trunk_depth")?,
+            num_heads: uint(cam, "num_heads")?,
+            mlp_ratio: float(cam, "mlp_ratio")?,
+            num_iterations: iterations,
+        };
+        let features_2 = v
+            .get("forward")
+            .and_then(|f| f.get("dpt_head_features_2"))
+            .and_then(Value::as_u64)
+            .unwrap_or(32) as usize;
+        let depth = dpt(obj(&v, "depth_head")?, features_2, "depth_head")?;
+        let point = dpt(obj(&v, "point_head")?, features_2, "point_head")?;
+        let track = match v.get("track_head") {
+            None | Some(Value::Null) => None,
+            Some(t) => Some(TrackConfig {
+                dim_in: uint(t, "dim_in").unwrap_or(2 * aggregator.embed_dim),
+                features: uint(t, "features").unwrap_or(128),
+                out_channels: depth.out_channels,
+            }),
+        };
+        let c = Config {
+            dino,
+            aggregator,
+            camera,
+            depth,
+            point,
+            track,
+        };
+        c.validate()?;
+        Ok(c)
+    }
+}
+
+fn obj<'a>(v: &'a Value, k: &str) -> Result<&'a Value> {
+    v.get(k)
+        .filter(|x| x.is_object())
+        .with_context(|| format!("config has no object {k:?}"))
+}
+
+fn uint(v: &Value, k: &str) -> Result<usize> {
+    v.get(k)
+        .and_then(Value::as_u64)
+        .map(|x| x as usize)
+        .with_context(|| format!("config field {k:?} is missing or not a non-negative integer"))
+}
+
+fn float(v: &Value, k: &str) -> Result<f64> {
+    v.get(k)
+        .and_then(Value::as_f64)
+        .with_context(|| format!("config field {k:?} is missing or not a number"))
+}
+
+fn dpt(v: &Value, head_features_2: usize, name: &str) -> Result<DptConfig> {
+    let four = |k: &str| -> Result<[usize; 4]> {
+        let a = v
+            .get(k)
+            .and_then(Value::as_array)
+            .with_context(|| format!("{name}.{k} is missing"))?;
+        let xs: Vec<usize> = a
+            .iter()
+            .map(|x| x.as_u64().map(|x| x as usize))
+            .collect::<Option<_>>()
+            .with_context(|| format!("{name}.{k} must hold integers"))?;
+        xs.try_into()
+            .map_err(|_| anyhow::anyhow!("{name}.{k} must have 4 entries"))
+    };
+    let activation = match v.get("activation").and_then(Value::as_str) {
+        Some("exp") => Activation::Exp,
+        Some("inv_log") => Activation::InvLog,
+        other => bail!("{name}.activation {other:?} is not supported (exp, inv_log)"),
+    };
+    match v.get("conf_activation").and_then(Value::as_str) {
+        Some("expp1") | None => {}
+        other => bail!("{name}.conf_activation {other:?} is not supported (expp1)"),
+    }
+    for (k, want) in [("pos_embed", true), ("feature_only", false)] {
+        if let Some(b) = v.get(k).and_then(Value::as_bool) {
+            if b != want {
+                bail!("{name}.{k} = {b} is not supported");
+            }
+        }
+    }
+    if v.get("down_ratio").and_then(Value::as_u64).unwrap_or(1) != 1 {
+        bail!("{name}.down_ratio other than 1 is not supported");
+    }
+    Ok(DptConfig {
+        dim_in: uint(v, "dim_in")?,
+        patch_size: uint(v, "patch_size")?,
+        output_dim: uint(v, "output_dim")?,
+        features: uint(v, "features")?,
+        out_channels: four("out_channels")?,
+        intermediate_layer_idx: four("intermediate_layer_idx")?,
+        head_features_2,
+        activation,
+    })
+}

@@ -1,0 +1,246 @@
+//! The DPT head (`vggt/heads/dpt_head.py`): four aggregator layers → per-pixel values and
+//! confidence, with RefineNet fusion and the UV sin/cos position embedding.
+
+use anyhow::Result;
+
+use super::Taps;
+use super::config::{Activation, DptConfig};
+use super::layers::{Conv2d, LayerNorm, Linear, load, relu};
+use super::weights::Weights;
+use crate::ops::{Backend, Binary, Epilogue, Unary};
+
+/// `create_uv_grid` + `position_grid_to_embed`, ×0.1, channels-first `[c, h, w]`. The grid is
+/// f32 (torch.linspace), the trigonometry f64 then rounded, as the reference.
+pub fn uv_embed(c: usize, h: usize, w: usize, aspect: f64) -> Vec<f32> {
+    let diag = (aspect * aspect + 1.0).sqrt();
+    let span_x = aspect / diag;
+    let span_y = 1.0 / diag;
+    let lin = |span: f64, n: usize| -> Vec<f32> {
+        let start = (-span * (n as f64 - 1.0) / n as f64) as f32;
+        let end = (span * (n as f64 - 1.0) / n as f64) as f32;
+        if n == 1 {
+            return vec![start];
+        }
+        // torch.linspace's two-sided evaluation.
+        let step = (end - start) / (n - 1) as f32;
+        (0..n)
+            .map(|i| {
+                if i < n / 2 {
+                    start + step * i as f32
+                } else {
+                    end - step * (n - 1 - i) as f32
+                }
+            })
+            .collect()
+    };
+    let xs = lin(span_x, w);
+    let ys = lin(span_y, h);
+    let q = c / 4;
+    let omega: Vec<f64> = (0..q)
+        .map(|k| 1.0 / 100f64.powf(k as f64 / q as f64))
+        .collect();
+    let mut out = vec![0f32; c * h * w];
+    for y in 0..h {
+        for x in 0..w {
+            for k in 0..q {
+                let ax = xs[x] as f64 * omega[k];
+                let ay = ys[y] as f64 * omega[k];
+                let vals = [ax.sin(), ax.cos(), ay.sin(), ay.cos()];
+                for (blk, v) in vals.iter().enumerate() {
+                    out[((blk * q + k) * h + y) * w + x] = (*v as f32) * 0.1;
+                }
+            }
+        }
+    }
+    out
+}
+
+/// `ResidualConvUnit`: conv2(relu(conv1(relu(x)))) + relu(x) — the skip adds relu(x) because the
+/// official in-place ReLU overwrites its input.
+pub struct Rcu<B: Backend> {
+    pub conv1: Conv2d<B>,
+    pub conv2: Conv2d<B>,
+}
+
+impl<B: Backend> Rcu<B> {
+    fn new(b: &B, w: &Weights, p: &str) -> Result<Self> {
+        Ok(Rcu {
+            conv1: Conv2d::new(b, w, &format!("{p}.conv1"), true, 1, 1)?,
+            conv2: Conv2d::new(b, w, &format!("{p}.conv2"), true, 1, 1)?,
+        })
+    }
+    fn forward(&self, b: &B, x: &B::T) -> Result<B::T> {
+        let rx = relu(b, x)?;
+        let h = self.conv1.forward(b, &rx)?;
+        let h = relu(b, &h)?;
+        let h = self.conv2.forward(b, &h)?;
+        Ok(b.binary(&h, &rx, Binary::Add)?)
+    }
+}
+
+/// `FeatureFusionBlock` (align_corners = True).
+pub struct Fusion<B: Backend> {
+    pub rcu1: Option<Rcu<B>>,
+    pub rcu2: Rcu<B>,
+    pub out_conv: Conv2d<B>,
+}
+
+impl<B: Backend> Fusion<B> {
+    fn new(b: &B, w: &Weights, p: &str, residual: bool) -> Result<Self> {
+        Ok(Fusion {
+            rcu1: if residual {
+                Some(Rcu::new(b, w, &format!("{p}.resConfUnit1"))?)
+            } else {
+                None
+            },
+            rcu2: Rcu::new(b, w, &format!("{p}.resConfUnit2"))?,
+            out_conv: Conv2d::new(b, w, &format!("{p}.out_conv"), true, 1, 0)?,
+        })
+    }
+    fn forward(&self, b: &B, a: &B::T, skip: Option<&B::T>, size: (usize, usize)) -> Result<B::T> {
+        let mut y = a.clone();
+        if let (Some(r), Some(s)) = (&self.rcu1, skip) {
+            y = b.binary(&y, &r.forward(b, s)?, Binary::Add)?;
+        }
+        let y = self.rcu2.forward(b, &y)?;
+        let y = b.resize_bilinear(&y, size.0, size.1)?;
+        self.out_conv.forward(b, &y)
+    }
+}
+
+pub struct DptHead<B: Backend> {
+    pub cfg: DptConfig,
+    pub name: String,
+    pub norm: LayerNorm<B>,
+    /// 1×1 projections applied as Linear on channels-last tokens.
+    pub projects: Vec<Linear<B>>,
+    pub resize0: (B::T, B::T),
+    pub resize1: (B::T, B::T),
+    pub resize3: Conv2d<B>,
+    pub layer_rn: Vec<Conv2d<B>>,
+    pub refinenet: Vec<Fusion<B>>,
+    pub output_conv1: Conv2d<B>,
+    pub output_conv2_0: Conv2d<B>,
+    pub output_conv2_2: Conv2d<B>,
+}
+
+impl<B: Backend> DptHead<B> {
+    pub fn new(b: &B, w: &Weights, name: &str, cfg: &DptConfig) -> Result<Self> {
+        let p = |s: &str| format!("{name}.{s}");
+        let wb = |s: &str| -> Result<(B::T, B::T)> {
+            Ok((
+                load(b, w, &p(&format!("{s}.weight")))?,
+                load(b, w, &p(&format!("{s}.bias")))?,
+            ))
+        };
+        Ok(DptHead {
+            cfg: cfg.clone(),
+            name: name.to_string(),
+            norm: LayerNorm::new(b, w, &p("norm"), 1e-5)?,
+            projects: (0..4)
+                .map(|i| Linear::from_conv1x1(b, w, &p(&format!("projects.{i}"))))
+                .collect::<Result<_>>()?,
+            resize0: wb("resize_layers.0")?,
+            resize1: wb("resize_layers.1")?,
+            resize3: Conv2d::new(b, w, &p("resize_layers.3"), true, 2, 1)?,
+            layer_rn: (1..=4)
+                .map(|i| Conv2d::new(b, w, &p(&format!("scratch.layer{i}_rn")), false, 1, 1))
+                .collect::<Result<_>>()?,
+            refinenet: (1..=4)
+                .map(|i| Fusion::new(b, w, &p(&format!("scratch.refinenet{i}")), i != 4))
+                .collect::<Result<_>>()?,
+            output_conv1: Conv2d::new(b, w, &p("scratch.output_conv1"), true, 1, 1)?,
+            output_conv2_0: Conv2d::new(b, w, &p("scratch.output_conv2.0"), true, 1, 1)?,
+            output_conv2_2: Conv2d::new(b, w, &p("scratch.output_conv2.2"), true, 1, 0)?,
+        })
+    }
+
+    /// `layers[ℓ]` = aggregator output `[n, P, 2C]` for this head's level ℓ (n frames), image
+    /// `h × w`. Returns (values `[n, h·w, od − 1]` activated, confidence `[n, h·w]`).
+    pub fn forward(
+        &self,
+        b: &B,
+        layers: &[&B::T; 4],
+        patch_start: usize,
+        h: usize,
+        w: usize,
+        taps: &mut Taps<B::T>,
+    ) -> Result<(B::T, B::T)> {
+        let ps = self.cfg.patch_size;
+        let (ph, pw) = (h / ps, w / ps);
+        let aspect = w as f64 / h as f64;
+        let name = &self.name;
+        let mut feats = Vec::with_capacity(4);
+        for (l, x) in layers.iter().enumerate() {
+            let n = b.shape(x)[0];
+            let x = b.narrow1(x, patch_start, ph * pw)?;
+            let x = self.norm.forward(b, &x)?;
+            let x = self.projects[l].forward(b, &x, Epilogue::None)?;
+            let oc = self.cfg.out_channels[l];
+            let x = b.transpose12(&x)?;
+            let x = b.reshape(&x, &[n, oc, ph, pw])?;
+            taps.put(format!("{name}.project.{l}"), &x);
+            let pe = b.upload(&uv_embed(oc, ph, pw, aspect), &[oc, ph, pw])?;
+            let x = b.add_broadcast(&x, &pe)?;
+            let x = match l {
+                0 => b.conv_transpose2d(&x, &self.resize0.0, Some(&self.resize0.1))?,
+                1 => b.conv_transpose2d(&x, &self.resize1.0, Some(&self.resize1.1))?,
+                2 => x,
+                _ => self.resize3.forward(b, &x)?,
+            };
+            taps.put(format!("{name}.resize.{l}"), &x);
+            feats.push(x);
+        }
+        let rn: Vec<B::T> = feats
+            .iter()
+            .zip(&self.layer_rn)
+            .map(|(f, c)| c.forward(b, f))
+            .collect::<Result<_>>()?;
+        for (i, r) in rn.iter().enumerate() {
+            taps.put(format!("{name}.layer{}_rn", i + 1), r);
+        }
+        let hw = |t: &B::T| {
+            let s = b.shape(t);
+            (s[2], s[3])
+        };
+        let f4 = self.refinenet[3].forward(b, &rn[3], None, hw(&rn[2]))?;
+        taps.put(format!("{name}.refinenet4"), &f4);
+        let f3 = self.refinenet[2].forward(b, &f4, Some(&rn[2]), hw(&rn[1]))?;
+        taps.put(format!("{name}.refinenet3"), &f3);
+        let f2 = self.refinenet[1].forward(b, &f3, Some(&rn[1]), hw(&rn[0]))?;
+        taps.put(format!("{name}.refinenet2"), &f2);
+        let (h1, w1) = hw(&rn[0]);
+        let f1 = self.refinenet[0].forward(b, &f2, Some(&rn[0]), (2 * h1, 2 * w1))?;
+        taps.put(format!("{name}.refinenet1"), &f1);
+        let o = self.output_conv1.forward(b, &f1)?;
+        taps.put(format!("{name}.output_conv1"), &o);
+        let o = b.resize_bilinear(&o, ph * ps, pw * ps)?;
+        let c2 = self.cfg.features / 2;
+        let pe = b.upload(
+            &uv_embed(c2, ph * ps, pw * ps, aspect),
+            &[c2, ph * ps, pw * ps],
+        )?;
+        let o = b.add_broadcast(&o, &pe)?;
+        taps.put(format!("{name}.output_conv2_in"), &o);
+        let o = self.output_conv2_0.forward(b, &o)?;
+        let o = relu(b, &o)?;
+        let o = self.output_conv2_2.forward(b, &o)?;
+        taps.put(format!("{name}.output_conv2_raw"), &o);
+        let sh = b.shape(&o);
+        let (n, od) = (sh[0], sh[1]);
+        let v = b.narrow1(&o, 0, od - 1)?;
+        let v = b.unary(
+            &v,
+            match self.cfg.activation {
+                Activation::Exp => Unary::Exp,
+                Activation::InvLog => Unary::InvLog,
+            },
+        )?;
+        let v = b.reshape(&v, &[n, od - 1, h * w])?;
+        let v = b.transpose12(&v)?;
+        let c = b.narrow1(&o, od - 1, 1)?;
+        let c = b.unary(&c, Unary::Expp1)?;
+        let c = b.reshape(&c, &[n, h * w])?;
+        Ok((v, c))
+    }
+}

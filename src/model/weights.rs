@@ -1,0 +1,658 @@
+//! Checkpoint access by official `state_dict` key names: the expected key list derived from a
+//! [`Config`], a memory-mapped safetensors reader (f32/f16/bf16 → f32), one-message verification,
+//! and seeded random weights of the right shapes for checkpoint-free benchmarks.
+
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use memmap2::Mmap;
+
+use super::config::{Config, DptConfig};
+
+/// What a parameter is; decides its random initialisation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kind {
+    /// Linear / conv weight.
+    Weight,
+    Bias,
+    NormWeight,
+    NormBias,
+    /// LayerScale gamma.
+    Gamma,
+    /// Learned tokens and position embeddings.
+    Token,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Spec {
+    pub name: String,
+    pub shape: Vec<usize>,
+    pub kind: Kind,
+}
+
+impl Spec {
+    pub fn numel(&self) -> usize {
+        self.shape.iter().product()
+    }
+}
+
+struct KeyList(Vec<Spec>);
+
+impl KeyList {
+    fn push(&mut self, name: String, shape: &[usize], kind: Kind) {
+        self.0.push(Spec {
+            name,
+            shape: shape.to_vec(),
+            kind,
+        });
+    }
+    fn linear(&mut self, p: &str, out: usize, inp: usize) {
+        self.push(format!("{p}.weight"), &[out, inp], Kind::Weight);
+        self.push(format!("{p}.bias"), &[out], Kind::Bias);
+    }
+    fn conv(&mut self, p: &str, out: usize, inp: usize, k: usize, bias: bool) {
+        self.push(format!("{p}.weight"), &[out, inp, k, k], Kind::Weight);
+        if bias {
+            self.push(format!("{p}.bias"), &[out], Kind::Bias);
+        }
+    }
+    fn norm(&mut self, p: &str, d: usize) {
+        self.push(format!("{p}.weight"), &[d], Kind::NormWeight);
+        self.push(format!("{p}.bias"), &[d], Kind::NormBias);
+    }
+    /// `vggt/layers/block.py` Block (also the DINO NestedTensorBlock).
+    fn block(&mut self, p: &str, dim: usize, hidden: usize, qk_head_dim: Option<usize>) {
+        self.norm(&format!("{p}.norm1"), dim);
+        self.linear(&format!("{p}.attn.qkv"), 3 * dim, dim);
+        if let Some(hd) = qk_head_dim {
+            self.norm(&format!("{p}.attn.q_norm"), hd);
+            self.norm(&format!("{p}.attn.k_norm"), hd);
+        }
+        self.linear(&format!("{p}.attn.proj"), dim, dim);
+        self.push(format!("{p}.ls1.gamma"), &[dim], Kind::Gamma);
+        self.norm(&format!("{p}.norm2"), dim);
+        self.linear(&format!("{p}.mlp.fc1"), hidden, dim);
+        self.linear(&format!("{p}.mlp.fc2"), dim, hidden);
+        self.push(format!("{p}.ls2.gamma"), &[dim], Kind::Gamma);
+    }
+    fn dpt(
+        &mut self,
+        p: &str,
+        dim_in: usize,
+        features: usize,
+        oc: [usize; 4],
+        out: Option<(usize, usize)>,
+    ) {
+        self.norm(&format!("{p}.norm"), dim_in);
+        for (i, &c) in oc.iter().enumerate() {
+            self.conv(&format!("{p}.projects.{i}"), c, dim_in, 1, true);
+        }
+        // ConvTranspose2d weights are [in, out, k, k]; in = out here.
+        self.conv(&format!("{p}.resize_layers.0"), oc[0], oc[0], 4, true);
+        self.conv(&format!("{p}.resize_layers.1"), oc[1], oc[1], 2, true);
+        self.conv(&format!("{p}.resize_layers.3"), oc[3], oc[3], 3, true);
+        for (i, &c) in oc.iter().enumerate() {
+            self.conv(
+                &format!("{p}.scratch.layer{}_rn", i + 1),
+                features,
+                c,
+                3,
+                false,
+            );
+        }
+        for r in 1..=4 {
+            let q = format!("{p}.scratch.refinenet{r}");
+            self.conv(&format!("{q}.out_conv"), features, features, 1, true);
+            for u in 1..=2 {
+                if r == 4 && u == 1 {
+                    continue;
+                }
+                for c in 1..=2 {
+                    let n = format!("{q}.resConfUnit{u}.conv{c}");
+                    self.conv(&n, features, features, 3, true);
+                }
+            }
+        }
+        match out {
+            Some((hf2, od)) => {
+                let f2 = features / 2;
+                self.conv(&format!("{p}.scratch.output_conv1"), f2, features, 3, true);
+                self.conv(&format!("{p}.scratch.output_conv2.0"), hf2, f2, 3, true);
+                self.conv(&format!("{p}.scratch.output_conv2.2"), od, hf2, 1, true);
+            }
+            None => self.conv(
+                &format!("{p}.scratch.output_conv1"),
+                features,
+                features,
+                3,
+                true,
+            ),
+        }
+    }
+}
+
+fn dpt_head(k: &mut KeyList, p: &str, h: &DptConfig) {
+    k.dpt(
+        p,
+        h.dim_in,
+        h.features,
+        h.out_channels,
+        Some((h.head_features_2, h.output_dim)),
+    );
+}
+
+/// Every tensor of the official `state_dict` for `cfg`, with shapes (the track head included
+/// when the config has one).
+pub fn expected_keys(cfg: &Config) -> Vec<Spec> {
+    let mut k = KeyList(Vec::new());
+    let a = &cfg.aggregator;
+    let d = &cfg.dino;
+    let c = a.embed_dim;
+    let nreg = a.num_register_tokens;
+    k.push("aggregator.camera_token".into(), &[1, 2, 1, c], Kind::Token);
+    k.push(
+        "aggregator.register_token".into(),
+        &[1, 2, nreg, c],
+        Kind::Token,
+    );
+    let pe = "aggregator.patch_embed";
+    let grid = d.img_size / d.patch_size;
+    let dc = d.embed_dim;
+    k.push(format!("{pe}.cls_token"), &[1, 1, dc], Kind::Token);
+    k.push(
+        format!("{pe}.pos_embed"),
+        &[1, 1 + grid * grid, dc],
+        Kind::Token,
+    );
+    k.push(
+        format!("{pe}.register_tokens"),
+        &[1, d.num_register_tokens, dc],
+        Kind::Token,
+    );
+    k.push(format!("{pe}.mask_token"), &[1, dc], Kind::Token);
+    k.conv(&format!("{pe}.patch_embed.proj"), dc, 3, d.patch_size, true);
+    let dino_hidden = (dc as f64 * d.mlp_ratio) as usize;
+    for i in 0..d.depth {
+        k.block(&format!("{pe}.blocks.{i}"), dc, dino_hidden, None);
+    }
+    k.norm(&format!("{pe}.norm"), dc);
+    let hidden = (c as f64 * a.mlp_ratio) as usize;
+    let hd = c / a.num_heads;
+    for stack in ["frame_blocks", "global_blocks"] {
+        for i in 0..a.depth {
+            k.block(&format!("aggregator.{stack}.{i}"), c, hidden, Some(hd));
+        }
+    }
+    let cam = &cfg.camera;
+    let cd = cam.dim_in;
+    let ch = (cd as f64 * cam.mlp_ratio) as usize;
+    for i in 0..cam.trunk_depth {
+        k.block(&format!("camera_head.trunk.{i}"), cd, ch, None);
+    }
+    k.norm("camera_head.token_norm", cd);
+    k.norm("camera_head.trunk_norm", cd);
+    k.push(
+        "camera_head.empty_pose_tokens".into(),
+        &[1, 1, 9],
+        Kind::Token,
+    );
+    k.linear("camera_head.embed_pose", cd, 9);
+    k.linear("camera_head.poseLN_modulation.1", 3 * cd, cd);
+    k.linear("camera_head.pose_branch.fc1", cd / 2, cd);
+    k.linear("camera_head.pose_branch.fc2", 9, cd / 2);
+    dpt_head(&mut k, "depth_head", &cfg.depth);
+    dpt_head(&mut k, "point_head", &cfg.point);
+    if let Some(t) = &cfg.track {
+        k.dpt(
+            "track_head.feature_extractor",
+            t.dim_in,
+            t.features,
+            t.out_channels,
+            None,
+        );
+        track_tracker(&mut k, t.features);
+    }
+    k.0
+}
+
+/// `track_head.tracker` (BaseTrackerPredictor with its fixed hyper-parameters: hidden 384,
+/// 7 correlation levels of radius 4, 6 blocks of each kind, 64 virtual tracks).
+fn track_tracker(k: &mut KeyList, latent: usize) {
+    let p = "track_head.tracker";
+    let hidden = 384;
+    let corr = 7 * 9 * 9;
+    let flow = 2 * 64 + 4;
+    let tin = latent + flow;
+    k.push(format!("{p}.query_ref_token"), &[1, 2, tin], Kind::Token);
+    k.linear(&format!("{p}.corr_mlp.fc1"), hidden, corr);
+    k.linear(&format!("{p}.corr_mlp.fc2"), latent, hidden);
+    let u = format!("{p}.updateformer");
+    k.push(
+        format!("{u}.virual_tracks"),
+        &[1, 64, 1, hidden],
+        Kind::Token,
+    );
+    k.norm(&format!("{u}.input_norm"), tin);
+    k.linear(&format!("{u}.input_transform"), hidden, tin);
+    k.norm(&format!("{u}.output_norm"), hidden);
+    k.linear(&format!("{u}.flow_head"), latent + 2, hidden);
+    let attn = |k: &mut KeyList, q: &str| {
+        k.push(
+            format!("{q}.in_proj_weight"),
+            &[3 * hidden, hidden],
+            Kind::Weight,
+        );
+        k.push(format!("{q}.in_proj_bias"), &[3 * hidden], Kind::Bias);
+        k.linear(&format!("{q}.out_proj"), hidden, hidden);
+    };
+    for stack in ["time_blocks", "space_virtual_blocks"] {
+        for i in 0..6 {
+            let b = format!("{u}.{stack}.{i}");
+            k.norm(&format!("{b}.norm1"), hidden);
+            k.norm(&format!("{b}.norm2"), hidden);
+            attn(k, &format!("{b}.attn"));
+            k.linear(&format!("{b}.mlp.fc1"), 4 * hidden, hidden);
+            k.linear(&format!("{b}.mlp.fc2"), hidden, 4 * hidden);
+        }
+    }
+    for stack in ["space_point2virtual_blocks", "space_virtual2point_blocks"] {
+        for i in 0..6 {
+            let b = format!("{u}.{stack}.{i}");
+            k.norm(&format!("{b}.norm1"), hidden);
+            k.norm(&format!("{b}.norm_context"), hidden);
+            k.norm(&format!("{b}.norm2"), hidden);
+            attn(k, &format!("{b}.cross_attn"));
+            k.linear(&format!("{b}.mlp.fc1"), 4 * hidden, hidden);
+            k.linear(&format!("{b}.mlp.fc2"), hidden, 4 * hidden);
+        }
+    }
+    k.norm(&format!("{p}.fmap_norm"), latent);
+    k.norm(&format!("{p}.ffeat_norm"), latent);
+    k.linear(&format!("{p}.ffeat_updater.0"), latent, latent);
+    k.linear(&format!("{p}.vis_predictor.0"), 1, latent);
+    k.linear(&format!("{p}.conf_predictor.0"), 1, latent);
+}
+
+/// Keys the model never reads: accepted when present, ignored.
+pub fn is_ignored_key(name: &str) -> bool {
+    name.starts_with("track_head.")
+}
+
+/// One tensor entry of a safetensors header.
+#[derive(Debug, Clone)]
+pub struct Entry {
+    pub dtype: String,
+    pub shape: Vec<usize>,
+    pub start: usize,
+    pub end: usize,
+}
+
+/// A memory-mapped safetensors checkpoint.
+pub struct WeightFile {
+    pub path: PathBuf,
+    mmap: Mmap,
+    data_start: usize,
+    pub entries: BTreeMap<String, Entry>,
+}
+
+impl WeightFile {
+    pub fn open(path: &Path) -> Result<WeightFile> {
+        let f = File::open(path).with_context(|| format!("opening {}", path.display()))?;
+        // SAFETY: the file is opened read-only; a concurrent truncation by another process is
+        // the usual mmap caveat and would be a user error.
+        let mmap =
+            unsafe { Mmap::map(&f) }.with_context(|| format!("mapping {}", path.display()))?;
+        let bad =
+            |why: &str| anyhow::anyhow!("{} is not a safetensors file: {why}", path.display());
+        if mmap.len() < 8 {
+            return Err(bad("shorter than 8 bytes"));
+        }
+        let n = u64::from_le_bytes(mmap[..8].try_into().unwrap()) as usize;
+        if n > mmap.len() - 8 {
+            return Err(bad("header length exceeds the file"));
+        }
+        let header: serde_json::Value =
+            serde_json::from_slice(&mmap[8..8 + n]).map_err(|e| bad(&format!("header: {e}")))?;
+        let obj = header
+            .as_object()
+            .ok_or_else(|| bad("header is not an object"))?;
+        let data_start = 8 + n;
+        let mut entries = BTreeMap::new();
+        for (name, v) in obj {
+            if name == "__metadata__" {
+                continue;
+            }
+            let dtype = v
+                .get("dtype")
+                .and_then(|x| x.as_str())
+                .ok_or_else(|| bad(&format!("{name} has no dtype")))?
+                .to_string();
+            let shape: Vec<usize> = v
+                .get("shape")
+                .and_then(|x| x.as_array())
+                .and_then(|a| a.iter().map(|d| d.as_u64().map(|d| d as usize)).collect())
+                .ok_or_else(|| bad(&format!("{name} has no valid shape")))?;
+            let offs: Vec<usize> = v
+                .get("data_offsets")
+                .and_then(|x| x.as_array())
+                .and_then(|a| a.iter().map(|d| d.as_u64().map(|d| d as usize)).collect())
+                .filter(|o: &Vec<usize>| o.len() == 2 && o[0] <= o[1])
+                .ok_or_else(|| bad(&format!("{name} has no valid data_offsets")))?;
+            if data_start + offs[1] > mmap.len() {
+                return Err(bad(&format!(
+                    "{name}'s data lies beyond the end of the file"
+                )));
+            }
+            entries.insert(
+                name.clone(),
+                Entry {
+                    dtype,
+                    shape,
+                    start: data_start + offs[0],
+                    end: data_start + offs[1],
+                },
+            );
+        }
+        Ok(WeightFile {
+            path: path.to_path_buf(),
+            mmap,
+            data_start,
+            entries,
+        })
+    }
+
+    pub fn header_bytes(&self) -> usize {
+        self.data_start
+    }
+
+    /// One tensor converted to f32.
+    pub fn read_f32(&self, name: &str) -> Result<Vec<f32>> {
+        let e = self
+            .entries
+            .get(name)
+            .with_context(|| format!("{} has no tensor {name}", self.path.display()))?;
+        let n: usize = e.shape.iter().product();
+        let bytes = &self.mmap[e.start..e.end];
+        let width = match e.dtype.as_str() {
+            "F32" => 4,
+            "F16" | "BF16" => 2,
+            other => bail!("tensor {name}: dtype {other} is not supported (F32, F16, BF16)"),
+        };
+        if bytes.len() != n * width {
+            bail!(
+                "tensor {name}: {} bytes for shape {:?} in {}",
+                bytes.len(),
+                e.shape,
+                e.dtype
+            );
+        }
+        Ok(match e.dtype.as_str() {
+            "F32" => bytes
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes(b.try_into().unwrap()))
+                .collect(),
+            "F16" => bytes
+                .chunks_exact(2)
+                .map(|b| half::f16::from_le_bytes([b[0], b[1]]).to_f32())
+                .collect(),
+            _ => bytes
+                .chunks_exact(2)
+                .map(|b| half::bf16::from_le_bytes([b[0], b[1]]).to_f32())
+                .collect(),
+        })
+    }
+}
+
+/// Differences between a checkpoint and the expected layout.
+#[derive(Debug, Default, Clone)]
+pub struct Mismatch {
+    pub missing: Vec<String>,
+    pub unexpected: Vec<String>,
+    pub shape: Vec<(String, Vec<usize>, Vec<usize>)>,
+    pub dtype: Vec<(String, String)>,
+}
+
+impl Mismatch {
+    pub fn is_empty(&self) -> bool {
+        self.missing.is_empty()
+            && self.unexpected.is_empty()
+            && self.shape.is_empty()
+            && self.dtype.is_empty()
+    }
+}
+
+impl std::fmt::Display for Mismatch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let list = |f: &mut std::fmt::Formatter<'_>, title: &str, v: Vec<String>| {
+            if v.is_empty() {
+                return Ok(());
+            }
+            writeln!(f, "  {} {title}:", v.len())?;
+            for s in v.iter().take(40) {
+                writeln!(f, "    {s}")?;
+            }
+            if v.len() > 40 {
+                writeln!(f, "    … and {} more", v.len() - 40)?;
+            }
+            Ok(())
+        };
+        list(f, "missing key(s)", self.missing.clone())?;
+        list(f, "unexpected key(s)", self.unexpected.clone())?;
+        list(
+            f,
+            "shape mismatch(es)",
+            self.shape
+                .iter()
+                .map(|(n, have, want)| format!("{n}: file has {have:?}, expected {want:?}"))
+                .collect(),
+        )?;
+        list(
+            f,
+            "unsupported dtype(s)",
+            self.dtype
+                .iter()
+                .map(|(n, d)| format!("{n}: {d} (F32, F16 and BF16 are supported)"))
+                .collect(),
+        )
+    }
+}
+
+/// Compares a file's tensors with the expected layout (track-head keys are accepted either way).
+pub fn compare(file: &WeightFile, expected: &[Spec]) -> Mismatch {
+    let mut m = Mismatch::default();
+    let want: HashMap<&str, &Spec> = expected.iter().map(|s| (s.name.as_str(), s)).collect();
+    for s in expected {
+        match file.entries.get(&s.name) {
+            None if is_ignored_key(&s.name) => {}
+            None => m.missing.push(s.name.clone()),
+            Some(e) => {
+                if e.shape != s.shape {
+                    m.shape
+                        .push((s.name.clone(), e.shape.clone(), s.shape.clone()));
+                }
+                if !matches!(e.dtype.as_str(), "F32" | "F16" | "BF16") {
+                    m.dtype.push((s.name.clone(), e.dtype.clone()));
+                }
+            }
+        }
+    }
+    for name in file.entries.keys() {
+        if !want.contains_key(name.as_str()) && !is_ignored_key(name) {
+            m.unexpected.push(name.clone());
+        }
+    }
+    m
+}
+
+/// Where parameters come from.
+pub enum Source {
+    File(WeightFile),
+    /// Seeded random weights of the expected shapes (no checkpoint; for benchmarks).
+    Random {
+        seed: u64,
+    },
+}
+
+/// A verified weight source: every tensor the model reads is known to exist with its shape.
+pub struct Weights {
+    pub source: Source,
+    specs: HashMap<String, Spec>,
+}
+
+impl Weights {
+    /// Opens and verifies a checkpoint against `cfg`: one error listing every difference.
+    pub fn open(path: &Path, cfg: &Config) -> Result<Weights> {
+        let file = WeightFile::open(path)?;
+        Weights::from_file(file, cfg)
+    }
+
+    pub fn from_file(file: WeightFile, cfg: &Config) -> Result<Weights> {
+        let expected = expected_keys(cfg);
+        let m = compare(&file, &expected);
+        if !m.is_empty() {
+            bail!(
+                "{} does not match the model configuration:\n{m}",
+                file.path.display()
+            );
+        }
+        Ok(Weights {
+            source: Source::File(file),
+            specs: expected.into_iter().map(|s| (s.name.clone(), s)).collect(),
+        })
+    }
+
+    pub fn random(cfg: &Config, seed: u64) -> Weights {
+        Weights {
+            source: Source::Random { seed },
+            specs: expected_keys(cfg)
+                .into_iter()
+                .map(|s| (s.name.clone(), s))
+                .collect(),
+        }
+    }
+
+    pub fn spec(&self, name: &str) -> Result<&Spec> {
+        self.specs
+            .get(name)
+            .with_context(|| format!("the model asked for {name}, which the configuration lacks"))
+    }
+
+    /// A tensor as f32 with its shape.
+    pub fn get(&self, name: &str) -> Result<(Vec<f32>, Vec<usize>)> {
+        let spec = self.spec(name)?;
+        let data = match &self.source {
+            Source::File(f) => f.read_f32(name)?,
+            Source::Random { seed } => random_tensor(spec, *seed),
+        };
+        Ok((data, spec.shape.clone()))
+    }
+}
+
+/// Deterministic per tensor (the name is hashed into the seed), so results do not depend on the
+/// order the model reads tensors. Uniform with the standard deviation of N(0, 0.02²); norm
+/// weights 1, norm biases 0, LayerScale 0.1 so the residual branches matter.
+fn random_tensor(spec: &Spec, seed: u64) -> Vec<f32> {
+    let n = spec.numel();
+    match spec.kind {
+        Kind::NormWeight => return vec![1.0; n],
+        Kind::NormBias => return vec![0.0; n],
+        Kind::Gamma => return vec![0.1; n],
+        _ => {}
+    }
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in spec.name.bytes() {
+        h = (h ^ b as u64).wrapping_mul(0x100_0000_01b3);
+    }
+    let mut s = seed ^ h;
+    let amp = 0.02 * 3f32.sqrt();
+    (0..n)
+        .map(|_| {
+            // splitmix64
+            s = s.wrapping_add(0x9e37_79b9_7f4a_7c15);
+            let mut z = s;
+            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+            z ^= z >> 31;
+            ((z >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0) * amp
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn vggt_1b_key_list_matches_the_manifest() {
+        let path =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/reference/vggt-1b-keys.tsv");
+        let Ok(text) = std::fs::read_to_string(&path) else {
+            eprintln!("SKIPPED: {} not found", path.display());
+            return;
+        };
+        let manifest: Vec<(String, Vec<usize>)> = text
+            .lines()
+            .filter(|l| !l.starts_with('#') && !l.starts_with("key\t") && !l.is_empty())
+            .map(|l| {
+                let mut it = l.split('\t');
+                let name = it.next().unwrap().to_string();
+                let shape = it
+                    .next()
+                    .unwrap()
+                    .split(',')
+                    .map(|d| d.parse().unwrap())
+                    .collect();
+                (name, shape)
+            })
+            .collect();
+        let ours = expected_keys(&Config::vggt_1b());
+        let ours_map: HashMap<&str, &Vec<usize>> =
+            ours.iter().map(|s| (s.name.as_str(), &s.shape)).collect();
+        let theirs: HashMap<&str, &Vec<usize>> =
+            manifest.iter().map(|(n, s)| (n.as_str(), s)).collect();
+        let mut diffs = Vec::new();
+        for (n, s) in &manifest {
+            match ours_map.get(n.as_str()) {
+                None => diffs.push(format!("missing from ours: {n}")),
+                Some(o) if *o != s => diffs.push(format!("{n}: ours {o:?} manifest {s:?}")),
+                _ => {}
+            }
+        }
+        for s in &ours {
+            if !theirs.contains_key(s.name.as_str()) {
+                diffs.push(format!("not in the manifest: {}", s.name));
+            }
+        }
+        assert!(diffs.is_empty(), "{}", diffs.join("\n"));
+        assert_eq!(ours.len(), 1797);
+        assert_eq!(manifest.len(), 1797);
+        let params: usize = ours.iter().map(Spec::numel).sum();
+        assert_eq!(params, 1_256_537_516);
+        let no_track: usize = ours
+            .iter()
+            .filter(|s| !is_ignored_key(&s.name))
+            .map(Spec::numel)
+            .sum();
+        assert_eq!(no_track, 1_190_596_120);
+    }
+
+    #[test]
+    fn random_weights_are_deterministic_and_shaped() {
+        let cfg = Config::vggt_1b();
+        let w = Weights::random(&cfg, 7);
+        let (a, s) = w.get("camera_head.embed_pose.weight").unwrap();
+        let (b, _) = w.get("camera_head.embed_pose.weight").unwrap();
+        assert_eq!(s, vec![2048, 9]);
+        assert_eq!(a, b);
+        let (c, _) = Weights::random(&cfg, 8)
+            .get("camera_head.embed_pose.weight")
+            .unwrap();
+        assert_ne!(a, c);
+        let std = (a.iter().map(|v| (*v as f64).powi(2)).sum::<f64>() / a.len() as f64).sqrt();
+        assert!((std - 0.02).abs() < 0.002, "std {std}");
+        let (ln, _) = w.get("camera_head.token_norm.weight").unwrap();
+        assert!(ln.iter().all(|&v| v == 1.0));
+    }
+}

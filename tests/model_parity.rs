@@ -1,0 +1,130 @@
+//! Stage-by-stage parity of the VGGT forward pass with the official model on the tiny fixture
+//! (`shared/fixtures/vggt-tiny`), on the CPU reference backend and on the GPU backend.
+
+mod common;
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use davggt::io::tensorfile::{self, HostTensor};
+use davggt::model::vggt::descriptors;
+use davggt::model::{Config, Taps, Vggt};
+use davggt::ops::Backend;
+use davggt::ops::cpu::Cpu;
+
+struct Fixture {
+    cfg: Config,
+    expected: HashMap<String, HostTensor>,
+    intermediates: HashMap<String, HostTensor>,
+    tol: serde_json::Value,
+    dir: std::path::PathBuf,
+}
+
+fn fixture() -> Option<Fixture> {
+    let dir = common::fixtures("vggt-tiny")?;
+    let cfg = Config::from_json_file(&dir.join("config.json")).unwrap();
+    let (expected, _) = tensorfile::read(&dir.join("expected.safetensors")).unwrap();
+    let (intermediates, _) = tensorfile::read(&dir.join("intermediates.safetensors")).unwrap();
+    let tol: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("tolerances.json")).unwrap())
+            .unwrap();
+    Some(Fixture {
+        cfg,
+        expected,
+        intermediates,
+        tol,
+        dir,
+    })
+}
+
+impl Fixture {
+    fn tol(&self, name: &str) -> (f32, f32) {
+        let t = &self.tol["files"]["expected"][name];
+        (
+            t["atol"].as_f64().unwrap() as f32,
+            t["rtol"].as_f64().unwrap() as f32,
+        )
+    }
+    /// Intermediates use the tolerance of the output they feed.
+    fn tap_tol(&self, name: &str) -> (f32, f32) {
+        let consumer = if name.starts_with("dino.") {
+            "dino.patch_tokens"
+        } else if name.starts_with("aggregator.") {
+            "aggregated_tokens.0"
+        } else if name.starts_with("camera.") {
+            "camera.pose_enc"
+        } else if name.starts_with("depth_head.") {
+            "depth"
+        } else {
+            "world_points"
+        };
+        self.tol(consumer)
+    }
+}
+
+fn check_all<B: Backend>(b: &B, fx: &Fixture, label: &str) {
+    let model = Vggt::load(b, &fx.cfg, &fx.dir.join("weights.safetensors")).unwrap();
+    let images = &fx.expected["images"];
+    let x = b.upload(&images.data, &images.shape).unwrap();
+    let mut taps = Taps::on_();
+    let pred = model.forward_taps(b, &x, &mut taps).unwrap();
+    let host = pred.read_back(b).unwrap();
+    let (m, n, g) = descriptors(b, &pred.patch_tokens).unwrap();
+    let mut got: Vec<(String, Vec<usize>, Vec<f32>)> = host.named();
+    for (name, t) in [
+        ("descriptor.mean_pooled", &m),
+        ("descriptor.normalized", &n),
+        ("descriptor.similarity", &g),
+    ] {
+        got.push((name.into(), b.shape(t), b.download(t).unwrap()));
+    }
+    let mut worst = Vec::new();
+    let mut seen = 0;
+    for (name, shape, data) in &got {
+        let want = &fx.expected[name];
+        assert_eq!(shape, &want.shape, "{label} {name}: shape");
+        let (atol, rtol) = fx.tol(name);
+        let w = common::assert_close(&format!("{label} {name}"), data, &want.data, atol, rtol);
+        worst.push((name.clone(), w));
+        seen += 1;
+    }
+    // Every expected output except the inputs was compared.
+    assert_eq!(seen, fx.expected.len() - 2, "{label}: outputs compared");
+    // Debug taps: stack repeated names (per-iteration camera tensors).
+    let mut stacked: HashMap<String, Vec<f32>> = HashMap::new();
+    for (name, t) in taps.0.take().unwrap() {
+        stacked
+            .entry(name)
+            .or_default()
+            .extend(b.download(&t).unwrap());
+    }
+    let mut tapped = 0;
+    for (name, want) in &fx.intermediates {
+        let Some(data) = stacked.get(name) else {
+            panic!("{label}: no tap for intermediate {name}");
+        };
+        let (atol, rtol) = fx.tap_tol(name);
+        let w = common::assert_close(&format!("{label} {name}"), data, &want.data, atol, rtol);
+        worst.push((name.clone(), w));
+        tapped += 1;
+    }
+    assert_eq!(tapped, fx.intermediates.len());
+    worst.sort_by(|a, b| b.1.partial_cmp(&a.1).unwrap());
+    eprintln!("{label}: worst fractions of tolerance: {:?}", &worst[..5]);
+}
+
+#[test]
+fn tiny_fixture_cpu_every_output_and_intermediate() {
+    let Some(fx) = fixture() else { return };
+    check_all(&Cpu, &fx, "cpu");
+}
+
+#[test]
+fn tiny_fixture_gpu_every_output_and_intermediate() {
+    let Some(fx) = fixture() else { return };
+    let Some(gpu) = common::gpu() else { return };
+    check_all(&gpu, &fx, "gpu");
+}
+
+#[allow(dead_code)]
+fn _path(_: &Path) {}
