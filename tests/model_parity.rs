@@ -4,7 +4,6 @@
 mod common;
 
 use std::collections::HashMap;
-use std::path::Path;
 
 use davggt::io::tensorfile::{self, HostTensor};
 use davggt::model::vggt::descriptors;
@@ -126,5 +125,43 @@ fn tiny_fixture_gpu_every_output_and_intermediate() {
     check_all(&gpu, &fx, "gpu");
 }
 
-#[allow(dead_code)]
-fn _path(_: &Path) {}
+/// `davggt infer --cpu --input-tensor … --dump …` end to end: every tensor of the fixture's
+/// `expected.safetensors`, same names and shapes, within tolerance.
+#[test]
+fn infer_cli_dump_matches_the_fixture() {
+    let Some(fx) = fixture() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("dump.safetensors");
+    let status = std::process::Command::new(env!("CARGO_BIN_EXE_davggt"))
+        .args(["infer", "--cpu", "--weights"])
+        .arg(fx.dir.join("weights.safetensors"))
+        .arg("--config")
+        .arg(fx.dir.join("config.json"))
+        .arg("--input-tensor")
+        .arg(fx.dir.join("expected.safetensors"))
+        .arg("--dump")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        status.status.success(),
+        "{}",
+        String::from_utf8_lossy(&status.stderr)
+    );
+    let (dump, _) = tensorfile::read(&out).unwrap();
+    let mut names: Vec<_> = dump.keys().cloned().collect();
+    names.sort();
+    let mut want: Vec<_> = fx.expected.keys().cloned().collect();
+    want.sort();
+    assert_eq!(names, want);
+    for (name, e) in &fx.expected {
+        let d = &dump[name];
+        assert_eq!(d.shape, e.shape, "{name}");
+        let (atol, rtol) = if name == "images" || name == "patch_start_idx" {
+            (0.0, 0.0)
+        } else {
+            fx.tol(name)
+        };
+        common::assert_close(&format!("cli {name}"), &d.data, &e.data, atol, rtol);
+    }
+}

@@ -1,6 +1,150 @@
-#[derive(clap::Args)]
-pub struct Args {}
+//! `davggt infer`: VGGT on a batch of frames, optionally dumping every output tensor.
 
-pub fn run(_a: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`davggt infer` is not implemented yet")
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use davggt::io::tensorfile;
+use davggt::model::vggt::descriptors;
+use davggt::model::{Config, Vggt, Weights};
+use davggt::ops::Backend;
+use davggt::ops::cpu::Cpu;
+use davggt::{Gpu, GpuOptions};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Checkpoint (safetensors with the official key names).
+    #[arg(long)]
+    weights: Option<PathBuf>,
+    /// Model description (`vggt-golden-config/1`); default VGGT-1B.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Image files or one directory of images (official preprocessing).
+    #[arg(long, num_args = 1.., conflicts_with = "input_tensor")]
+    images: Vec<PathBuf>,
+    /// A safetensors file holding `images` [S, 3, H, W] in [0, 1].
+    #[arg(long)]
+    input_tensor: Option<PathBuf>,
+    /// Write every output under the fixture's names (f32 safetensors).
+    #[arg(long)]
+    dump: Option<PathBuf>,
+    /// Dump every aggregator layer, not only those the heads read.
+    #[arg(long)]
+    dump_all_layers: bool,
+    /// Seeded random weights of the configured shapes instead of a checkpoint.
+    #[arg(long)]
+    random_weights: bool,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Run on the CPU reference backend instead of the GPU.
+    #[arg(long)]
+    cpu: bool,
+    /// Keep weights in f16 on the GPU (where supported), computing in f32.
+    #[arg(long)]
+    f16_weights: bool,
+    /// Frames per DINO / DPT batch.
+    #[arg(long, default_value_t = 8)]
+    frames_chunk: usize,
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let cfg = match &a.config {
+        Some(p) => Config::from_json_file(p)?,
+        None => Config::vggt_1b(),
+    };
+    let weights = match (&a.weights, a.random_weights) {
+        (Some(_), true) => bail!("give either --weights or --random-weights, not both"),
+        (None, false) => bail!("--weights W.safetensors (or --random-weights) is required"),
+        (Some(p), false) => Weights::open(p, &cfg)?,
+        (None, true) => Weights::random(&cfg, a.seed),
+    };
+    let images = if let Some(t) = &a.input_tensor {
+        let t = tensorfile::read_one(t, "images")?;
+        if t.data.iter().any(|v| !v.is_finite()) {
+            bail!("the input tensor `images` holds non-finite values");
+        }
+        t
+    } else if !a.images.is_empty() {
+        bail!(
+            "--images is not available yet (the official preprocessing, davggt::io::preprocess, is not merged into this build); preprocess elsewhere and pass --input-tensor"
+        );
+    } else {
+        bail!("give --images DIR|FILES… or --input-tensor T.safetensors");
+    };
+    if a.cpu {
+        go(&Cpu, &a, &cfg, &weights, &images, None)
+    } else {
+        let gpu = Gpu::new_headless(GpuOptions::default())?;
+        if a.f16_weights && !gpu.set_weights_f16(true) {
+            eprintln!("note: this device has no f16 support; weights stay f32");
+        }
+        let limit = gpu.limits.max_buffer_size;
+        go(&gpu, &a, &cfg, &weights, &images, Some(limit))
+    }
+}
+
+fn go<B: Backend>(
+    b: &B,
+    a: &Args,
+    cfg: &Config,
+    weights: &Weights,
+    images: &tensorfile::HostTensor,
+    limit: Option<u64>,
+) -> Result<()> {
+    let t0 = Instant::now();
+    let mut model = Vggt::new(b, cfg, weights)?;
+    model.opts.keep_all_layers = a.dump_all_layers;
+    model.opts.dino_chunk = a.frames_chunk.max(1);
+    model.opts.dpt_chunk = a.frames_chunk.max(1);
+    model.opts.max_tensor_bytes = limit;
+    let (s, h, w) = model.check_images(&images.shape)?;
+    eprintln!(
+        "model ready on {} in {:.2} s",
+        b.name(),
+        t0.elapsed().as_secs_f64()
+    );
+    let t1 = Instant::now();
+    let x = b.upload(&images.data, &images.shape)?;
+    let pred = model.forward(b, &x)?;
+    let host = pred.read_back(b)?;
+    eprintln!(
+        "{s} frame(s) of {h}×{w}: forward in {:.2} s",
+        t1.elapsed().as_secs_f64()
+    );
+    for f in 0..s {
+        let p = &host.pose_enc()[f * 9..f * 9 + 9];
+        println!(
+            "frame {f}: t = [{:.4}, {:.4}, {:.4}] quat(xyzw) = [{:.4}, {:.4}, {:.4}, {:.4}] fov_h = {:.4} fov_w = {:.4}",
+            p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8]
+        );
+    }
+    if let Some(out) = &a.dump {
+        let mut tensors = vec![(
+            "images".to_string(),
+            images.shape.clone(),
+            images.data.clone(),
+        )];
+        tensors.push((
+            "patch_start_idx".to_string(),
+            vec![1],
+            vec![cfg.aggregator.patch_start_idx() as f32],
+        ));
+        tensors.extend(host.named());
+        let (m, n, g) = descriptors(b, &pred.patch_tokens)?;
+        for (name, t) in [
+            ("descriptor.mean_pooled", &m),
+            ("descriptor.normalized", &n),
+            ("descriptor.similarity", &g),
+        ] {
+            tensors.push((name.to_string(), b.shape(t), b.download(t)?));
+        }
+        let mut meta = BTreeMap::new();
+        meta.insert("generator".into(), "davggt infer".into());
+        meta.insert("backend".into(), b.name());
+        tensorfile::write(out, &tensors, &meta)
+            .with_context(|| format!("writing {}", out.display()))?;
+        eprintln!("wrote {} tensors to {}", tensors.len(), out.display());
+    }
+    Ok(())
 }

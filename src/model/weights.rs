@@ -223,8 +223,10 @@ fn track_tracker(k: &mut KeyList, latent: usize) {
     let p = "track_head.tracker";
     let hidden = 384;
     let corr = 7 * 9 * 9;
+    // Transformer input: correlation features (latent) ‖ track features (latent) ‖ flow
+    // embedding (2·64 sin/cos + the displacement twice).
     let flow = 2 * 64 + 4;
-    let tin = latent + flow;
+    let tin = 2 * latent + flow;
     k.push(format!("{p}.query_ref_token"), &[1, 2, tin], Kind::Token);
     k.linear(&format!("{p}.corr_mlp.fc1"), hidden, corr);
     k.linear(&format!("{p}.corr_mlp.fc2"), latent, hidden);
