@@ -66,8 +66,7 @@ fn check_permutation<B: Backend>(b: &B, t: &Tiny, label: &str) {
     let pose_list = |p: &HostPredictions, it: usize, f: usize| -> Vec<f32> {
         p.pose_enc_list[(it * s + f) * 9..(it * s + f) * 9 + 9].to_vec()
     };
-    for f in 0..s {
-        let g = map[f];
+    for (f, &g) in map.iter().enumerate() {
         let pairs: Vec<(&str, Vec<f32>, Vec<f32>)> = vec![
             (
                 "depth",

@@ -79,8 +79,8 @@ pub fn unproject_depth_map_to_point_map(
                     ((v as f64 - cv) * d / fv) as f32 as f64,
                     d as f32 as f64,
                 ];
-                for i in 0..3 {
-                    let p: f64 = (0..3).map(|j| xc[j] * r(j, i)).sum::<f64>() + tw[i];
+                for (i, twi) in tw.iter().enumerate() {
+                    let p: f64 = (0..3).map(|j| xc[j] * r(j, i)).sum::<f64>() + twi;
                     out.push(p as f32);
                 }
             }

@@ -177,14 +177,18 @@ impl Config {
             ("aggregator", a.embed_dim, a.num_heads),
             ("camera_head", self.camera.dim_in, self.camera.num_heads),
         ] {
-            if heads == 0 || dim % heads != 0 {
+            if heads == 0 || !dim.is_multiple_of(heads) {
                 bail!("config: {what} width {dim} is not divisible by {heads} heads");
             }
         }
-        if a.embed_dim / a.num_heads % 4 != 0 {
+        if !(a.embed_dim / a.num_heads).is_multiple_of(4) {
             bail!("config: aggregator head_dim must be a multiple of 4 for 2-D RoPE");
         }
-        if a.depth == 0 || d.depth == 0 || d.patch_size == 0 || d.img_size % d.patch_size != 0 {
+        if a.depth == 0
+            || d.depth == 0
+            || d.patch_size == 0
+            || !d.img_size.is_multiple_of(d.patch_size)
+        {
             bail!("config: depth and patch size must be positive, img_size a multiple of patch");
         }
         for (name, h) in [("depth_head", &self.depth), ("point_head", &self.point)] {
@@ -197,7 +201,7 @@ impl Config {
                     a.depth
                 );
             }
-            if h.features % 8 != 0 || h.output_dim < 2 {
+            if !h.features.is_multiple_of(8) || h.output_dim < 2 {
                 bail!("config: {name} features must be a multiple of 8 and output_dim ≥ 2");
             }
         }
@@ -338,10 +342,10 @@ fn dpt(v: &Value, head_features_2: usize, name: &str) -> Result<DptConfig> {
         other => bail!("{name}.conf_activation {other:?} is not supported (expp1)"),
     }
     for (k, want) in [("pos_embed", true), ("feature_only", false)] {
-        if let Some(b) = v.get(k).and_then(Value::as_bool) {
-            if b != want {
-                bail!("{name}.{k} = {b} is not supported");
-            }
+        if let Some(b) = v.get(k).and_then(Value::as_bool)
+            && b != want
+        {
+            bail!("{name}.{k} = {b} is not supported");
         }
     }
     if v.get("down_ratio").and_then(Value::as_u64).unwrap_or(1) != 1 {

@@ -243,7 +243,7 @@ impl<B: Backend> Vggt<B> {
         if s == 0 {
             bail!("no frames: images has shape {shape:?}; VGGT needs at least one frame");
         }
-        if h == 0 || w == 0 || h % p != 0 || w % p != 0 {
+        if h == 0 || w == 0 || !h.is_multiple_of(p) || !w.is_multiple_of(p) {
             bail!(
                 "image size {h}×{w} (H×W) is not a positive multiple of the patch size {p} in both dimensions (e.g. {}×{})",
                 (h / p).max(1) * p,
@@ -374,8 +374,9 @@ impl<B: Backend> Vggt<B> {
         let run = |head: &DptHead<B>, taps: &mut Taps<B::T>| -> Result<(B::T, B::T)> {
             let mut vs = Vec::new();
             let mut cs = Vec::new();
+            let l = head.cfg.intermediate_layer_idx;
+            #[allow(clippy::needless_range_loop)] // k indexes four chunk lists at once
             for k in 0..nchunks {
-                let l = head.cfg.intermediate_layer_idx;
                 let ls = [
                     &chunked[&l[0]][k],
                     &chunked[&l[1]][k],
