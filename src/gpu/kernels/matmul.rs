@@ -1,6 +1,65 @@
 //! Linear layers and matmuls (shaders/matmul.wgsl).
-use crate::gpu::{Gpu, Result, Tensor};
+//!
+//! One launcher, two kernels picked by [`AdapterClass`]: rows-per-lane without workgroup memory
+//! on CPU adapters (lavapipe), a workgroup-tiled kernel on GPUs. Both take f32 or f16 weights and
+//! fuse bias and the epilogue. Work is split over row slices (and, for weights above one storage
+//! binding, column slices) so every binding stays under the device limit.
+use super::elementwise::{as_f32, shape_err, slices};
+use crate::gpu::{Access, AdapterClass, DType, Gpu, Kernel, Result, Tensor};
 use crate::ops::Epilogue;
+
+const SRC: &str = include_str!("../../../shaders/matmul.wgsl");
+const STORAGE: &[Access] = &[
+    Access::Read,
+    Access::Read,
+    Access::Read,
+    Access::Read,
+    Access::Read,
+    Access::ReadWrite,
+];
+const LINEAR_RL: Kernel = Kernel {
+    name: "matmul.linear_rl",
+    source: SRC,
+    entry: "linear_rl",
+    storage: STORAGE,
+    has_params: true,
+};
+const LINEAR_TILED: Kernel = Kernel {
+    name: "matmul.linear_tiled",
+    source: SRC,
+    entry: "linear_tiled",
+    storage: STORAGE,
+    has_params: true,
+};
+
+/// linear_rl: 16 rows per lane, 16 columns per workgroup, `RL_LANES` lanes (one llvmpipe SIMD
+/// op covers 8 lanes).
+const RL_ROWS: usize = 16;
+const RL_COLS: usize = 16;
+const RL_LANES: usize = 8;
+/// linear_tiled: TX × TY invocations with 4×4 outputs each, K slabs of BK.
+const TILE_TX: usize = 16;
+const TILE_TY: usize = 16;
+const TILE_BK: usize = 16;
+
+#[repr(C)]
+#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    m: u32,
+    n: u32,
+    k: u32,
+    ldo: u32,
+    col0: u32,
+    shift_x: u32,
+    shift_w: u32,
+    shift_b: u32,
+    shift_r: u32,
+    shift_g: u32,
+    shift_out: u32,
+    epi: u32,
+    flags: u32,
+    _pad: [u32; 3],
+}
 
 pub fn linear(
     gpu: &Gpu,
@@ -9,6 +68,141 @@ pub fn linear(
     b: Option<&Tensor>,
     e: Epilogue<'_, Tensor>,
 ) -> Result<Tensor> {
-    let _ = (gpu, x, w, b, e);
-    todo!("matmul kernel (kernels helper A)")
+    let k = *x.shape().last().unwrap_or(&0);
+    if x.dims() == 0 || w.dims() != 2 || w.dim(1) != k {
+        return Err(shape_err(
+            "linear",
+            format!("x {:?} with weight {:?}", x.shape(), w.shape()),
+        ));
+    }
+    let n = w.dim(0);
+    let m = x.numel().checked_div(k).unwrap_or(0);
+    if let Some(b) = b.filter(|b| b.numel() != n) {
+        return Err(shape_err(
+            "linear",
+            format!("bias {:?} for {n} outputs", b.shape()),
+        ));
+    }
+    let (epi, residual, gamma) = match e {
+        Epilogue::None => (0u32, None, None),
+        Epilogue::Gelu => (1, None, None),
+        Epilogue::Residual { residual, gamma } => {
+            if residual.numel() != m * n {
+                return Err(shape_err(
+                    "linear",
+                    format!("residual {:?} for [{m}, {n}]", residual.shape()),
+                ));
+            }
+            if let Some(g) = gamma.filter(|g| g.numel() != n) {
+                return Err(shape_err(
+                    "linear",
+                    format!("gamma {:?} for {n}", g.shape()),
+                ));
+            }
+            (2, Some(residual), gamma)
+        }
+    };
+    let mut shape = x.shape().to_vec();
+    *shape.last_mut().unwrap() = n;
+    if k == 0 {
+        return Err(shape_err(
+            "linear",
+            format!("x {:?} has no input features", x.shape()),
+        ));
+    }
+    let out = Tensor::empty(gpu, &shape, DType::F32)?;
+    if m == 0 || n == 0 {
+        return Ok(out);
+    }
+    let max32 = Tensor::max_binding_elems(gpu, DType::F32);
+    let maxw = Tensor::max_binding_elems(gpu, w.dtype());
+    if k > maxw || k > max32 || n > max32 {
+        return Err(shape_err(
+            "linear",
+            format!(
+                "a row of x {:?} / W {:?} exceeds one storage binding",
+                x.shape(),
+                w.shape()
+            ),
+        ));
+    }
+    let x = as_f32(gpu, x)?;
+    let b = b.map(|t| as_f32(gpu, t)).transpose()?;
+    let residual = residual.map(|t| as_f32(gpu, t)).transpose()?;
+    let gamma = gamma.map(|t| as_f32(gpu, t)).transpose()?;
+    let w_f16 = w.dtype() == DType::F16;
+    let flags = b.is_some() as u32 | ((gamma.is_some() as u32) << 1);
+
+    let (kernel, rows_per_wg, cols_per_wg, constants): (&Kernel, usize, usize, Vec<(&str, f64)>) =
+        match gpu.class {
+            AdapterClass::Cpu => (
+                &LINEAR_RL,
+                RL_ROWS * RL_LANES,
+                RL_COLS,
+                vec![("W_F16", w_f16 as u32 as f64), ("L", RL_LANES as f64)],
+            ),
+            AdapterClass::Gpu => (
+                &LINEAR_TILED,
+                4 * TILE_TY,
+                4 * TILE_TX,
+                vec![
+                    ("W_F16", w_f16 as u32 as f64),
+                    ("TX", TILE_TX as f64),
+                    ("TY", TILE_TY as f64),
+                    ("BK", TILE_BK as f64),
+                ],
+            ),
+        };
+    let max_wg = gpu.limits.max_workgroups_per_dim as usize;
+    // Column slices keep W's binding under the limit; row slices keep x, out and residual there.
+    let cols_per_slice = (maxw / k).min(max_wg * cols_per_wg).max(1);
+    let rows_per_slice = (max32 / k.max(n)).min(max_wg * rows_per_wg).max(1);
+    for (c0, nc) in slices(n, cols_per_slice) {
+        let bw = w.bind_elems(gpu, c0 * k, nc * k)?;
+        for (r0, nr) in slices(m, rows_per_slice) {
+            let bx = x.bind_elems(gpu, r0 * k, nr * k)?;
+            let bo = out.bind_elems(gpu, r0 * n, nr * n)?;
+            let bb = match &b {
+                Some(t) => t.bind(gpu)?,
+                None => x.bind_elems(gpu, r0 * k, 1)?,
+            };
+            let br = match &residual {
+                Some(t) => t.bind_elems(gpu, r0 * n, nr * n)?,
+                None => x.bind_elems(gpu, r0 * k, 1)?,
+            };
+            let bg = match &gamma {
+                Some(t) => t.bind(gpu)?,
+                None => x.bind_elems(gpu, r0 * k, 1)?,
+            };
+            let p = Params {
+                m: nr as u32,
+                n: nc as u32,
+                k: k as u32,
+                ldo: n as u32,
+                col0: c0 as u32,
+                shift_x: bx.elem_shift,
+                shift_w: bw.elem_shift,
+                shift_b: bb.elem_shift,
+                shift_r: br.elem_shift,
+                shift_g: bg.elem_shift,
+                shift_out: bo.elem_shift,
+                epi,
+                flags,
+                _pad: [0; 3],
+            };
+            let groups = [
+                nc.div_ceil(cols_per_wg) as u32,
+                nr.div_ceil(rows_per_wg) as u32,
+                1,
+            ];
+            gpu.launch(
+                kernel,
+                &constants,
+                &[&bx, &bw, &bb, &br, &bg, &bo],
+                bytemuck::bytes_of(&p),
+                groups,
+            )?;
+        }
+    }
+    Ok(out)
 }

@@ -1,0 +1,280 @@
+// Linear layers: Y = X·Wᵀ + b (PyTorch layout, W is [out, in]) with fused epilogues
+// (GELU with exact erf; residual + LayerScale `r + γ ⊙ y`). Two designs behind one launcher:
+//
+// * `linear_rl` (CPU adapters such as lavapipe): every invocation owns R = 16 rows and the
+//   workgroup owns C = 16 output columns picked from workgroup_id alone, so every W load is at a
+//   subgroup-uniform address (one scalar load + broadcast on llvmpipe), no workgroup memory, no
+//   barriers. The 16×16 block is unrolled into named accumulators (arrays were slower there).
+//   See shared/docs/wgpu-lavapipe.md §3.1.
+// * `linear_tiled` (GPUs): a 64×64 output tile per workgroup, K staged through workgroup memory
+//   in BK-wide slabs, 4×4 outputs per invocation.
+//
+// W is bound as raw 32-bit words so one source serves f32 and f16 weights (W_F16 selects
+// unpack2x16float); accumulation is always f32. The K loop advances 4 (rl) or BK (tiled) per
+// trip, so K = 4096 is 1024 trips, far under Mesa 22.3's 65,535-iteration cap.
+// The unrolled body of linear_rl is regular; it was written by a generator (R, C as above).
+
+struct Params {
+    m: u32,         // rows in this slice
+    n: u32,         // output columns in this slice
+    k: u32,
+    ldo: u32,       // row stride of out / residual (all output columns)
+    col0: u32,      // first output column of this slice (bias, gamma, out, residual)
+    shift_x: u32,
+    shift_w: u32,
+    shift_b: u32,
+    shift_r: u32,
+    shift_g: u32,
+    shift_out: u32,
+    epi: u32,       // 0 none, 1 GELU, 2 residual
+    flags: u32,     // bit 0: bias, bit 1: gamma
+}
+
+@group(0) @binding(0) var<storage, read> x: array<f32>;
+@group(0) @binding(1) var<storage, read> w: array<u32>;
+@group(0) @binding(2) var<storage, read> bias: array<f32>;
+@group(0) @binding(3) var<storage, read> res: array<f32>;
+@group(0) @binding(4) var<storage, read> gamma: array<f32>;
+@group(0) @binding(5) var<storage, read_write> out: array<f32>;
+@group(0) @binding(6) var<uniform> p: Params;
+
+override W_F16: bool = false;
+// linear_rl: lanes per workgroup (rows per workgroup = 16 · L).
+override L: u32 = 8u;
+// linear_tiled: invocations per workgroup along columns / rows, and the K slab width. The tile
+// is (4·TY) × (4·TX) outputs; the slabs must fit the workgroup arrays below.
+override TX: u32 = 16u;
+override TY: u32 = 16u;
+override BK: u32 = 16u;
+const SLAB: u32 = 2048u;
+
+fn wload(e: u32) -> f32 {
+    if W_F16 {
+        let pair = unpack2x16float(w[e >> 1u]);
+        return select(pair.x, pair.y, (e & 1u) == 1u);
+    }
+    return bitcast<f32>(w[e]);
+}
+
+const SQRT1_2: f32 = 0.70710678118654752;
+const TWO_OVER_SQRT_PI: f32 = 1.1283791670955126;
+
+// Same erf as elementwise.wgsl (about 1e-7 absolute): series near 0, Numerical Recipes' erfc
+// Chebyshev fit elsewhere.
+fn erf_f32(v: f32) -> f32 {
+    let z = abs(v);
+    if z < 0.5 {
+        let x2 = v * v;
+        let s = 1.0 + x2 * (-1.0 / 3.0 + x2 * (1.0 / 10.0 + x2 * (-1.0 / 42.0 + x2 * (1.0 / 216.0 + x2 * (-1.0 / 1320.0)))));
+        return TWO_OVER_SQRT_PI * v * s;
+    }
+    let t = 1.0 / (1.0 + 0.5 * z);
+    let poly = -1.26551223 + t * (1.00002368 + t * (0.37409196 + t * (0.09678418 + t * (-0.18628806 + t * (0.27886807 + t * (-1.13520398 + t * (1.48851587 + t * (-0.82215223 + t * 0.17087277))))))));
+    return sign(v) * (1.0 - t * exp(-z * z + poly));
+}
+
+fn epilogue(row: u32, c: u32, acc: f32) {
+    var y = acc;
+    let col = p.col0 + c;
+    if (p.flags & 1u) != 0u {
+        y += bias[p.shift_b + col];
+    }
+    if p.epi == 1u {
+        y = 0.5 * y * (1.0 + erf_f32(y * SQRT1_2));
+    } else if p.epi == 2u {
+        var g = 1.0;
+        if (p.flags & 2u) != 0u {
+            g = gamma[p.shift_g + col];
+        }
+        y = fma(g, y, res[p.shift_r + row * p.ldo + col]);
+    }
+    out[p.shift_out + row * p.ldo + col] = y;
+}
+
+fn store4(row: u32, c: u32, v: vec4<f32>) {
+    if row >= p.m {
+        return;
+    }
+    if c < p.n { epilogue(row, c, v.x); }
+    if c + 1u < p.n { epilogue(row, c + 1u, v.y); }
+    if c + 2u < p.n { epilogue(row, c + 2u, v.z); }
+    if c + 3u < p.n { epilogue(row, c + 3u, v.w); }
+}
+
+@compute @workgroup_size(L)
+fn linear_rl(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let col0 = wid.x * 16u;
+    let row0 = (wid.y * L + lid.x) * 16u;
+    let km1 = p.k - 1u;
+    let mm1 = p.m - 1u;
+    let nm1 = p.n - 1u;
+    // Rows and columns past the edge read the last valid one (results are discarded); k past
+    // the end reads the last k and is zeroed through the mask.
+
+    let xb0 = p.shift_x + min(row0 + 0u, mm1) * p.k;
+    let xb1 = p.shift_x + min(row0 + 1u, mm1) * p.k;
+    let xb2 = p.shift_x + min(row0 + 2u, mm1) * p.k;
+    let xb3 = p.shift_x + min(row0 + 3u, mm1) * p.k;
+    let xb4 = p.shift_x + min(row0 + 4u, mm1) * p.k;
+    let xb5 = p.shift_x + min(row0 + 5u, mm1) * p.k;
+    let xb6 = p.shift_x + min(row0 + 6u, mm1) * p.k;
+    let xb7 = p.shift_x + min(row0 + 7u, mm1) * p.k;
+    let xb8 = p.shift_x + min(row0 + 8u, mm1) * p.k;
+    let xb9 = p.shift_x + min(row0 + 9u, mm1) * p.k;
+    let xb10 = p.shift_x + min(row0 + 10u, mm1) * p.k;
+    let xb11 = p.shift_x + min(row0 + 11u, mm1) * p.k;
+    let xb12 = p.shift_x + min(row0 + 12u, mm1) * p.k;
+    let xb13 = p.shift_x + min(row0 + 13u, mm1) * p.k;
+    let xb14 = p.shift_x + min(row0 + 14u, mm1) * p.k;
+    let xb15 = p.shift_x + min(row0 + 15u, mm1) * p.k;
+    let wb0 = p.shift_w + min(col0 + 0u, nm1) * p.k;
+    let wb1 = p.shift_w + min(col0 + 1u, nm1) * p.k;
+    let wb2 = p.shift_w + min(col0 + 2u, nm1) * p.k;
+    let wb3 = p.shift_w + min(col0 + 3u, nm1) * p.k;
+    let wb4 = p.shift_w + min(col0 + 4u, nm1) * p.k;
+    let wb5 = p.shift_w + min(col0 + 5u, nm1) * p.k;
+    let wb6 = p.shift_w + min(col0 + 6u, nm1) * p.k;
+    let wb7 = p.shift_w + min(col0 + 7u, nm1) * p.k;
+    let wb8 = p.shift_w + min(col0 + 8u, nm1) * p.k;
+    let wb9 = p.shift_w + min(col0 + 9u, nm1) * p.k;
+    let wb10 = p.shift_w + min(col0 + 10u, nm1) * p.k;
+    let wb11 = p.shift_w + min(col0 + 11u, nm1) * p.k;
+    let wb12 = p.shift_w + min(col0 + 12u, nm1) * p.k;
+    let wb13 = p.shift_w + min(col0 + 13u, nm1) * p.k;
+    let wb14 = p.shift_w + min(col0 + 14u, nm1) * p.k;
+    let wb15 = p.shift_w + min(col0 + 15u, nm1) * p.k;
+    var acc0_0 = vec4<f32>(0.0); var acc0_1 = vec4<f32>(0.0); var acc0_2 = vec4<f32>(0.0); var acc0_3 = vec4<f32>(0.0);
+    var acc1_0 = vec4<f32>(0.0); var acc1_1 = vec4<f32>(0.0); var acc1_2 = vec4<f32>(0.0); var acc1_3 = vec4<f32>(0.0);
+    var acc2_0 = vec4<f32>(0.0); var acc2_1 = vec4<f32>(0.0); var acc2_2 = vec4<f32>(0.0); var acc2_3 = vec4<f32>(0.0);
+    var acc3_0 = vec4<f32>(0.0); var acc3_1 = vec4<f32>(0.0); var acc3_2 = vec4<f32>(0.0); var acc3_3 = vec4<f32>(0.0);
+    var acc4_0 = vec4<f32>(0.0); var acc4_1 = vec4<f32>(0.0); var acc4_2 = vec4<f32>(0.0); var acc4_3 = vec4<f32>(0.0);
+    var acc5_0 = vec4<f32>(0.0); var acc5_1 = vec4<f32>(0.0); var acc5_2 = vec4<f32>(0.0); var acc5_3 = vec4<f32>(0.0);
+    var acc6_0 = vec4<f32>(0.0); var acc6_1 = vec4<f32>(0.0); var acc6_2 = vec4<f32>(0.0); var acc6_3 = vec4<f32>(0.0);
+    var acc7_0 = vec4<f32>(0.0); var acc7_1 = vec4<f32>(0.0); var acc7_2 = vec4<f32>(0.0); var acc7_3 = vec4<f32>(0.0);
+    var acc8_0 = vec4<f32>(0.0); var acc8_1 = vec4<f32>(0.0); var acc8_2 = vec4<f32>(0.0); var acc8_3 = vec4<f32>(0.0);
+    var acc9_0 = vec4<f32>(0.0); var acc9_1 = vec4<f32>(0.0); var acc9_2 = vec4<f32>(0.0); var acc9_3 = vec4<f32>(0.0);
+    var acc10_0 = vec4<f32>(0.0); var acc10_1 = vec4<f32>(0.0); var acc10_2 = vec4<f32>(0.0); var acc10_3 = vec4<f32>(0.0);
+    var acc11_0 = vec4<f32>(0.0); var acc11_1 = vec4<f32>(0.0); var acc11_2 = vec4<f32>(0.0); var acc11_3 = vec4<f32>(0.0);
+    var acc12_0 = vec4<f32>(0.0); var acc12_1 = vec4<f32>(0.0); var acc12_2 = vec4<f32>(0.0); var acc12_3 = vec4<f32>(0.0);
+    var acc13_0 = vec4<f32>(0.0); var acc13_1 = vec4<f32>(0.0); var acc13_2 = vec4<f32>(0.0); var acc13_3 = vec4<f32>(0.0);
+    var acc14_0 = vec4<f32>(0.0); var acc14_1 = vec4<f32>(0.0); var acc14_2 = vec4<f32>(0.0); var acc14_3 = vec4<f32>(0.0);
+    var acc15_0 = vec4<f32>(0.0); var acc15_1 = vec4<f32>(0.0); var acc15_2 = vec4<f32>(0.0); var acc15_3 = vec4<f32>(0.0);
+    for (var k = 0u; k < p.k; k += 4u) {
+        let k1 = min(k + 1u, km1);
+        let k2 = min(k + 2u, km1);
+        let k3 = min(k + 3u, km1);
+        let mask = select(vec4<f32>(0.0), vec4<f32>(1.0), vec4<u32>(k, k + 1u, k + 2u, k + 3u) < vec4<u32>(p.k));
+        let w0 = mat4x4<f32>(vec4<f32>(wload(wb0 + k), wload(wb0 + k1), wload(wb0 + k2), wload(wb0 + k3)), vec4<f32>(wload(wb1 + k), wload(wb1 + k1), wload(wb1 + k2), wload(wb1 + k3)), vec4<f32>(wload(wb2 + k), wload(wb2 + k1), wload(wb2 + k2), wload(wb2 + k3)), vec4<f32>(wload(wb3 + k), wload(wb3 + k1), wload(wb3 + k2), wload(wb3 + k3)));
+        let w1 = mat4x4<f32>(vec4<f32>(wload(wb4 + k), wload(wb4 + k1), wload(wb4 + k2), wload(wb4 + k3)), vec4<f32>(wload(wb5 + k), wload(wb5 + k1), wload(wb5 + k2), wload(wb5 + k3)), vec4<f32>(wload(wb6 + k), wload(wb6 + k1), wload(wb6 + k2), wload(wb6 + k3)), vec4<f32>(wload(wb7 + k), wload(wb7 + k1), wload(wb7 + k2), wload(wb7 + k3)));
+        let w2 = mat4x4<f32>(vec4<f32>(wload(wb8 + k), wload(wb8 + k1), wload(wb8 + k2), wload(wb8 + k3)), vec4<f32>(wload(wb9 + k), wload(wb9 + k1), wload(wb9 + k2), wload(wb9 + k3)), vec4<f32>(wload(wb10 + k), wload(wb10 + k1), wload(wb10 + k2), wload(wb10 + k3)), vec4<f32>(wload(wb11 + k), wload(wb11 + k1), wload(wb11 + k2), wload(wb11 + k3)));
+        let w3 = mat4x4<f32>(vec4<f32>(wload(wb12 + k), wload(wb12 + k1), wload(wb12 + k2), wload(wb12 + k3)), vec4<f32>(wload(wb13 + k), wload(wb13 + k1), wload(wb13 + k2), wload(wb13 + k3)), vec4<f32>(wload(wb14 + k), wload(wb14 + k1), wload(wb14 + k2), wload(wb14 + k3)), vec4<f32>(wload(wb15 + k), wload(wb15 + k1), wload(wb15 + k2), wload(wb15 + k3)));
+        let a0 = vec4<f32>(x[xb0 + k], x[xb0 + k1], x[xb0 + k2], x[xb0 + k3]) * mask;
+        acc0_0 += a0 * w0; acc0_1 += a0 * w1; acc0_2 += a0 * w2; acc0_3 += a0 * w3;
+        let a1 = vec4<f32>(x[xb1 + k], x[xb1 + k1], x[xb1 + k2], x[xb1 + k3]) * mask;
+        acc1_0 += a1 * w0; acc1_1 += a1 * w1; acc1_2 += a1 * w2; acc1_3 += a1 * w3;
+        let a2 = vec4<f32>(x[xb2 + k], x[xb2 + k1], x[xb2 + k2], x[xb2 + k3]) * mask;
+        acc2_0 += a2 * w0; acc2_1 += a2 * w1; acc2_2 += a2 * w2; acc2_3 += a2 * w3;
+        let a3 = vec4<f32>(x[xb3 + k], x[xb3 + k1], x[xb3 + k2], x[xb3 + k3]) * mask;
+        acc3_0 += a3 * w0; acc3_1 += a3 * w1; acc3_2 += a3 * w2; acc3_3 += a3 * w3;
+        let a4 = vec4<f32>(x[xb4 + k], x[xb4 + k1], x[xb4 + k2], x[xb4 + k3]) * mask;
+        acc4_0 += a4 * w0; acc4_1 += a4 * w1; acc4_2 += a4 * w2; acc4_3 += a4 * w3;
+        let a5 = vec4<f32>(x[xb5 + k], x[xb5 + k1], x[xb5 + k2], x[xb5 + k3]) * mask;
+        acc5_0 += a5 * w0; acc5_1 += a5 * w1; acc5_2 += a5 * w2; acc5_3 += a5 * w3;
+        let a6 = vec4<f32>(x[xb6 + k], x[xb6 + k1], x[xb6 + k2], x[xb6 + k3]) * mask;
+        acc6_0 += a6 * w0; acc6_1 += a6 * w1; acc6_2 += a6 * w2; acc6_3 += a6 * w3;
+        let a7 = vec4<f32>(x[xb7 + k], x[xb7 + k1], x[xb7 + k2], x[xb7 + k3]) * mask;
+        acc7_0 += a7 * w0; acc7_1 += a7 * w1; acc7_2 += a7 * w2; acc7_3 += a7 * w3;
+        let a8 = vec4<f32>(x[xb8 + k], x[xb8 + k1], x[xb8 + k2], x[xb8 + k3]) * mask;
+        acc8_0 += a8 * w0; acc8_1 += a8 * w1; acc8_2 += a8 * w2; acc8_3 += a8 * w3;
+        let a9 = vec4<f32>(x[xb9 + k], x[xb9 + k1], x[xb9 + k2], x[xb9 + k3]) * mask;
+        acc9_0 += a9 * w0; acc9_1 += a9 * w1; acc9_2 += a9 * w2; acc9_3 += a9 * w3;
+        let a10 = vec4<f32>(x[xb10 + k], x[xb10 + k1], x[xb10 + k2], x[xb10 + k3]) * mask;
+        acc10_0 += a10 * w0; acc10_1 += a10 * w1; acc10_2 += a10 * w2; acc10_3 += a10 * w3;
+        let a11 = vec4<f32>(x[xb11 + k], x[xb11 + k1], x[xb11 + k2], x[xb11 + k3]) * mask;
+        acc11_0 += a11 * w0; acc11_1 += a11 * w1; acc11_2 += a11 * w2; acc11_3 += a11 * w3;
+        let a12 = vec4<f32>(x[xb12 + k], x[xb12 + k1], x[xb12 + k2], x[xb12 + k3]) * mask;
+        acc12_0 += a12 * w0; acc12_1 += a12 * w1; acc12_2 += a12 * w2; acc12_3 += a12 * w3;
+        let a13 = vec4<f32>(x[xb13 + k], x[xb13 + k1], x[xb13 + k2], x[xb13 + k3]) * mask;
+        acc13_0 += a13 * w0; acc13_1 += a13 * w1; acc13_2 += a13 * w2; acc13_3 += a13 * w3;
+        let a14 = vec4<f32>(x[xb14 + k], x[xb14 + k1], x[xb14 + k2], x[xb14 + k3]) * mask;
+        acc14_0 += a14 * w0; acc14_1 += a14 * w1; acc14_2 += a14 * w2; acc14_3 += a14 * w3;
+        let a15 = vec4<f32>(x[xb15 + k], x[xb15 + k1], x[xb15 + k2], x[xb15 + k3]) * mask;
+        acc15_0 += a15 * w0; acc15_1 += a15 * w1; acc15_2 += a15 * w2; acc15_3 += a15 * w3;
+    }
+    store4(row0 + 0u, col0 + 0u, acc0_0); store4(row0 + 0u, col0 + 4u, acc0_1); store4(row0 + 0u, col0 + 8u, acc0_2); store4(row0 + 0u, col0 + 12u, acc0_3);
+    store4(row0 + 1u, col0 + 0u, acc1_0); store4(row0 + 1u, col0 + 4u, acc1_1); store4(row0 + 1u, col0 + 8u, acc1_2); store4(row0 + 1u, col0 + 12u, acc1_3);
+    store4(row0 + 2u, col0 + 0u, acc2_0); store4(row0 + 2u, col0 + 4u, acc2_1); store4(row0 + 2u, col0 + 8u, acc2_2); store4(row0 + 2u, col0 + 12u, acc2_3);
+    store4(row0 + 3u, col0 + 0u, acc3_0); store4(row0 + 3u, col0 + 4u, acc3_1); store4(row0 + 3u, col0 + 8u, acc3_2); store4(row0 + 3u, col0 + 12u, acc3_3);
+    store4(row0 + 4u, col0 + 0u, acc4_0); store4(row0 + 4u, col0 + 4u, acc4_1); store4(row0 + 4u, col0 + 8u, acc4_2); store4(row0 + 4u, col0 + 12u, acc4_3);
+    store4(row0 + 5u, col0 + 0u, acc5_0); store4(row0 + 5u, col0 + 4u, acc5_1); store4(row0 + 5u, col0 + 8u, acc5_2); store4(row0 + 5u, col0 + 12u, acc5_3);
+    store4(row0 + 6u, col0 + 0u, acc6_0); store4(row0 + 6u, col0 + 4u, acc6_1); store4(row0 + 6u, col0 + 8u, acc6_2); store4(row0 + 6u, col0 + 12u, acc6_3);
+    store4(row0 + 7u, col0 + 0u, acc7_0); store4(row0 + 7u, col0 + 4u, acc7_1); store4(row0 + 7u, col0 + 8u, acc7_2); store4(row0 + 7u, col0 + 12u, acc7_3);
+    store4(row0 + 8u, col0 + 0u, acc8_0); store4(row0 + 8u, col0 + 4u, acc8_1); store4(row0 + 8u, col0 + 8u, acc8_2); store4(row0 + 8u, col0 + 12u, acc8_3);
+    store4(row0 + 9u, col0 + 0u, acc9_0); store4(row0 + 9u, col0 + 4u, acc9_1); store4(row0 + 9u, col0 + 8u, acc9_2); store4(row0 + 9u, col0 + 12u, acc9_3);
+    store4(row0 + 10u, col0 + 0u, acc10_0); store4(row0 + 10u, col0 + 4u, acc10_1); store4(row0 + 10u, col0 + 8u, acc10_2); store4(row0 + 10u, col0 + 12u, acc10_3);
+    store4(row0 + 11u, col0 + 0u, acc11_0); store4(row0 + 11u, col0 + 4u, acc11_1); store4(row0 + 11u, col0 + 8u, acc11_2); store4(row0 + 11u, col0 + 12u, acc11_3);
+    store4(row0 + 12u, col0 + 0u, acc12_0); store4(row0 + 12u, col0 + 4u, acc12_1); store4(row0 + 12u, col0 + 8u, acc12_2); store4(row0 + 12u, col0 + 12u, acc12_3);
+    store4(row0 + 13u, col0 + 0u, acc13_0); store4(row0 + 13u, col0 + 4u, acc13_1); store4(row0 + 13u, col0 + 8u, acc13_2); store4(row0 + 13u, col0 + 12u, acc13_3);
+    store4(row0 + 14u, col0 + 0u, acc14_0); store4(row0 + 14u, col0 + 4u, acc14_1); store4(row0 + 14u, col0 + 8u, acc14_2); store4(row0 + 14u, col0 + 12u, acc14_3);
+    store4(row0 + 15u, col0 + 0u, acc15_0); store4(row0 + 15u, col0 + 4u, acc15_1); store4(row0 + 15u, col0 + 8u, acc15_2); store4(row0 + 15u, col0 + 12u, acc15_3);
+}
+
+var<workgroup> tile_x: array<f32, SLAB>;
+var<workgroup> tile_w: array<f32, SLAB>;
+
+@compute @workgroup_size(TX, TY)
+fn linear_tiled(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let bm = 4u * TY;
+    let bn = 4u * TX;
+    let row0 = wid.y * bm;
+    let col0 = wid.x * bn;
+    let t = lid.y * TX + lid.x;
+    let threads = TX * TY;
+    var acc0 = vec4<f32>(0.0);
+    var acc1 = vec4<f32>(0.0);
+    var acc2 = vec4<f32>(0.0);
+    var acc3 = vec4<f32>(0.0);
+    for (var k0 = 0u; k0 < p.k; k0 += BK) {
+        // Stage the slabs transposed ([kk][row], [kk][col]) so the inner loop reads vec4 runs.
+        for (var i = t; i < bm * BK; i += threads) {
+            let r = i / BK;
+            let kk = i % BK;
+            let gr = row0 + r;
+            let gk = k0 + kk;
+            var v = 0.0;
+            if gr < p.m && gk < p.k {
+                v = x[p.shift_x + gr * p.k + gk];
+            }
+            tile_x[kk * bm + r] = v;
+        }
+        for (var i = t; i < bn * BK; i += threads) {
+            let c = i / BK;
+            let kk = i % BK;
+            let gc = col0 + c;
+            let gk = k0 + kk;
+            var v = 0.0;
+            if gc < p.n && gk < p.k {
+                v = wload(p.shift_w + gc * p.k + gk);
+            }
+            tile_w[kk * bn + c] = v;
+        }
+        workgroupBarrier();
+        for (var kk = 0u; kk < BK; kk++) {
+            let xo = kk * bm + lid.y * 4u;
+            let wo = kk * bn + lid.x * 4u;
+            let a = vec4<f32>(tile_x[xo], tile_x[xo + 1u], tile_x[xo + 2u], tile_x[xo + 3u]);
+            let b = vec4<f32>(tile_w[wo], tile_w[wo + 1u], tile_w[wo + 2u], tile_w[wo + 3u]);
+            acc0 = fma(vec4<f32>(a.x), b, acc0);
+            acc1 = fma(vec4<f32>(a.y), b, acc1);
+            acc2 = fma(vec4<f32>(a.z), b, acc2);
+            acc3 = fma(vec4<f32>(a.w), b, acc3);
+        }
+        workgroupBarrier();
+    }
+    let r = row0 + lid.y * 4u;
+    let c = col0 + lid.x * 4u;
+    store4(r, c, acc0);
+    store4(r + 1u, c, acc1);
+    store4(r + 2u, c, acc2);
+    store4(r + 3u, c, acc3);
+}
