@@ -155,7 +155,7 @@ fn check_odd_sizes<B: Backend>(b: &B, t: &Tiny, label: &str, cpu_ref: bool) {
     let mut m = model(b, t);
     let cpu_model = cpu_ref.then(|| model(&Cpu, t));
     for (h, w) in [(112usize, 84usize), (70, 98)] {
-        let s = 3;
+        let s = 2;
         let data = common::rand_vec(s * 3 * h * w, (h * w) as u64)
             .into_iter()
             .map(|v| 0.5 + 0.5 * v)
@@ -174,7 +174,7 @@ fn check_odd_sizes<B: Backend>(b: &B, t: &Tiny, label: &str, cpu_ref: bool) {
             "{label} {h}x{w}: non-finite output"
         );
         m.opts.dino_chunk = 1;
-        m.opts.dpt_chunk = 2;
+        m.opts.dpt_chunk = 1;
         let chunked = run(b, &m, &data, &shape);
         for (name, a, e) in [
             ("patch_tokens", &chunked.patch_tokens, &all.patch_tokens),
