@@ -333,3 +333,25 @@ fn checkpoint_with_missing_and_misshaped_tensors_lists_them_all() {
     ));
     assert!(e3.contains("absent.safetensors"), "{e3}");
 }
+
+/// Only the layers the heads read are kept; `keep_all_layers` keeps every one, identical.
+#[test]
+fn only_needed_aggregator_layers_are_kept() {
+    let Some(mut t) = tiny() else { return };
+    t.cfg.depth.intermediate_layer_idx = [0, 1, 1, 3];
+    t.cfg.point.intermediate_layer_idx = [0, 0, 1, 3];
+    let mut m = model(&Cpu, &t);
+    let x = Cpu.upload(&t.images.data, &t.images.shape).unwrap();
+    let some = m.forward(&Cpu, &x).unwrap();
+    let kept: Vec<usize> = some.aggregated.iter().map(|(i, _)| *i).collect();
+    assert_eq!(kept, vec![0, 1, 3]);
+    m.opts.keep_all_layers = true;
+    let all = m.forward(&Cpu, &x).unwrap();
+    let kept: Vec<usize> = all.aggregated.iter().map(|(i, _)| *i).collect();
+    assert_eq!(kept, vec![0, 1, 2, 3]);
+    for (i, t) in &some.aggregated {
+        let same = &all.aggregated.iter().find(|(j, _)| j == i).unwrap().1;
+        assert_eq!(t.data, same.data, "layer {i}");
+    }
+    assert_eq!(some.depth.data, all.depth.data);
+}

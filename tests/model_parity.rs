@@ -186,3 +186,23 @@ fn infer_cli_dump_matches_the_fixture() {
         common::assert_close(&format!("cli {name}"), &d.data, &e.data, atol, rtol);
     }
 }
+
+/// Weights kept in f16 on the GPU: the fixture's weights are f16 values, so storing them as f16
+/// loses nothing and the same tolerances hold.
+#[test]
+fn tiny_fixture_gpu_f16_weights() {
+    let Some(fx) = fixture() else { return };
+    let Some(gpu) = common::gpu() else { return };
+    if !gpu.set_weights_f16(true) {
+        eprintln!("SKIPPED: no shader-f16 on this adapter");
+        return;
+    }
+    let m = Vggt::load(&gpu, &fx.cfg, &fx.dir.join("weights.safetensors")).unwrap();
+    assert_eq!(
+        m.aggregator.frame_blocks[0].qkv.weight.dtype(),
+        davggt::gpu::DType::F16
+    );
+    assert_eq!(m.depth.layer_rn[0].weight.dtype(), davggt::gpu::DType::F16);
+    drop(m);
+    check_all(&gpu, &fx, "gpu-f16");
+}

@@ -41,9 +41,11 @@ impl<B: Backend> PatchEmbed<B> {
             }
             bf[o] = (bias[o] as f64 - shift) as f32;
         }
+        // Kept f32 even when weights are stored f16: the folded values are not the checkpoint's
+        // and would be rounded a second time.
         Ok(PatchEmbed {
-            weight: b.upload_weight(&wf, &shape)?,
-            bias: b.upload_weight(&bf, &[co])?,
+            weight: b.upload(&wf, &shape)?,
+            bias: b.upload(&bf, &[co])?,
             patch,
         })
     }
