@@ -355,3 +355,59 @@ fn only_needed_aggregator_layers_are_kept() {
     }
     assert_eq!(some.depth.data, all.depth.data);
 }
+
+/// A full-size VGGT-1B layout (all 1797 tensors, f32, as a sparse file: only the header is
+/// read) is accepted key by key, and `davggt inspect` says so.
+#[test]
+fn full_size_layout_is_accepted_and_inspected() {
+    use davggt::model::weights::{WeightFile, compare, expected_keys};
+    let specs = expected_keys(&Config::vggt_1b());
+    let mut header = serde_json::Map::new();
+    let mut off = 0usize;
+    for s in &specs {
+        let n = s.numel() * 4;
+        header.insert(
+            s.name.clone(),
+            serde_json::json!({"dtype": "F32", "shape": s.shape, "data_offsets": [off, off + n]}),
+        );
+        off += n;
+    }
+    let mut text = serde_json::Value::Object(header).to_string();
+    while !(text.len() + 8).is_multiple_of(8) {
+        text.push(' ');
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("vggt-1b-layout.safetensors");
+    {
+        use std::io::Write;
+        let mut f = std::fs::File::create(&path).unwrap();
+        f.write_all(&(text.len() as u64).to_le_bytes()).unwrap();
+        f.write_all(text.as_bytes()).unwrap();
+        f.set_len((8 + text.len() + off) as u64).unwrap();
+    }
+    let file = WeightFile::open(&path).unwrap();
+    assert_eq!(file.entries.len(), 1797);
+    let m = compare(&file, &specs);
+    assert!(m.is_empty(), "{m}");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_davggt"))
+        .arg("inspect")
+        .arg(&path)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}");
+    assert!(stdout.contains("tensors:     1797"), "{stdout}");
+    assert!(stdout.contains("parameters:  1256537516"), "{stdout}");
+    assert!(stdout.contains("track_head"), "{stdout}");
+    assert!(stdout.contains("matches VGGT-1B: yes"), "{stdout}");
+    // The tiny checkpoint is not VGGT-1B, and inspect lists why.
+    let Some(t) = tiny() else { return };
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_davggt"))
+        .arg("inspect")
+        .arg(t.dir.join("weights.safetensors"))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("matches VGGT-1B: no"), "{stdout}");
+    assert!(stdout.contains("shape mismatch(es)"), "{stdout}");
+}

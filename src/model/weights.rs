@@ -641,6 +641,41 @@ mod tests {
     }
 
     #[test]
+    fn f32_f16_bf16_are_read_as_f32() {
+        use safetensors::{Dtype, tensor::TensorView};
+        let vals = [1.5f32, -0.25, 3.0];
+        let f32b: Vec<u8> = vals.iter().flat_map(|v| v.to_le_bytes()).collect();
+        let f16b: Vec<u8> = vals
+            .iter()
+            .flat_map(|v| half::f16::from_f32(*v).to_le_bytes())
+            .collect();
+        let bf16b: Vec<u8> = vals
+            .iter()
+            .flat_map(|v| half::bf16::from_f32(*v).to_le_bytes())
+            .collect();
+        let views = vec![
+            ("a", TensorView::new(Dtype::F32, vec![3], &f32b).unwrap()),
+            ("b", TensorView::new(Dtype::F16, vec![3], &f16b).unwrap()),
+            (
+                "c",
+                TensorView::new(Dtype::BF16, vec![1, 3], &bf16b).unwrap(),
+            ),
+        ];
+        let bytes = safetensors::serialize(views, None).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("t.safetensors");
+        std::fs::write(&p, bytes).unwrap();
+        let f = WeightFile::open(&p).unwrap();
+        for k in ["a", "b", "c"] {
+            assert_eq!(f.read_f32(k).unwrap(), vals, "{k}");
+        }
+        assert_eq!(f.entries["c"].shape, vec![1, 3]);
+        std::fs::write(&p, b"\x05\0\0\0\0\0\0\0{}").unwrap();
+        let e = WeightFile::open(&p).err().unwrap().to_string();
+        assert!(e.contains("not a safetensors file"), "{e}");
+    }
+
+    #[test]
     fn random_weights_are_deterministic_and_shaped() {
         let cfg = Config::vggt_1b();
         let w = Weights::random(&cfg, 7);
