@@ -65,7 +65,7 @@ fn check_all<B: Backend>(b: &B, fx: &Fixture, label: &str) {
     let model = Vggt::load(b, &fx.cfg, &fx.dir.join("weights.safetensors")).unwrap();
     let images = &fx.expected["images"];
     let x = b.upload(&images.data, &images.shape).unwrap();
-    let mut taps = Taps::on_();
+    let mut taps = Taps::collect();
     let pred = model.forward_taps(b, &x, &mut taps).unwrap();
     let host = pred.read_back(b).unwrap();
     let mut got: Vec<(String, Vec<usize>, Vec<f32>)> = host.named();

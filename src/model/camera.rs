@@ -76,12 +76,12 @@ impl<B: Backend> CameraHead<B> {
             let x = self.trunk_norm.forward(b, &x)?;
             let h = self.fc1.forward(b, &x, Epilogue::Gelu)?;
             let delta = self.fc2.forward(b, &h, Epilogue::None)?;
-            taps.put_list("camera.pose_delta", &delta);
+            taps.put("camera.pose_delta", &delta);
             let r = match &raw {
                 None => delta,
                 Some(r) => b.binary(r, &delta, Binary::Add)?,
             };
-            taps.put_list("camera.pose_enc_preact", &r);
+            taps.put("camera.pose_enc_preact", &r);
             let tq = b.narrow_last(&r, 0, 7)?;
             let fov = b.unary(&b.narrow_last(&r, 7, 2)?, Unary::Relu)?;
             list.push(b.cat_last(&[&tq, &fov])?);

@@ -17,14 +17,15 @@ pub use config::Config;
 pub use vggt::{HostPredictions, Predictions, Vggt, VggtOptions};
 pub use weights::Weights;
 
-/// Optional debug taps: named intermediate tensors collected during a forward pass.
+/// Optional debug taps: named intermediate tensors collected during a forward pass (a name
+/// put once per camera iteration appears once per iteration, in order).
 pub struct Taps<T>(pub Option<Vec<(String, T)>>);
 
 impl<T: Clone> Taps<T> {
     pub fn off() -> Self {
         Taps(None)
     }
-    pub fn on_() -> Self {
+    pub fn collect() -> Self {
         Taps(Some(Vec::new()))
     }
     pub fn on(&self) -> bool {
@@ -34,9 +35,5 @@ impl<T: Clone> Taps<T> {
         if let Some(v) = &mut self.0 {
             v.push((name.into(), t.clone()));
         }
-    }
-    /// Appends to a per-iteration list (the consumer stacks entries of the same name).
-    pub fn put_list(&mut self, name: &str, t: &T) {
-        self.put(name, t);
     }
 }
