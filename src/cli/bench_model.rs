@@ -96,7 +96,10 @@ fn bench<B: Backend>(b: &B, hk: &Hooks<'_>, frames: &[usize]) -> Result<()> {
                 let t = Instant::now();
                 f()?;
                 (hk.sync)()?;
-                rows.push((name, t.elapsed().as_secs_f64(), fl, (hk.peak)()));
+                let secs = t.elapsed().as_secs_f64();
+                // Printed as it happens: a full-size stage takes minutes on lavapipe.
+                eprintln!("  [{s} frame(s)] {name}: {secs:.2} s");
+                rows.push((name, secs, fl, (hk.peak)()));
                 Ok(())
             };
         let mut tokens = None;
