@@ -13,3 +13,16 @@ pub fn gram(gpu: &Gpu, x: &Tensor) -> Result<Tensor> {
     let _ = (gpu, x);
     todo!("partition helper")
 }
+
+pub fn gram_block(
+    gpu: &Gpu,
+    x: &Tensor,
+    row0: usize,
+    rows: usize,
+    col0: usize,
+    cols: usize,
+    out: &Tensor,
+) -> Result<()> {
+    let _ = (gpu, x, row0, rows, col0, cols, out);
+    todo!()
+}

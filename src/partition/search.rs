@@ -1,0 +1,238 @@
+//! The pairwise best-swap local search (§5), with the authors' exact semantics and arithmetic.
+//!
+//! Exactness: every quantity is formed with the same float64 operations in the same order as
+//! `_utility_2opt_local_search`: `u_k(i)` starts as a left-to-right sum over the chunk's list
+//! (numpy reduces the Fortran-ordered `U[:, C_k]` column by column), the gain is
+//! `(row[a] + col[b]) − 2·U[F_a, G_b]`, the first maximum in row-major order wins, the swap
+//! threshold is `> 1e-8`, and the update adds `U[:, g] − U[:, f]` (formed first, then added).
+//!
+//! Speed: for a fixed first chunk k1, the block `U[F, C_k]` of every later chunk is gathered once
+//! into a contiguous slab (one cache-resident row of U per frame of F), so each pair's gain matrix
+//! is a dense |F|×|G| sweep; a swap patches one slab row and one slab column, and the two `u_k`
+//! rows in O(N).
+
+/// A score matrix the search maximises within chunks. `U` must have a zero diagonal.
+pub trait Score {
+    fn n(&self) -> usize;
+    /// `U[i, j]`.
+    fn at(&self, i: usize, j: usize) -> f64;
+    /// `out[m] = U[i, cols[m]]`.
+    fn gather(&self, i: usize, cols: &[u32], out: &mut [f64]);
+    /// `out[m] = U[m, j]` for all m (column j).
+    fn column(&self, j: usize, out: &mut [f64]);
+}
+
+/// δ = 1 − max(s, 0) with a zero diagonal, computed from the float32 similarity on the fly
+/// (exactly `1.0 - np.clip(sim, 0, None).astype(np.float64)`).
+pub struct Dissimilarity<'a>(pub &'a super::Similarity);
+
+#[inline(always)]
+pub(crate) fn delta_of(s: f32) -> f64 {
+    1.0 - (s.max(0.0) as f64)
+}
+
+impl Score for Dissimilarity<'_> {
+    fn n(&self) -> usize {
+        self.0.n()
+    }
+    #[inline]
+    fn at(&self, i: usize, j: usize) -> f64 {
+        if i == j { 0.0 } else { delta_of(self.0.get(i, j)) }
+    }
+    fn gather(&self, i: usize, cols: &[u32], out: &mut [f64]) {
+        let row = self.0.row(i);
+        for (o, &c) in out.iter_mut().zip(cols) {
+            *o = delta_of(row[c as usize]);
+        }
+        // The diagonal is rare in a gather (only when i is among cols); patch it afterwards.
+        for (o, &c) in out.iter_mut().zip(cols) {
+            if c as usize == i {
+                *o = 0.0;
+            }
+        }
+    }
+    fn column(&self, j: usize, out: &mut [f64]) {
+        for (o, &s) in out.iter_mut().zip(self.0.col(j)) {
+            *o = delta_of(s);
+        }
+        out[j] = 0.0;
+    }
+}
+
+/// A dense float64 score matrix (U′ = δ − εW of the refinement).
+pub struct Dense {
+    pub n: usize,
+    pub u: Vec<f64>,
+    /// Transpose, only when `u` is not exactly symmetric.
+    pub ut: Option<Vec<f64>>,
+}
+
+impl Score for Dense {
+    fn n(&self) -> usize {
+        self.n
+    }
+    #[inline]
+    fn at(&self, i: usize, j: usize) -> f64 {
+        self.u[i * self.n + j]
+    }
+    fn gather(&self, i: usize, cols: &[u32], out: &mut [f64]) {
+        let row = &self.u[i * self.n..(i + 1) * self.n];
+        for (o, &c) in out.iter_mut().zip(cols) {
+            *o = row[c as usize];
+        }
+    }
+    fn column(&self, j: usize, out: &mut [f64]) {
+        let src = match &self.ut {
+            Some(t) => &t[j * self.n..(j + 1) * self.n],
+            None => &self.u[j * self.n..(j + 1) * self.n],
+        };
+        out.copy_from_slice(src);
+    }
+}
+
+/// What one search did.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SearchStats {
+    /// Swaps applied.
+    pub swaps: usize,
+    /// Outer passes run (the last one made no swap unless `iters` stopped it).
+    pub passes: usize,
+    /// The objective Σ_k Σ_{i<j∈C_k} U_ij after each pass (first entry: before the search).
+    pub objective_per_pass: Vec<f64>,
+}
+
+/// Σ_k Σ_{i<j ∈ C_k} U_ij over anchor-free chunks.
+pub fn objective<S: Score>(chunks: &[Vec<u32>], u: &S) -> f64 {
+    let mut j = 0.0;
+    for c in chunks {
+        for a in 0..c.len() {
+            for b in a + 1..c.len() {
+                j += u.at(c[a] as usize, c[b] as usize);
+            }
+        }
+    }
+    j
+}
+
+/// The swap threshold of the authors' code (`delta <= 1e-8` ends a pair).
+pub const SWAP_EPS: f64 = 1e-8;
+
+/// Runs the search in place on anchor-free chunks. `track_objective` records J after every pass
+/// (an O(Σ|C_k|²) recount per pass, for tests and reports).
+pub fn local_search<S: Score>(
+    chunks: &mut [Vec<u32>],
+    u: &S,
+    iters: usize,
+    track_objective: bool,
+) -> SearchStats {
+    let mut stats = SearchStats::default();
+    let k = chunks.len();
+    let n = u.n();
+    if track_objective {
+        stats.objective_per_pass.push(objective(chunks, u));
+    }
+    if iters == 0 || k <= 1 {
+        return stats;
+    }
+    let mut cu = vec![0f64; k * n];
+    let mut colbuf = vec![0f64; n];
+    for (ki, c) in chunks.iter().enumerate() {
+        let row = &mut cu[ki * n..(ki + 1) * n];
+        for &j in c {
+            u.column(j as usize, &mut colbuf);
+            for (r, &v) in row.iter_mut().zip(&colbuf) {
+                *r += v;
+            }
+        }
+    }
+    let mut colg = vec![0f64; n];
+    let mut colf = vec![0f64; n];
+    let mut slab: Vec<f64> = Vec::new();
+    let mut cols: Vec<u32> = Vec::new();
+    let mut off = vec![0usize; k];
+    let mut rowd: Vec<f64> = Vec::new();
+    let mut cold: Vec<f64> = Vec::new();
+
+    for _pass in 0..iters {
+        let mut improved = false;
+        for k1 in 0..k.saturating_sub(1) {
+            cols.clear();
+            for k2 in k1 + 1..k {
+                off[k2] = cols.len();
+                cols.extend_from_slice(&chunks[k2]);
+            }
+            let w = cols.len();
+            let fl = chunks[k1].len();
+            if fl == 0 || w == 0 {
+                continue;
+            }
+            slab.resize(fl * w, 0.0);
+            for a in 0..fl {
+                u.gather(chunks[k1][a] as usize, &cols, &mut slab[a * w..(a + 1) * w]);
+            }
+            for k2 in k1 + 1..k {
+                let gl = chunks[k2].len();
+                if gl == 0 {
+                    continue;
+                }
+                let o2 = off[k2];
+                loop {
+                    let (c1, c2) = (&cu[k1 * n..(k1 + 1) * n], &cu[k2 * n..(k2 + 1) * n]);
+                    rowd.clear();
+                    rowd.extend(chunks[k1].iter().map(|&f| c2[f as usize] - c1[f as usize]));
+                    cold.clear();
+                    cold.extend(chunks[k2].iter().map(|&g| c1[g as usize] - c2[g as usize]));
+                    let (mut best, mut ba) = (f64::NEG_INFINITY, 0usize);
+                    for (a, &ra) in rowd.iter().enumerate() {
+                        let s = &slab[a * w + o2..a * w + o2 + gl];
+                        let mut m = f64::NEG_INFINITY;
+                        for (&cb, &ub) in cold.iter().zip(s) {
+                            m = m.max((ra + cb) - 2.0 * ub);
+                        }
+                        if m > best {
+                            best = m;
+                            ba = a;
+                        }
+                    }
+                    if best.is_nan() || best <= SWAP_EPS {
+                        break;
+                    }
+                    let ra = rowd[ba];
+                    let s = &slab[ba * w + o2..ba * w + o2 + gl];
+                    let bb = cold
+                        .iter()
+                        .zip(s)
+                        .position(|(&cb, &ub)| (ra + cb) - 2.0 * ub == best)
+                        .expect("the row maximum is attained in its row");
+                    let f = chunks[k1][ba];
+                    let g = chunks[k2][bb];
+                    chunks[k1][ba] = g;
+                    chunks[k2][bb] = f;
+                    u.column(g as usize, &mut colg);
+                    u.column(f as usize, &mut colf);
+                    for i in 0..n {
+                        let dg = colg[i] - colf[i];
+                        let df = colf[i] - colg[i];
+                        cu[k1 * n + i] += dg;
+                        cu[k2 * n + i] += df;
+                    }
+                    cols[o2 + bb] = f;
+                    for a in 0..fl {
+                        slab[a * w + o2 + bb] = u.at(chunks[k1][a] as usize, f as usize);
+                    }
+                    u.gather(g as usize, &cols, &mut slab[ba * w..(ba + 1) * w]);
+                    stats.swaps += 1;
+                    improved = true;
+                }
+            }
+        }
+        stats.passes += 1;
+        if track_objective {
+            stats.objective_per_pass.push(objective(chunks, u));
+        }
+        if !improved {
+            break;
+        }
+    }
+    stats
+}

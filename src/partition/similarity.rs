@@ -1,0 +1,260 @@
+//! Frame descriptors and the N×N cosine similarity (§2 of the algorithm notes).
+//!
+//! The similarity is kept as the authors keep it: an N×N float32 matrix, row-major. The search
+//! turns it into δ = 1 − max(s, 0) in float64 on the fly, so only 4·N² bytes are ever stored.
+
+use super::PartitionError;
+use crate::gpu::{DType, Gpu, Tensor};
+use crate::ops::Backend;
+
+/// Rows whose norm is within this of 1 are taken as already normalised and used bit for bit:
+/// `F.normalize` of a unit row only moves last bits, and keeping them lets stored normalised
+/// descriptors (the fixtures') reproduce the authors' similarity exactly.
+const UNIT_NORM_SLACK: f64 = 1e-6;
+
+/// Rows per host/GPU block when the similarity is produced block by block.
+const HOST_BLOCK_ROWS: usize = 256;
+
+/// L2-normalised frame descriptors `[n, d]`, row-major.
+#[derive(Debug, Clone)]
+pub struct Descriptors {
+    pub n: usize,
+    pub d: usize,
+    pub data: Vec<f32>,
+}
+
+impl Descriptors {
+    /// Validates (finite, shape) and L2-normalises `x / max(‖x‖, 1e-12)` (F.normalize), keeping
+    /// rows that already have unit norm unchanged.
+    pub fn new(data: Vec<f32>, n: usize, d: usize) -> Result<Descriptors, PartitionError> {
+        if n == 0 || d == 0 {
+            return Err(PartitionError::Input(format!(
+                "descriptors must be [N, d] with N, d ≥ 1, got [{n}, {d}]"
+            )));
+        }
+        if data.len() != n * d {
+            return Err(PartitionError::Input(format!(
+                "descriptors: {} values for shape [{n}, {d}]",
+                data.len()
+            )));
+        }
+        let mut data = data;
+        for (i, row) in data.chunks_exact_mut(d).enumerate() {
+            if let Some(k) = row.iter().position(|v| !v.is_finite()) {
+                return Err(PartitionError::Input(format!(
+                    "descriptor of frame {i} has a non-finite value ({}) at column {k}",
+                    row[k]
+                )));
+            }
+            let norm = row.iter().map(|&v| (v as f64) * (v as f64)).sum::<f64>().sqrt();
+            if (norm - 1.0).abs() > UNIT_NORM_SLACK {
+                let nn = norm.max(1e-12);
+                for v in row.iter_mut() {
+                    *v = (*v as f64 / nn) as f32;
+                }
+            }
+        }
+        Ok(Descriptors { n, d, data })
+    }
+
+    pub fn row(&self, i: usize) -> &[f32] {
+        &self.data[i * self.d..(i + 1) * self.d]
+    }
+}
+
+/// Descriptors of frames from their DINO patch tokens `[frames, patches, channels]` (the
+/// final-LayerNorm'd `x_norm_patchtokens`): mean over the patches, then L2 normalisation. Runs on
+/// whichever backend holds the tokens (the GPU launchers `mean1` and `l2_normalize`, or the CPU
+/// twin).
+pub fn descriptors<B: Backend>(backend: &B, patch_tokens: &B::T) -> crate::ops::Result<B::T> {
+    let z = backend.mean1(patch_tokens)?;
+    backend.l2_normalize(&z)
+}
+
+/// The cosine similarity `s_ij = ẑ_i · ẑ_j` as an N×N float32 matrix.
+#[derive(Debug, Clone)]
+pub struct Similarity {
+    n: usize,
+    s: Vec<f32>,
+    /// The transpose, kept only when the matrix is not exactly symmetric: the search reads
+    /// columns (`U[:, g]` in the authors' update), and a supplied matrix may be asymmetric in its
+    /// last bits.
+    st: Option<Vec<f32>>,
+    descriptors: Option<Descriptors>,
+}
+
+impl Similarity {
+    /// A precomputed `[n, n]` similarity (row-major). Values must be finite.
+    pub fn from_matrix(data: Vec<f32>, n: usize) -> Result<Similarity, PartitionError> {
+        if n == 0 {
+            return Err(PartitionError::Input(
+                "the similarity matrix is empty".into(),
+            ));
+        }
+        if data.len() != n * n {
+            return Err(PartitionError::Input(format!(
+                "similarity: {} values for an [{n}, {n}] matrix",
+                data.len()
+            )));
+        }
+        if let Some(p) = data.iter().position(|v| !v.is_finite()) {
+            return Err(PartitionError::Input(format!(
+                "similarity[{}, {}] is not finite ({})",
+                p / n,
+                p % n,
+                data[p]
+            )));
+        }
+        let symmetric = (0..n).all(|i| (i + 1..n).all(|j| data[i * n + j] == data[j * n + i]));
+        let st = (!symmetric).then(|| {
+            let mut t = vec![0f32; n * n];
+            for i in 0..n {
+                for j in 0..n {
+                    t[j * n + i] = data[i * n + j];
+                }
+            }
+            t
+        });
+        Ok(Similarity {
+            n,
+            s: data,
+            st,
+            descriptors: None,
+        })
+    }
+
+    /// The similarity of (normalised) descriptors on the host: float64 dot products rounded to
+    /// float32 (the fixtures' `float32(float64(D) @ float64(D).T)`), upper triangle computed and
+    /// mirrored so the matrix is exactly symmetric.
+    pub fn from_descriptors(desc: Descriptors) -> Similarity {
+        let (n, d) = (desc.n, desc.d);
+        let x64: Vec<f64> = desc.data.iter().map(|&v| v as f64).collect();
+        let mut s = vec![0f32; n * n];
+        let mut block = Vec::new();
+        for r0 in (0..n).step_by(HOST_BLOCK_ROWS) {
+            let rows = HOST_BLOCK_ROWS.min(n - r0);
+            let cols = n - r0;
+            block.clear();
+            block.resize(rows * cols, 0f64);
+            // SAFETY: the pointers and strides describe in-bounds row-major blocks of x64 and
+            // `block` (rows × d, cols × d read transposed, rows × cols).
+            unsafe {
+                matrixmultiply::dgemm(
+                    rows,
+                    d,
+                    cols,
+                    1.0,
+                    x64.as_ptr().add(r0 * d),
+                    d as isize,
+                    1,
+                    x64.as_ptr().add(r0 * d),
+                    1,
+                    d as isize,
+                    0.0,
+                    block.as_mut_ptr(),
+                    cols as isize,
+                    1,
+                );
+            }
+            for i in 0..rows {
+                for j in i..cols {
+                    s[(r0 + i) * n + r0 + j] = block[i * cols + j] as f32;
+                }
+            }
+        }
+        mirror_upper(&mut s, n);
+        Similarity {
+            n,
+            s,
+            st: None,
+            descriptors: Some(desc),
+        }
+    }
+
+    /// The similarity of descriptors computed on the GPU ([`similarity_host`]).
+    pub fn from_descriptors_gpu(gpu: &Gpu, desc: Descriptors) -> Result<Similarity, PartitionError> {
+        let s = similarity_host(gpu, &desc)?;
+        Ok(Similarity {
+            n: desc.n,
+            s,
+            st: None,
+            descriptors: Some(desc),
+        })
+    }
+
+    pub fn n(&self) -> usize {
+        self.n
+    }
+    #[inline]
+    pub fn get(&self, i: usize, j: usize) -> f32 {
+        self.s[i * self.n + j]
+    }
+    pub fn row(&self, i: usize) -> &[f32] {
+        &self.s[i * self.n..(i + 1) * self.n]
+    }
+    /// Column `j` as a contiguous slice (the row of the transpose).
+    pub fn col(&self, j: usize) -> &[f32] {
+        match &self.st {
+            Some(t) => &t[j * self.n..(j + 1) * self.n],
+            None => self.row(j),
+        }
+    }
+    pub fn is_symmetric(&self) -> bool {
+        self.st.is_none()
+    }
+    pub fn matrix(&self) -> &[f32] {
+        &self.s
+    }
+    /// The descriptors it was built from, when it was (k-means needs them).
+    pub fn descriptors(&self) -> Option<&Descriptors> {
+        self.descriptors.as_ref()
+    }
+}
+
+fn mirror_upper(s: &mut [f32], n: usize) {
+    for i in 0..n {
+        for j in i + 1..n {
+            s[j * n + i] = s[i * n + j];
+        }
+    }
+}
+
+/// The N×N similarity of descriptors on the GPU, streamed to the host block by block: each
+/// block of rows is a `[rows, n − row0]` Gram launch over the upper triangle (one binding per
+/// block, so N = 10,000 never needs a 400 MB binding), read back while the next block computes,
+/// then mirrored. The result is exactly symmetric.
+pub fn similarity_host(gpu: &Gpu, desc: &Descriptors) -> Result<Vec<f32>, PartitionError> {
+    use crate::gpu::kernels::reduce;
+    let (n, d) = (desc.n, desc.d);
+    let x = Tensor::from_f32(gpu, &desc.data, &[n, d])?;
+    let max_elems = Tensor::max_binding_elems(gpu, DType::F32).min(16 << 20);
+    let rows_per_block = (max_elems / n).clamp(1, n);
+    let mut s = vec![0f32; n * n];
+    let mut pending: Option<(usize, usize, Tensor)> = None;
+    let mut r0 = 0;
+    while r0 < n || pending.is_some() {
+        let next = if r0 < n {
+            let rows = rows_per_block.min(n - r0);
+            let cols = n - r0;
+            let out = Tensor::empty(gpu, &[rows, cols], DType::F32)?;
+            reduce::gram_block(gpu, &x, r0, rows, r0, cols, &out)?;
+            gpu.flush();
+            let blk = (r0, rows, out);
+            r0 += rows;
+            Some(blk)
+        } else {
+            None
+        };
+        if let Some((b0, rows, t)) = pending.take() {
+            let v = t.to_vec(gpu)?;
+            let cols = n - b0;
+            for i in 0..rows {
+                let dst = (b0 + i) * n + b0;
+                s[dst + i..dst + cols].copy_from_slice(&v[i * cols + i..(i + 1) * cols]);
+            }
+        }
+        pending = next;
+    }
+    mirror_upper(&mut s, n);
+    Ok(s)
+}
