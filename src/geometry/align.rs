@@ -134,10 +134,19 @@ impl Sim3 {
     }
 }
 
-/// The angle of a rotation matrix, in degrees (robust near 0 and 180°).
+/// The angle of a rotation matrix, in degrees. atan2 of the skew part's norm over the trace
+/// part, not acos of the trace: acos loses half the digits near 0°, where f32 round-off in a
+/// stored rotation would read as ~0.02°.
 pub fn rotation_angle_deg(r: &Matrix3<f64>) -> f64 {
-    let c = ((r.trace() - 1.0) / 2.0).clamp(-1.0, 1.0);
-    c.acos().to_degrees()
+    let sin = 0.5
+        * Vector3::new(
+            r[(2, 1)] - r[(1, 2)],
+            r[(0, 2)] - r[(2, 0)],
+            r[(1, 0)] - r[(0, 1)],
+        )
+        .norm();
+    let cos = (r.trace() - 1.0) / 2.0;
+    sin.atan2(cos).to_degrees()
 }
 
 /// Weighted Umeyama (1991): the least-squares s, R, t minimising Σ wᵢ‖dstᵢ − (s·R·srcᵢ + t)‖².

@@ -1,0 +1,77 @@
+//! The run's summary: what a user reads at the end and what `--json` prints.
+
+use std::collections::BTreeMap;
+
+use serde::Serialize;
+
+use super::cache::CacheStats;
+use super::merge::{AlignMode, ChunkAlignment};
+use super::run::PartitionMode;
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Summary {
+    pub frames: usize,
+    pub image_size: [usize; 2],
+    pub chunks: usize,
+    /// Chunk sizes as run, anchors included.
+    pub chunk_sizes: Vec<usize>,
+    /// VGGT frame slots processed in total (Σ chunk sizes).
+    pub frame_slots: usize,
+    pub partition: PartitionMode,
+    pub align: AlignMode,
+    pub anchors: Vec<usize>,
+    pub seed: u64,
+    /// True when everything ran as one VGGT pass (`--partition none`, or too few frames).
+    pub single_pass: bool,
+    /// Why, in words, when the run did something other than asked (e.g. the one-pass fallback).
+    pub notes: Vec<String>,
+    /// J (total intra-chunk dissimilarity) of the final partition, when one was searched.
+    pub objective: Option<f64>,
+    pub seconds: BTreeMap<String, f64>,
+    pub total_seconds: f64,
+    /// Device high-water mark over the whole run, when the model counts it.
+    pub peak_gpu_bytes: Option<u64>,
+    pub token_cache: CacheStats,
+    pub alignment: Vec<ChunkAlignment>,
+}
+
+impl Summary {
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("a summary always serialises")
+    }
+
+    /// A few human lines.
+    pub fn to_text(&self) -> String {
+        let mut s = format!(
+            "{} frames ({}×{}), {} chunk(s) {:?}, partition {}, align {}\n",
+            self.frames,
+            self.image_size[0],
+            self.image_size[1],
+            self.chunks,
+            self.chunk_sizes,
+            self.partition.name(),
+            match self.align {
+                AlignMode::Sim3 => "sim3",
+                AlignMode::Authors => "authors",
+            }
+        );
+        for n in &self.notes {
+            s += &format!("note: {n}\n");
+        }
+        for (k, v) in &self.seconds {
+            s += &format!("  {k:<16} {v:>9.3} s\n");
+        }
+        s += &format!("  {:<16} {:>9.3} s\n", "total", self.total_seconds);
+        if let Some(b) = self.peak_gpu_bytes {
+            s += &format!("peak GPU memory: {:.1} MiB\n", b as f64 / (1 << 20) as f64);
+        }
+        if self.token_cache.frames_spilled > 0 {
+            s += &format!(
+                "token cache: {} frame(s) spilled to disk ({:.1} MiB)\n",
+                self.token_cache.frames_spilled,
+                self.token_cache.bytes_spilled as f64 / (1 << 20) as f64
+            );
+        }
+        s
+    }
+}

@@ -1,0 +1,1 @@
+//! The real VGGT model behind [`super::ChunkModel`] (adapter, filled below).

@@ -1,0 +1,458 @@
+//! The reconstruct pipeline over a fake ChunkModel built from a synthetic scene (known cameras
+//! and depth, returned in each chunk's own world at a random per-chunk scale, as VGGT does).
+
+use davggt::geometry::align::{
+    camera_center, extrinsic_from_row_major, rotation_angle_deg, unproject_depth_map,
+};
+use davggt::pipeline::synthetic::{SyntheticModel, SyntheticScene};
+use davggt::pipeline::{
+    AlignMode, ChunkModel, ChunkPredictions, EncodedFrames, Event, PartitionMode,
+    ReconstructOptions, Reconstruction, Stage, Summary, TokenCache, reconstruct,
+};
+
+const H: usize = 5;
+const W: usize = 7;
+
+fn model(n: usize, seed: u64) -> SyntheticModel {
+    SyntheticModel::new(SyntheticScene::new(n, H, W, seed), seed + 1).unwrap()
+}
+
+fn opts(c: usize) -> ReconstructOptions {
+    ReconstructOptions {
+        chunk_size: c,
+        encode_batch: 5,
+        ..ReconstructOptions::default()
+    }
+}
+
+fn run(m: &mut SyntheticModel, o: &ReconstructOptions) -> (Reconstruction, Summary, Vec<Event>) {
+    let mut events = Vec::new();
+    let (r, s) = reconstruct(m, o, &mut |e| events.push(e.clone())).unwrap();
+    (r, s, events)
+}
+
+struct Errors {
+    rot_deg: f64,
+    center: f64,
+    depth_rel: f64,
+    points: f64,
+}
+
+/// Every merged frame against the ground truth expressed in chunk 0's world.
+fn errors(m: &SyntheticModel, r: &Reconstruction) -> Errors {
+    let g0 = m.chunk_frame(&r.chunks[0]);
+    let (h, w) = (m.scene.h, m.scene.w);
+    let hw = h * w;
+    let mut e = Errors {
+        rot_deg: 0.0,
+        center: 0.0,
+        depth_rel: 0.0,
+        points: 0.0,
+    };
+    for f in 0..r.frames {
+        let truth = g0.transform_extrinsic(&m.scene.extrinsic(f));
+        let got = extrinsic_from_row_major(&r.extrinsic[f * 12..(f + 1) * 12]);
+        let dr = got.fixed_view::<3, 3>(0, 0) * truth.fixed_view::<3, 3>(0, 0).transpose();
+        e.rot_deg = e.rot_deg.max(rotation_angle_deg(&dr.into_owned()));
+        e.center = e
+            .center
+            .max((camera_center(&got) - camera_center(&truth)).norm());
+        for i in 0..hw {
+            let d_true = m.scene.depth[f * hw + i] as f64 * g0.scale;
+            let rel = (r.depth[f * hw + i] as f64 - d_true).abs() / d_true;
+            e.depth_rel = e.depth_rel.max(rel);
+        }
+        let gt_pts = unproject_depth_map(
+            &m.scene.extrinsic(f),
+            &m.scene.intrinsic,
+            &m.scene.depth[f * hw..(f + 1) * hw],
+            h,
+            w,
+        );
+        let pts = r.points_from_depth(f);
+        for (i, q) in gt_pts.iter().enumerate() {
+            let q = g0.transform_point(q);
+            let d = ((pts[3 * i] as f64 - q.x).powi(2)
+                + (pts[3 * i + 1] as f64 - q.y).powi(2)
+                + (pts[3 * i + 2] as f64 - q.z).powi(2))
+            .sqrt();
+            e.points = e.points.max(d);
+        }
+    }
+    e
+}
+
+#[test]
+fn every_frame_once_in_input_order_with_the_anchor_from_chunk_0() {
+    let n = 37;
+    let mut m = model(n, 3);
+    let (r, s, _) = run(&mut m, &opts(8));
+    let k = n / 8;
+    assert_eq!(s.chunks, k);
+    assert_eq!(
+        m.calls.len(),
+        k,
+        "one VGGT pass per chunk, chunk 0 not rerun"
+    );
+    assert_eq!(m.calls, r.chunks);
+    assert!(!s.single_pass);
+    // Anchor first in every chunk; every other frame in exactly one chunk.
+    let mut seen = vec![0; n];
+    for c in &r.chunks {
+        assert_eq!(c[0], 0);
+        for &f in &c[1..] {
+            seen[f] += 1;
+        }
+    }
+    assert_eq!(seen[0], 0);
+    assert!(seen[1..].iter().all(|&c| c == 1), "{seen:?}");
+    assert_eq!(s.frame_slots, n + k - 1);
+    // Outputs are indexed by input frame, each from its own chunk.
+    assert_eq!(r.frames, n);
+    for (ci, c) in r.chunks.iter().enumerate() {
+        for &f in &c[1..] {
+            assert_eq!(r.source_chunk[f], ci);
+        }
+    }
+    assert_eq!(r.source_chunk[0], 0);
+    // The anchor's outputs are chunk 0's prediction for it, bit for bit.
+    let mut fresh = model(n, 3);
+    let tokens = encode_all(&mut fresh, &r.chunks[0]);
+    let p0 = fresh.run_chunk(&tokens).unwrap();
+    let hw = H * W;
+    assert_eq!(&r.extrinsic[..12], &p0.extrinsic[..12]);
+    assert_eq!(&r.depth[..hw], &p0.depth[..hw]);
+    assert_eq!(&r.depth_conf[..hw], &p0.depth_conf[..hw]);
+    // Frames of chunk 0 are copied unchanged too.
+    for (j, &f) in r.chunks[0].iter().enumerate() {
+        assert_eq!(
+            &r.extrinsic[f * 12..(f + 1) * 12],
+            &p0.extrinsic[j * 12..(j + 1) * 12]
+        );
+    }
+    // Encoded once each, in input order.
+    let enc: Vec<usize> = m.encoded.concat();
+    assert_eq!(enc, (0..n).collect::<Vec<_>>());
+}
+
+fn encode_all(m: &mut SyntheticModel, frames: &[usize]) -> EncodedFrames {
+    let e = m.encode(frames).unwrap();
+    // Through the f16 cache, as the pipeline does.
+    let mut c = TokenCache::new(m.frames(), e.patches, e.dim, u64::MAX);
+    c.put(frames, &e).unwrap();
+    c.gather(frames).unwrap()
+}
+
+#[test]
+fn sim3_alignment_recovers_the_scene_and_authors_keeps_the_scale_drift() {
+    let n = 41;
+    let mut m = model(n, 4);
+    let (r, s, _) = run(&mut m, &opts(10));
+    let e = errors(&m, &r);
+    eprintln!(
+        "sim3, exact depths: rotation {:.2e}°, centre {:.2e}, depth {:.2e} rel, points {:.2e}",
+        e.rot_deg, e.center, e.depth_rel, e.points
+    );
+    assert!(e.rot_deg < 1e-3 && e.center < 1e-5 && e.depth_rel < 1e-5 && e.points < 1e-5);
+    // The chunk scales really differed, so this was not a no-op.
+    let scales: Vec<f64> = s.alignment.iter().map(|a| a.scale).collect();
+    assert!(scales.iter().any(|s| (s - 1.0).abs() > 0.05), "{scales:?}");
+    // Point-head maps are brought into the same world.
+    let g0 = m.chunk_frame(&r.chunks[0]);
+    let wp = r.world_points.as_ref().unwrap();
+    let f = r.chunks[1][1];
+    let hw = H * W;
+    let gt = unproject_depth_map(
+        &m.scene.extrinsic(f),
+        &m.scene.intrinsic,
+        &m.scene.depth[f * hw..(f + 1) * hw],
+        H,
+        W,
+    );
+    for (i, q) in gt.iter().enumerate() {
+        let q = g0.transform_point(q);
+        assert!((wp[3 * i + f * hw * 3] as f64 - q.x).abs() < 1e-4);
+    }
+
+    // With 1% depth noise, on larger maps (the fit's precision grows with the anchor's pixels).
+    let mut m = SyntheticModel::new(SyntheticScene::new(n, 19, 27, 4), 5).unwrap();
+    m.depth_noise = 0.01;
+    let (r, _, _) = run(&mut m, &opts(10));
+    let e = errors(&m, &r);
+    eprintln!(
+        "sim3, 1% depth noise: rotation {:.3}°, centre {:.2e}, points {:.2e}",
+        e.rot_deg, e.center, e.points
+    );
+    assert!(e.rot_deg < 0.2 && e.center < 0.01);
+
+    // The authors' mode: every chunk's world is the anchor's camera, so T_k = I and rotations and
+    // σ-scaled depths come out right, but camera translations keep each chunk's scale.
+    let mut m = model(n, 4);
+    let o = ReconstructOptions {
+        align: AlignMode::Authors,
+        ..opts(10)
+    };
+    let (r, s, _) = run(&mut m, &o);
+    let e = errors(&m, &r);
+    eprintln!(
+        "authors, exact depths: rotation {:.2e}°, centre {:.2e}, depth {:.2e} rel",
+        e.rot_deg, e.center, e.depth_rel
+    );
+    assert!(e.rot_deg < 1e-3 && e.depth_rel < 1e-5);
+    assert!(
+        e.center > 0.05,
+        "authors' translations should drift in scale"
+    );
+    assert!(r.world_points.is_none());
+    assert_eq!(s.align, AlignMode::Authors);
+}
+
+#[test]
+fn the_same_seed_gives_the_same_bytes() {
+    let o = opts(6);
+    let (a, sa, _) = run(&mut model(30, 5), &o);
+    let (b, sb, _) = run(&mut model(30, 5), &o);
+    assert_eq!(a, b);
+    assert_eq!(sa.chunk_sizes, sb.chunk_sizes);
+    assert_eq!(sa.alignment, sb.alignment);
+    let o2 = ReconstructOptions { seed: 7, ..o };
+    let (c, _, _) = run(&mut model(30, 5), &o2);
+    assert_ne!(
+        a.chunks, c.chunks,
+        "a different seed should give another partition"
+    );
+}
+
+#[test]
+fn too_few_frames_fall_back_to_one_pass_and_say_so() {
+    // K = max(1, ⌊11/8⌋) = 1.
+    let mut m = model(11, 6);
+    let (r, s, events) = run(&mut m, &opts(8));
+    assert!(s.single_pass);
+    assert_eq!(s.chunks, 1);
+    assert_eq!(m.calls, vec![(0..11).collect::<Vec<_>>()]);
+    assert!(
+        s.notes.iter().any(|n| n.contains("one VGGT pass")),
+        "{:?}",
+        s.notes
+    );
+    assert!(events.iter().any(|e| matches!(e, Event::Note(_))));
+    assert!(r.alignment.is_empty());
+}
+
+#[test]
+fn partition_none_is_one_direct_pass_over_all_frames() {
+    let n = 30;
+    let mut m = model(n, 7);
+    let o = ReconstructOptions {
+        partition: PartitionMode::None,
+        ..opts(8)
+    };
+    let (r, s, _) = run(&mut m, &o);
+    assert!(s.single_pass && s.notes.is_empty());
+    assert_eq!(m.calls, vec![(0..n).collect::<Vec<_>>()]);
+    // Equal to calling the model directly on all frames in input order.
+    let mut fresh = model(n, 7);
+    let all: Vec<usize> = (0..n).collect();
+    let tokens = encode_all(&mut fresh, &all);
+    let p: ChunkPredictions = fresh.run_chunk(&tokens).unwrap();
+    assert_eq!(r.extrinsic, p.extrinsic);
+    assert_eq!(r.intrinsic, p.intrinsic);
+    assert_eq!(r.depth, p.depth);
+    assert_eq!(r.depth_conf, p.depth_conf);
+    assert_eq!(r.world_points, p.world_points);
+}
+
+#[test]
+fn the_token_cache_spills_past_its_budget_without_changing_results() {
+    let o = opts(6);
+    let (a, sa, _) = run(&mut model(25, 8), &o);
+    assert_eq!(sa.token_cache.frames_spilled, 0);
+    let per_frame = (4 * 12 * 2) as u64;
+    let small = ReconstructOptions {
+        token_budget_bytes: 7 * per_frame,
+        ..o
+    };
+    let (b, sb, _) = run(&mut model(25, 8), &small);
+    assert_eq!(sb.token_cache.frames_spilled, 18);
+    assert_eq!(sb.token_cache.bytes_in_memory, 7 * per_frame);
+    assert_eq!(a, b);
+}
+
+#[test]
+fn token_cache_round_trips_f16_in_memory_and_on_disk() {
+    let batch = EncodedFrames {
+        frames: 3,
+        patches: 2,
+        dim: 3,
+        tokens: (0..18).map(|i| i as f32 * 0.1 - 0.7).collect(),
+    };
+    for budget in [u64::MAX, 12, 0] {
+        let mut c = TokenCache::new(5, 2, 3, budget);
+        c.put(&[4, 0, 2], &batch).unwrap();
+        let g = c.gather(&[2, 4]).unwrap();
+        for (j, src) in [2usize, 0].iter().enumerate() {
+            for k in 0..6 {
+                let want = half::f16::from_f32(batch.tokens[src * 6 + k]).to_f32();
+                assert_eq!(g.tokens[j * 6 + k], want);
+            }
+        }
+        assert!(c.gather(&[1]).is_err(), "frame 1 was never encoded");
+        assert!(c.gather(&[5]).is_err());
+        assert!(
+            c.put(
+                &[4],
+                &EncodedFrames {
+                    frames: 1,
+                    patches: 2,
+                    dim: 3,
+                    tokens: vec![0.0; 6]
+                }
+            )
+            .is_err()
+        );
+    }
+    let mut c = TokenCache::new(2, 2, 3, u64::MAX);
+    assert!(c.put(&[0], &batch).is_err(), "shape mismatch");
+}
+
+#[test]
+fn progress_events_and_the_json_summary() {
+    let (_, s, events) = run(&mut model(26, 9), &opts(6));
+    let started: Vec<Stage> = events
+        .iter()
+        .filter_map(|e| match e {
+            Event::Started { stage, .. } => Some(*stage),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(
+        started,
+        [
+            Stage::Encode,
+            Stage::Partition,
+            Stage::ReferenceChunk,
+            Stage::Refine,
+            Stage::Chunks,
+            Stage::Merge
+        ]
+    );
+    let last = |st: Stage| {
+        events
+            .iter()
+            .filter_map(|e| match e {
+                Event::Advanced { stage, done } if *stage == st => Some(*done),
+                _ => None,
+            })
+            .next_back()
+    };
+    assert_eq!(last(Stage::Encode), Some(26));
+    assert_eq!(last(Stage::Chunks), Some(4));
+    let finished = events
+        .iter()
+        .filter(|e| matches!(e, Event::Finished { .. }))
+        .count();
+    assert_eq!(finished, 6);
+    let v: serde_json::Value = serde_json::from_str(&s.to_json()).unwrap();
+    assert_eq!(v["frames"], 26);
+    assert_eq!(v["chunks"], 4);
+    assert_eq!(v["partition"], "da");
+    assert_eq!(v["align"], "sim3");
+    assert!(v["seconds"]["encode"].is_number());
+    assert!(v["peak_gpu_bytes"].is_number());
+    assert_eq!(v["alignment"].as_array().unwrap().len(), 3);
+    assert!(s.to_text().contains("26 frames"));
+}
+
+#[test]
+fn peak_device_bytes_follow_the_chunk_not_n() {
+    // N = 2c and N = 8c: chunks of c (+ the anchor) either way.
+    let (_, a, _) = run(&mut model(16, 10), &opts(8));
+    let (_, b, _) = run(&mut model(64, 10), &opts(8));
+    assert_eq!(a.chunks, 2);
+    assert_eq!(b.chunks, 8);
+    assert_eq!(a.peak_gpu_bytes, b.peak_gpu_bytes);
+    let none = ReconstructOptions {
+        partition: PartitionMode::None,
+        ..opts(8)
+    };
+    let (_, c, _) = run(&mut model(64, 10), &none);
+    assert!(c.peak_gpu_bytes.unwrap() > 6 * b.peak_gpu_bytes.unwrap());
+}
+
+#[test]
+fn several_anchors_sit_in_every_chunk_and_come_from_chunk_0() {
+    let n = 40;
+    let mut m = model(n, 11);
+    let o = ReconstructOptions {
+        anchors: 3,
+        ..opts(9)
+    };
+    let (r, s, _) = run(&mut m, &o);
+    assert_eq!(s.anchors.len(), 3);
+    assert_eq!(s.anchors[0], 0);
+    for c in &r.chunks {
+        assert_eq!(&c[..3], &s.anchors[..]);
+    }
+    for &a in &s.anchors {
+        assert_eq!(r.source_chunk[a], 0);
+    }
+    let mut seen = vec![0; n];
+    for c in &r.chunks {
+        for &f in &c[3..] {
+            seen[f] += 1;
+        }
+    }
+    for (f, &count) in seen.iter().enumerate() {
+        assert_eq!(count, usize::from(!s.anchors.contains(&f)), "frame {f}");
+    }
+    let e = errors(&m, &r);
+    assert!(e.rot_deg < 1e-3 && e.center < 1e-5 && e.depth_rel < 1e-5);
+    assert!(r.alignment.iter().all(|a| a.correspondences == 3 * H * W));
+    // The authors' alignment is single-anchor, as released.
+    let o = ReconstructOptions {
+        align: AlignMode::Authors,
+        ..o
+    };
+    let err = reconstruct(&mut model(n, 11), &o, &mut |_| {}).unwrap_err();
+    assert!(err.to_string().contains("single-anchor"), "{err}");
+}
+
+/// A model whose chunk outputs are truncated: the pipeline must refuse, not panic.
+struct Broken(SyntheticModel);
+
+impl ChunkModel for Broken {
+    fn frames(&self) -> usize {
+        self.0.frames()
+    }
+    fn image_size(&self) -> (usize, usize) {
+        self.0.image_size()
+    }
+    fn encode(&mut self, frames: &[usize]) -> anyhow::Result<EncodedFrames> {
+        self.0.encode(frames)
+    }
+    fn run_chunk(&mut self, t: &EncodedFrames) -> anyhow::Result<ChunkPredictions> {
+        let mut p = self.0.run_chunk(t)?;
+        p.depth.pop();
+        Ok(p)
+    }
+}
+
+#[test]
+fn bad_input_is_a_clear_error() {
+    let bad_anchor = ReconstructOptions {
+        anchor: 30,
+        ..opts(8)
+    };
+    let e = reconstruct(&mut model(20, 12), &bad_anchor, &mut |_| {}).unwrap_err();
+    assert!(e.to_string().contains("out of range"), "{e}");
+    let zero = ReconstructOptions {
+        chunk_size: 0,
+        ..opts(8)
+    };
+    assert!(reconstruct(&mut model(20, 12), &zero, &mut |_| {}).is_err());
+    let e = reconstruct(&mut Broken(model(20, 12)), &opts(8), &mut |_| {}).unwrap_err();
+    assert!(format!("{e:#}").contains("depth has"), "{e:#}");
+    let mut empty = SyntheticModel::new(SyntheticScene::new(0, H, W, 1), 1).unwrap();
+    assert!(reconstruct(&mut empty, &opts(8), &mut |_| {}).is_err());
+}
