@@ -1,6 +1,8 @@
 //! The reconstruct pipeline over a fake ChunkModel built from a synthetic scene (known cameras
 //! and depth, returned in each chunk's own world at a random per-chunk scale, as VGGT does).
 
+mod common;
+
 use davggt::geometry::align::{
     camera_center, extrinsic_from_row_major, rotation_angle_deg, unproject_depth_map,
 };
@@ -455,4 +457,165 @@ fn bad_input_is_a_clear_error() {
     assert!(format!("{e:#}").contains("depth has"), "{e:#}");
     let mut empty = SyntheticModel::new(SyntheticScene::new(0, H, W, 1), 1).unwrap();
     assert!(reconstruct(&mut empty, &opts(8), &mut |_| {}).is_err());
+}
+
+// ---- The tiny fixture VGGT behind the real adapter -------------------------------------------
+
+use davggt::model::{Config, Vggt};
+use davggt::ops::Backend;
+use davggt::ops::cpu::Cpu;
+use davggt::pipeline::TokenDtype;
+use davggt::pipeline::vggt::{MemoryFrames, MemoryProbe, VggtChunkModel};
+
+const TH: usize = 28;
+const TW: usize = 42;
+
+fn tiny_images(n: usize, seed: u64) -> Vec<Vec<f32>> {
+    tiny_images_sized(n, seed, TH, TW)
+}
+
+fn tiny_images_sized(n: usize, seed: u64, h: usize, w: usize) -> Vec<Vec<f32>> {
+    (0..n)
+        .map(|i| {
+            common::rand_vec(3 * h * w, seed * 1000 + i as u64)
+                .iter()
+                .map(|v| 0.5 + 0.5 * v)
+                .collect()
+        })
+        .collect()
+}
+
+fn tiny_model<B: Backend + MemoryProbe>(b: B, images: Vec<Vec<f32>>) -> Option<VggtChunkModel<B>> {
+    tiny_model_sized(b, images, TH, TW)
+}
+
+fn tiny_model_sized<B: Backend + MemoryProbe>(
+    b: B,
+    images: Vec<Vec<f32>>,
+    h: usize,
+    w: usize,
+) -> Option<VggtChunkModel<B>> {
+    let dir = common::fixtures("vggt-tiny")?;
+    let cfg = Config::from_json_file(&dir.join("config.json")).unwrap();
+    let model = Vggt::load(&b, &cfg, &dir.join("weights.safetensors")).unwrap();
+    let frames = MemoryFrames { h, w, images };
+    Some(VggtChunkModel::new(b, model, Box::new(frames)).unwrap())
+}
+
+/// A direct VGGT call on the given images, read back.
+fn direct(m: &VggtChunkModel<Cpu>, images: &[Vec<f32>]) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    let b = &m.backend;
+    let x = b
+        .upload(&images.concat(), &[images.len(), 3, TH, TW])
+        .unwrap();
+    let p = m.model.forward(b, &x).unwrap();
+    let h = p.read_back(b).unwrap();
+    (h.extrinsic, h.depth, h.world_points)
+}
+
+fn max_abs(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}
+
+#[test]
+fn tiny_vggt_partition_none_equals_a_direct_call() {
+    let images = tiny_images(5, 1);
+    let Some(mut m) = tiny_model(Cpu, images.clone()) else {
+        return;
+    };
+    let (e, d, wp) = direct(&m, &images);
+    let o = ReconstructOptions {
+        partition: PartitionMode::None,
+        token_dtype: TokenDtype::F32,
+        ..opts(50)
+    };
+    let (r, s) = reconstruct(&mut m, &o, &mut |_| {}).unwrap();
+    assert!(s.single_pass);
+    assert_eq!(r.extrinsic, e);
+    assert_eq!(r.depth, d);
+    assert_eq!(r.world_points.as_ref().unwrap(), &wp);
+    // The default f16 token cache: close, not equal.
+    let o = ReconstructOptions {
+        token_dtype: TokenDtype::F16,
+        ..o
+    };
+    let (r, _) = reconstruct(&mut m, &o, &mut |_| {}).unwrap();
+    let (de, dd) = (max_abs(&r.extrinsic, &e), max_abs(&r.depth, &d));
+    eprintln!("f16 token cache vs direct call: extrinsic {de:.2e}, depth {dd:.2e} max abs");
+    assert!(de > 0.0 || dd > 0.0, "f16 rounding should show");
+    assert!(de < 1e-2 && dd < 5e-2, "extrinsic {de}, depth {dd}");
+}
+
+#[test]
+fn tiny_vggt_over_three_chunks() {
+    let n = 13;
+    let images = tiny_images(n, 2);
+    let Some(mut m) = tiny_model(Cpu, images.clone()) else {
+        return;
+    };
+    let o = ReconstructOptions {
+        token_dtype: TokenDtype::F32,
+        ..opts(4)
+    };
+    let (r, s) = reconstruct(&mut m, &o, &mut |_| {}).unwrap();
+    assert_eq!(s.chunks, 3);
+    assert_eq!(r.frames, n);
+    let mut seen = vec![0; n];
+    for c in &r.chunks {
+        assert_eq!(c[0], 0);
+        for &f in &c[1..] {
+            seen[f] += 1;
+        }
+    }
+    assert!(seen[1..].iter().all(|&c| c == 1), "{seen:?}");
+    // Chunk 0's frames, the anchor first, are a direct VGGT call on those frames in that order.
+    let c0: Vec<Vec<f32>> = r.chunks[0].iter().map(|&f| images[f].clone()).collect();
+    let (e, d, _) = direct(&m, &c0);
+    let hw = TH * TW;
+    for (j, &f) in r.chunks[0].iter().enumerate() {
+        assert_eq!(&r.extrinsic[f * 12..(f + 1) * 12], &e[j * 12..(j + 1) * 12]);
+        assert_eq!(&r.depth[f * hw..(f + 1) * hw], &d[j * hw..(j + 1) * hw]);
+    }
+    assert_eq!(s.alignment.len(), 2);
+    assert!(
+        s.alignment
+            .iter()
+            .all(|a| a.scale.is_finite() && a.scale > 0.0)
+    );
+    // Same seed, same bytes.
+    let (r2, _) = reconstruct(&mut m, &o, &mut |_| {}).unwrap();
+    assert_eq!(r, r2);
+}
+
+#[test]
+fn tiny_vggt_peak_gpu_bytes_do_not_grow_with_n() {
+    let Some(gpu) = common::gpu() else {
+        return;
+    };
+    // Small frames and chunks keep lavapipe's time down; the claim is about shape, not size.
+    let (c, h, w) = (2, 14, 28);
+    let mut peaks = Vec::new();
+    for n in [2 * c, 8 * c] {
+        let Some(mut m) = tiny_model_sized(gpu.clone(), tiny_images_sized(n, 3, h, w), h, w) else {
+            return;
+        };
+        let o = ReconstructOptions {
+            encode_batch: 3,
+            ..opts(c)
+        };
+        let (_, s) = reconstruct(&mut m, &o, &mut |_| {}).unwrap();
+        eprintln!(
+            "tiny VGGT on the GPU, N = {n}, c = {c}: {} chunks {:?}, peak {} bytes, {:.2} s",
+            s.chunks,
+            s.chunk_sizes,
+            s.peak_gpu_bytes.unwrap(),
+            s.total_seconds
+        );
+        peaks.push(s.peak_gpu_bytes.unwrap());
+    }
+    assert_eq!(peaks[0], peaks[1]);
 }

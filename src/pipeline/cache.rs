@@ -1,5 +1,6 @@
-//! Host token cache: every frame's patch tokens as f16 (half the host memory of f32), in memory
-//! up to a byte budget and in an anonymous temporary file beyond it, gathered per chunk.
+//! Host token cache: every frame's patch tokens as f16 (half the host memory of f32; f32 on
+//! request, for runs that must equal a direct VGGT call bit for bit), in memory up to a byte
+//! budget and in an anonymous temporary file beyond it, gathered per chunk.
 
 use std::fs::File;
 use std::io::Write;
@@ -10,9 +11,28 @@ use half::f16;
 
 use super::model::EncodedFrames;
 
+/// How tokens are stored on the host.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum TokenDtype {
+    #[default]
+    F16,
+    F32,
+}
+
+impl TokenDtype {
+    fn bytes(self) -> usize {
+        match self {
+            TokenDtype::F16 => 2,
+            TokenDtype::F32 => 4,
+        }
+    }
+}
+
 enum Slot {
     Empty,
-    Memory(Vec<f16>),
+    /// Little-endian values of the cache's dtype.
+    Memory(Vec<u8>),
     /// Byte offset in the spill file.
     Spilled(u64),
 }
@@ -29,6 +49,7 @@ pub struct CacheStats {
 pub struct TokenCache {
     patches: usize,
     dim: usize,
+    dtype: TokenDtype,
     budget_bytes: u64,
     slots: Vec<Slot>,
     spill: Option<File>,
@@ -40,9 +61,20 @@ impl TokenCache {
     /// A cache for `frames` frames of `[patches, dim]` tokens holding at most `budget_bytes` in
     /// memory (`u64::MAX`: never spill; 0: spill everything).
     pub fn new(frames: usize, patches: usize, dim: usize, budget_bytes: u64) -> TokenCache {
+        Self::with_dtype(frames, patches, dim, budget_bytes, TokenDtype::F16)
+    }
+
+    pub fn with_dtype(
+        frames: usize,
+        patches: usize,
+        dim: usize,
+        budget_bytes: u64,
+        dtype: TokenDtype,
+    ) -> TokenCache {
         TokenCache {
             patches,
             dim,
+            dtype,
             budget_bytes,
             slots: (0..frames).map(|_| Slot::Empty).collect(),
             spill: None,
@@ -59,7 +91,7 @@ impl TokenCache {
         self.stats
     }
 
-    /// Stores the tokens of `frames` (in the batch's order), rounding to f16.
+    /// Stores the tokens of `frames` (in the batch's order), rounding to the cache's dtype.
     pub fn put(&mut self, frames: &[usize], batch: &EncodedFrames) -> Result<()> {
         ensure!(
             batch.frames == frames.len()
@@ -76,7 +108,7 @@ impl TokenCache {
             self.dim
         );
         let per = self.frame_values();
-        let bytes = (per * 2) as u64;
+        let bytes = (per * self.dtype.bytes()) as u64;
         for (j, &f) in frames.iter().enumerate() {
             ensure!(
                 f < self.slots.len(),
@@ -86,13 +118,17 @@ impl TokenCache {
                 matches!(self.slots[f], Slot::Empty),
                 "frame {f} was encoded twice"
             );
-            let half: Vec<f16> = batch.tokens[j * per..(j + 1) * per]
-                .iter()
-                .map(|&v| f16::from_f32(v))
-                .collect();
+            let src = &batch.tokens[j * per..(j + 1) * per];
+            let raw: Vec<u8> = match self.dtype {
+                TokenDtype::F16 => src
+                    .iter()
+                    .flat_map(|&v| f16::from_f32(v).to_le_bytes())
+                    .collect(),
+                TokenDtype::F32 => src.iter().flat_map(|&v| v.to_le_bytes()).collect(),
+            };
             if self.stats.bytes_in_memory + bytes <= self.budget_bytes {
                 self.stats.bytes_in_memory += bytes;
-                self.slots[f] = Slot::Memory(half);
+                self.slots[f] = Slot::Memory(raw);
             } else {
                 let file = match &mut self.spill {
                     Some(file) => file,
@@ -100,7 +136,7 @@ impl TokenCache {
                         .spill
                         .insert(tempfile::tempfile().context("creating the token spill file")?),
                 };
-                file.write_all(bytemuck::cast_slice(&half))
+                file.write_all(&raw)
                     .context("writing the token spill file")?;
                 self.slots[f] = Slot::Spilled(self.spill_len);
                 self.spill_len += bytes;
@@ -116,15 +152,26 @@ impl TokenCache {
     pub fn gather(&self, frames: &[usize]) -> Result<EncodedFrames> {
         let per = self.frame_values();
         let mut tokens = Vec::with_capacity(frames.len() * per);
-        let mut buf = vec![f16::ZERO; per];
+        let mut buf = vec![0u8; per * self.dtype.bytes()];
+        let dtype = self.dtype;
+        let decode = |raw: &[u8], out: &mut Vec<f32>| match dtype {
+            TokenDtype::F16 => out.extend(
+                raw.chunks_exact(2)
+                    .map(|b| f16::from_le_bytes([b[0], b[1]]).to_f32()),
+            ),
+            TokenDtype::F32 => out.extend(
+                raw.chunks_exact(4)
+                    .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])),
+            ),
+        };
         for &f in frames {
             match self.slots.get(f) {
-                Some(Slot::Memory(v)) => tokens.extend(v.iter().map(|x| x.to_f32())),
+                Some(Slot::Memory(v)) => decode(v, &mut tokens),
                 Some(Slot::Spilled(off)) => {
                     let file = self.spill.as_ref().expect("spilled frames have a file");
-                    file.read_exact_at(bytemuck::cast_slice_mut(&mut buf), *off)
+                    file.read_exact_at(&mut buf, *off)
                         .context("reading the token spill file")?;
-                    tokens.extend(buf.iter().map(|x| x.to_f32()));
+                    decode(&buf, &mut tokens);
                 }
                 Some(Slot::Empty) => anyhow::bail!("frame {f} has no cached tokens"),
                 None => anyhow::bail!("frame {f} is out of range for the token cache"),

@@ -22,7 +22,7 @@ pub mod summary;
 pub mod synthetic;
 pub mod vggt;
 
-pub use cache::TokenCache;
+pub use cache::{CacheStats, TokenCache, TokenDtype};
 pub use merge::{AlignMode, ChunkAlignment, Reconstruction};
 pub use model::{ChunkModel, ChunkPredictions, EncodedFrames};
 pub use progress::{Event, Stage};

@@ -6,7 +6,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, ensure};
 use serde::Serialize;
 
-use super::cache::TokenCache;
+use super::cache::{TokenCache, TokenDtype};
 use super::merge::{AlignMode, Merger, Reconstruction};
 use super::model::{ChunkModel, ChunkPredictions};
 use super::progress::{Event, Stage};
@@ -57,8 +57,10 @@ pub struct ReconstructOptions {
     pub fit: Sim3FitOptions,
     /// Frames per `encode` call.
     pub encode_batch: usize,
-    /// Host bytes of f16 tokens kept in memory before spilling to a temporary file.
+    /// Host bytes of tokens kept in memory before spilling to a temporary file.
     pub token_budget_bytes: u64,
+    /// f16 halves host memory; f32 makes `partition none` equal a direct VGGT call.
+    pub token_dtype: TokenDtype,
 }
 
 impl Default for ReconstructOptions {
@@ -76,6 +78,7 @@ impl Default for ReconstructOptions {
             fit: Sim3FitOptions::default(),
             encode_batch: 16,
             token_budget_bytes: 8 << 30,
+            token_dtype: TokenDtype::F16,
         }
     }
 }
@@ -186,7 +189,13 @@ pub fn reconstruct(
             "the encoder returned empty tokens"
         );
         let c = cache.get_or_insert_with(|| {
-            TokenCache::new(n, enc.patches, enc.dim, opts.token_budget_bytes)
+            TokenCache::with_dtype(
+                n,
+                enc.patches,
+                enc.dim,
+                opts.token_budget_bytes,
+                opts.token_dtype,
+            )
         });
         c.put(batch, &enc)?;
         // The descriptor is the mean over the patch tokens, from the exact (f32) tokens.

@@ -1,1 +1,185 @@
-//! The real VGGT model behind [`super::ChunkModel`] (adapter, filled below).
+//! The real VGGT behind [`ChunkModel`]: DINO on image batches, aggregator + heads on cached
+//! tokens, on any [`Backend`] (the GPU, or the CPU reference).
+//!
+//! Adapter point for `davggt reconstruct`: build a [`FrameSource`] over the preprocessed images
+//! (`io::preprocess`), a `Vggt` from `--weights`/`--config`/`--random-weights`, and hand
+//! `VggtChunkModel::new(backend, model, frames)` to [`super::reconstruct`].
+
+use anyhow::{Context, Result, ensure};
+
+use super::model::{ChunkModel, ChunkPredictions, EncodedFrames};
+use crate::Gpu;
+use crate::model::Vggt;
+use crate::ops::Backend;
+use crate::ops::cpu::Cpu;
+use crate::partition::{Descriptors, Similarity};
+
+/// Where frame images come from: `[3, H, W]` RGB in [0, 1], already preprocessed to the model
+/// input size (VGGT's crop mode: width 518, height a multiple of 14).
+pub trait FrameSource {
+    fn len(&self) -> usize;
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// (H, W) of every frame.
+    fn size(&self) -> (usize, usize);
+    fn load(&self, frame: usize) -> Result<Vec<f32>>;
+}
+
+/// Frames already in memory.
+pub struct MemoryFrames {
+    pub h: usize,
+    pub w: usize,
+    pub images: Vec<Vec<f32>>,
+}
+
+impl FrameSource for MemoryFrames {
+    fn len(&self) -> usize {
+        self.images.len()
+    }
+    fn size(&self) -> (usize, usize) {
+        (self.h, self.w)
+    }
+    fn load(&self, frame: usize) -> Result<Vec<f32>> {
+        let img = self
+            .images
+            .get(frame)
+            .with_context(|| format!("frame {frame} is out of range"))?;
+        ensure!(
+            img.len() == 3 * self.h * self.w,
+            "frame {frame} has {} values, expected 3×{}×{}",
+            img.len(),
+            self.h,
+            self.w
+        );
+        Ok(img.clone())
+    }
+}
+
+/// Device memory accounting where the backend has it.
+pub trait MemoryProbe {
+    fn peak_bytes(&self) -> Option<u64>;
+    fn reset_peak(&self);
+    /// The N×N similarity, on the device where there is one.
+    fn similarity(&self, d: Descriptors) -> Result<Similarity> {
+        Ok(Similarity::from_descriptors(d))
+    }
+}
+
+impl MemoryProbe for Gpu {
+    fn peak_bytes(&self) -> Option<u64> {
+        Some(self.memory().peak_device_bytes)
+    }
+    fn reset_peak(&self) {
+        self.alloc.reset_peaks();
+    }
+    // The similarity stays on the host (the default) until the partitioner's tiled GPU Gram
+    // (`Similarity::from_descriptors_gpu`) is implemented; switch here then.
+}
+
+impl MemoryProbe for Cpu {
+    fn peak_bytes(&self) -> Option<u64> {
+        None
+    }
+    fn reset_peak(&self) {}
+}
+
+pub struct VggtChunkModel<B: Backend> {
+    pub backend: B,
+    pub model: Vggt<B>,
+    pub source: Box<dyn FrameSource>,
+}
+
+impl<B: Backend + MemoryProbe> VggtChunkModel<B> {
+    pub fn new(backend: B, model: Vggt<B>, source: Box<dyn FrameSource>) -> Result<Self> {
+        let (h, w) = source.size();
+        let p = model.cfg.patch_size();
+        ensure!(
+            h > 0 && w > 0 && h % p == 0 && w % p == 0,
+            "frames of {h}×{w} are not a multiple of the patch size {p}"
+        );
+        Ok(VggtChunkModel {
+            backend,
+            model,
+            source,
+        })
+    }
+}
+
+impl<B: Backend + MemoryProbe> ChunkModel for VggtChunkModel<B> {
+    fn frames(&self) -> usize {
+        self.source.len()
+    }
+
+    fn image_size(&self) -> (usize, usize) {
+        self.source.size()
+    }
+
+    fn encode(&mut self, frames: &[usize]) -> Result<EncodedFrames> {
+        let (h, w) = self.source.size();
+        let mut images = Vec::with_capacity(frames.len() * 3 * h * w);
+        for &f in frames {
+            images.extend(self.source.load(f)?);
+        }
+        let b = &self.backend;
+        let x = b.upload(&images, &[frames.len(), 3, h, w])?;
+        let t = self.model.encode_frames(b, &x)?;
+        let shape = b.shape(&t);
+        ensure!(
+            shape.len() == 3 && shape[0] == frames.len(),
+            "patch tokens of shape {shape:?} for {} frames",
+            frames.len()
+        );
+        Ok(EncodedFrames {
+            frames: shape[0],
+            patches: shape[1],
+            dim: shape[2],
+            tokens: b.download(&t)?,
+        })
+    }
+
+    fn run_chunk(&mut self, tokens: &EncodedFrames) -> Result<ChunkPredictions> {
+        let (h, w) = self.source.size();
+        let b = &self.backend;
+        let t = b.upload(&tokens.tokens, &[tokens.frames, tokens.patches, tokens.dim])?;
+        let p = self.model.forward_from_tokens(b, &t, h, w)?;
+        let s = tokens.frames;
+        // Only what the merge needs comes back: the aggregated tokens stay on the device and are
+        // freed with `p`.
+        let last = p
+            .pose_enc_list
+            .last()
+            .context("the camera head returned no pose encoding")?;
+        let pose = b.download(last)?;
+        ensure!(
+            pose.len() == s * 9,
+            "pose encoding of {} values",
+            pose.len()
+        );
+        let (extrinsic, intrinsic) =
+            crate::geometry::pose::pose_encoding_to_extri_intri(&pose, h, w);
+        Ok(ChunkPredictions {
+            frames: s,
+            h,
+            w,
+            extrinsic,
+            intrinsic,
+            depth: b.download(&p.depth)?,
+            depth_conf: b.download(&p.depth_conf)?,
+            world_points: Some(b.download(&p.world_points)?),
+            world_points_conf: Some(b.download(&p.world_points_conf)?),
+        })
+    }
+
+    fn similarity(&mut self, descriptors: Descriptors) -> Result<Similarity> {
+        self.backend.similarity(descriptors)
+    }
+
+    fn peak_gpu_bytes(&self) -> Option<u64> {
+        self.backend.peak_bytes()
+    }
+
+    fn reset_peak_gpu_bytes(&mut self) {
+        self.backend.reset_peak();
+    }
+}
