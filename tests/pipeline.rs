@@ -619,3 +619,34 @@ fn tiny_vggt_peak_gpu_bytes_do_not_grow_with_n() {
     }
     assert_eq!(peaks[0], peaks[1]);
 }
+
+#[test]
+fn every_partition_method_covers_each_frame_once_and_bars_take_the_events() {
+    for mode in [
+        PartitionMode::Da,
+        PartitionMode::Random,
+        PartitionMode::Sequential,
+        PartitionMode::Strided,
+        PartitionMode::Kmeans,
+    ] {
+        let n = 23;
+        let mut m = model(n, 13);
+        let o = ReconstructOptions {
+            partition: mode,
+            ..opts(5)
+        };
+        let mut bars = davggt::pipeline::Bars::new(true);
+        let (r, s) = reconstruct(&mut m, &o, &mut |e| bars.handle(e)).unwrap();
+        assert_eq!(s.chunks, 4, "{mode:?}");
+        let mut seen = vec![0; n];
+        for c in &r.chunks {
+            assert_eq!(c[0], 0);
+            for &f in &c[1..] {
+                seen[f] += 1;
+            }
+        }
+        assert!(seen[1..].iter().all(|&c| c == 1), "{mode:?}: {seen:?}");
+        let e = errors(&m, &r);
+        assert!(e.rot_deg < 1e-3 && e.center < 1e-5, "{mode:?}");
+    }
+}

@@ -25,6 +25,6 @@ pub mod vggt;
 pub use cache::{CacheStats, TokenCache, TokenDtype};
 pub use merge::{AlignMode, ChunkAlignment, Reconstruction};
 pub use model::{ChunkModel, ChunkPredictions, EncodedFrames};
-pub use progress::{Event, Stage};
+pub use progress::{Bars, Event, Stage};
 pub use run::{PartitionMode, ReconstructOptions, reconstruct};
 pub use summary::Summary;

@@ -24,6 +24,10 @@ pub enum PartitionMode {
     Random,
     /// Contiguous runs of frames.
     Sequential,
+    /// Every K-th non-anchor frame.
+    Strided,
+    /// Balanced spherical k-means on the descriptors.
+    Kmeans,
     /// One VGGT pass over all frames (the baseline that runs out of memory).
     None,
 }
@@ -34,6 +38,8 @@ impl PartitionMode {
             PartitionMode::Da => "da",
             PartitionMode::Random => "random",
             PartitionMode::Sequential => "sequential",
+            PartitionMode::Strided => "strided",
+            PartitionMode::Kmeans => "kmeans",
             PartitionMode::None => "none",
         }
     }
@@ -225,7 +231,9 @@ pub fn reconstruct(
         method: match opts.partition {
             PartitionMode::Da => Method::Da,
             PartitionMode::Random => Method::Random,
-            _ => Method::Sequential,
+            PartitionMode::Strided => Method::Strided,
+            PartitionMode::Kmeans => Method::Kmeans,
+            PartitionMode::Sequential | PartitionMode::None => Method::Sequential,
         },
         anchor: opts.anchor,
         k_rule: opts.k_rule,
