@@ -389,15 +389,17 @@ pub fn report_for(sim: &Similarity, plan: &Plan) -> Report {
         if pairs > 0 {
             per_chunk.push(j / pairs as f64);
         }
-        with_anchor += c.iter().map(|&f| d.at(plan.anchor, f as usize)).sum::<f64>();
+        with_anchor += c
+            .iter()
+            .map(|&f| d.at(plan.anchor, f as usize))
+            .sum::<f64>();
     }
     let objective = search::objective(&stripped, &d);
     let diversity = if per_chunk.is_empty() {
         Diversity::default()
     } else {
         let m = per_chunk.iter().sum::<f64>() / per_chunk.len() as f64;
-        let var =
-            per_chunk.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / per_chunk.len() as f64;
+        let var = per_chunk.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / per_chunk.len() as f64;
         Diversity {
             mean: m,
             std: var.sqrt(),

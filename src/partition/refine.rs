@@ -26,20 +26,27 @@ pub fn pseudo_positions(
     if chunk0.is_empty() {
         return Err(PartitionError::Input("chunk 0 is empty".into()));
     }
-    if let Some(p) = positions0.iter().position(|p| p.iter().any(|v| !v.is_finite())) {
+    if let Some(p) = positions0
+        .iter()
+        .position(|p| p.iter().any(|v| !v.is_finite()))
+    {
         return Err(PartitionError::Input(format!(
             "the position of chunk 0's frame {} is not finite",
             chunk0[p]
         )));
     }
-    if !(gamma > 0.0) {
-        return Err(PartitionError::Input(format!("gamma must be > 0, got {gamma}")));
+    if gamma.is_nan() || gamma <= 0.0 {
+        return Err(PartitionError::Input(format!(
+            "gamma must be > 0, got {gamma}"
+        )));
     }
     let mut out = vec![[0f64; 3]; n];
     let mut in0 = vec![false; n];
     for (&f, p) in chunk0.iter().zip(positions0) {
         if f >= n {
-            return Err(PartitionError::Input(format!("chunk 0 has frame {f} ≥ N = {n}")));
+            return Err(PartitionError::Input(format!(
+                "chunk 0 has frame {f} ≥ N = {n}"
+            )));
         }
         out[f] = *p;
         in0[f] = true;
@@ -64,8 +71,8 @@ pub fn pseudo_positions(
         let mut p = [0f64; 3];
         for (&wj, pa) in w.iter().zip(positions0) {
             let wn = (wj / sum) as f64;
-            for c in 0..3 {
-                p[c] += wn * pa[c];
+            for (pc, &ac) in p.iter_mut().zip(pa) {
+                *pc += wn * ac;
             }
         }
         out[t] = p;

@@ -37,7 +37,11 @@ impl Score for Dissimilarity<'_> {
     }
     #[inline]
     fn at(&self, i: usize, j: usize) -> f64 {
-        if i == j { 0.0 } else { delta_of(self.0.get(i, j)) }
+        if i == j {
+            0.0
+        } else {
+            delta_of(self.0.get(i, j))
+        }
     }
     fn gather(&self, i: usize, cols: &[u32], out: &mut [f64]) {
         let row = self.0.row(i);
@@ -210,11 +214,13 @@ pub fn local_search<S: Score>(
                     chunks[k2][bb] = f;
                     u.column(g as usize, &mut colg);
                     u.column(f as usize, &mut colf);
-                    for i in 0..n {
-                        let dg = colg[i] - colf[i];
-                        let df = colf[i] - colg[i];
-                        cu[k1 * n + i] += dg;
-                        cu[k2 * n + i] += df;
+                    let (lo, hi) = cu.split_at_mut(k2 * n);
+                    let (c1, c2) = (&mut lo[k1 * n..(k1 + 1) * n], &mut hi[..n]);
+                    for (((u1, u2), &ug), &uf) in
+                        c1.iter_mut().zip(c2.iter_mut()).zip(&colg).zip(&colf)
+                    {
+                        *u1 += ug - uf;
+                        *u2 += uf - ug;
                     }
                     cols[o2 + bb] = f;
                     for a in 0..fl {

@@ -46,7 +46,11 @@ impl Descriptors {
                     row[k]
                 )));
             }
-            let norm = row.iter().map(|&v| (v as f64) * (v as f64)).sum::<f64>().sqrt();
+            let norm = row
+                .iter()
+                .map(|&v| (v as f64) * (v as f64))
+                .sum::<f64>()
+                .sqrt();
             if (norm - 1.0).abs() > UNIT_NORM_SLACK {
                 let nn = norm.max(1e-12);
                 for v in row.iter_mut() {
@@ -172,7 +176,10 @@ impl Similarity {
     }
 
     /// The similarity of descriptors computed on the GPU ([`similarity_host`]).
-    pub fn from_descriptors_gpu(gpu: &Gpu, desc: Descriptors) -> Result<Similarity, PartitionError> {
+    pub fn from_descriptors_gpu(
+        gpu: &Gpu,
+        desc: Descriptors,
+    ) -> Result<Similarity, PartitionError> {
         let s = similarity_host(gpu, &desc)?;
         Ok(Similarity {
             n: desc.n,

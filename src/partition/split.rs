@@ -149,7 +149,12 @@ pub fn strided(n: usize, k: usize, anchor: usize) -> Vec<Vec<usize>> {
 pub fn strip_anchor(chunks: &[Vec<usize>], anchor: usize) -> Vec<Vec<u32>> {
     chunks
         .iter()
-        .map(|c| c.iter().filter(|&&f| f != anchor).map(|&f| f as u32).collect())
+        .map(|c| {
+            c.iter()
+                .filter(|&&f| f != anchor)
+                .map(|&f| f as u32)
+                .collect()
+        })
         .collect()
 }
 
@@ -173,7 +178,9 @@ pub fn validate_split(
     anchor: usize,
 ) -> Result<(), PartitionError> {
     if chunks.is_empty() {
-        return Err(PartitionError::Input("the initial split has no chunks".into()));
+        return Err(PartitionError::Input(
+            "the initial split has no chunks".into(),
+        ));
     }
     let mut seen = vec![0u32; n];
     for (k, c) in chunks.iter().enumerate() {
@@ -242,7 +249,7 @@ pub fn kmeans(desc: &super::Descriptors, k: usize, seed: u64) -> Vec<Vec<usize>>
         }
     }
     let mut assign = vec![0usize; n];
-    for _ in 0..25 {
+    for _ in 0..10 {
         let mut changed = false;
         for (i, a) in assign.iter_mut().enumerate() {
             let x = desc.row(i);
