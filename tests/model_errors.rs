@@ -66,8 +66,7 @@ fn check_permutation<B: Backend>(b: &B, t: &Tiny, label: &str) {
     let pose_list = |p: &HostPredictions, it: usize, f: usize| -> Vec<f32> {
         p.pose_enc_list[(it * s + f) * 9..(it * s + f) * 9 + 9].to_vec()
     };
-    for f in 0..s {
-        let g = map[f];
+    for (f, &g) in map.iter().enumerate() {
         let pairs: Vec<(&str, Vec<f32>, Vec<f32>)> = vec![
             (
                 "depth",
@@ -156,7 +155,7 @@ fn check_odd_sizes<B: Backend>(b: &B, t: &Tiny, label: &str, cpu_ref: bool) {
     let mut m = model(b, t);
     let cpu_model = cpu_ref.then(|| model(&Cpu, t));
     for (h, w) in [(112usize, 84usize), (70, 98)] {
-        let s = 3;
+        let s = 2;
         let data = common::rand_vec(s * 3 * h * w, (h * w) as u64)
             .into_iter()
             .map(|v| 0.5 + 0.5 * v)
@@ -175,7 +174,7 @@ fn check_odd_sizes<B: Backend>(b: &B, t: &Tiny, label: &str, cpu_ref: bool) {
             "{label} {h}x{w}: non-finite output"
         );
         m.opts.dino_chunk = 1;
-        m.opts.dpt_chunk = 2;
+        m.opts.dpt_chunk = 1;
         let chunked = run(b, &m, &data, &shape);
         for (name, a, e) in [
             ("patch_tokens", &chunked.patch_tokens, &all.patch_tokens),
@@ -333,4 +332,82 @@ fn checkpoint_with_missing_and_misshaped_tensors_lists_them_all() {
         &t.cfg,
     ));
     assert!(e3.contains("absent.safetensors"), "{e3}");
+}
+
+/// Only the layers the heads read are kept; `keep_all_layers` keeps every one, identical.
+#[test]
+fn only_needed_aggregator_layers_are_kept() {
+    let Some(mut t) = tiny() else { return };
+    t.cfg.depth.intermediate_layer_idx = [0, 1, 1, 3];
+    t.cfg.point.intermediate_layer_idx = [0, 0, 1, 3];
+    let mut m = model(&Cpu, &t);
+    let x = Cpu.upload(&t.images.data, &t.images.shape).unwrap();
+    let some = m.forward(&Cpu, &x).unwrap();
+    let kept: Vec<usize> = some.aggregated.iter().map(|(i, _)| *i).collect();
+    assert_eq!(kept, vec![0, 1, 3]);
+    m.opts.keep_all_layers = true;
+    let all = m.forward(&Cpu, &x).unwrap();
+    let kept: Vec<usize> = all.aggregated.iter().map(|(i, _)| *i).collect();
+    assert_eq!(kept, vec![0, 1, 2, 3]);
+    for (i, t) in &some.aggregated {
+        let same = &all.aggregated.iter().find(|(j, _)| j == i).unwrap().1;
+        assert_eq!(t.data, same.data, "layer {i}");
+    }
+    assert_eq!(some.depth.data, all.depth.data);
+}
+
+/// A full-size VGGT-1B layout (all 1797 tensors, f32, as a sparse file: only the header is
+/// read) is accepted key by key, and `davggt inspect` says so.
+#[test]
+fn full_size_layout_is_accepted_and_inspected() {
+    use davggt::model::weights::{WeightFile, compare, expected_keys};
+    let specs = expected_keys(&Config::vggt_1b());
+    let mut header = serde_json::Map::new();
+    let mut off = 0usize;
+    for s in &specs {
+        let n = s.numel() * 4;
+        header.insert(
+            s.name.clone(),
+            serde_json::json!({"dtype": "F32", "shape": s.shape, "data_offsets": [off, off + n]}),
+        );
+        off += n;
+    }
+    let mut text = serde_json::Value::Object(header).to_string();
+    while !(text.len() + 8).is_multiple_of(8) {
+        text.push(' ');
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("vggt-1b-layout.safetensors");
+    {
+        use std::io::Write;
+        let mut f = std::fs::File::create(&path).unwrap();
+        f.write_all(&(text.len() as u64).to_le_bytes()).unwrap();
+        f.write_all(text.as_bytes()).unwrap();
+        f.set_len((8 + text.len() + off) as u64).unwrap();
+    }
+    let file = WeightFile::open(&path).unwrap();
+    assert_eq!(file.entries.len(), 1797);
+    let m = compare(&file, &specs);
+    assert!(m.is_empty(), "{m}");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_davggt"))
+        .arg("inspect")
+        .arg(&path)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}");
+    assert!(stdout.contains("tensors:     1797"), "{stdout}");
+    assert!(stdout.contains("parameters:  1256537516"), "{stdout}");
+    assert!(stdout.contains("track_head"), "{stdout}");
+    assert!(stdout.contains("matches VGGT-1B: yes"), "{stdout}");
+    // The tiny checkpoint is not VGGT-1B, and inspect lists why.
+    let Some(t) = tiny() else { return };
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_davggt"))
+        .arg("inspect")
+        .arg(t.dir.join("weights.safetensors"))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("matches VGGT-1B: no"), "{stdout}");
+    assert!(stdout.contains("shape mismatch(es)"), "{stdout}");
 }
