@@ -609,14 +609,18 @@ fn tiny_vggt_peak_gpu_bytes_do_not_grow_with_n() {
         };
         let (_, s) = reconstruct(&mut m, &o, &mut |_| {}).unwrap();
         eprintln!(
-            "tiny VGGT on the GPU, N = {n}, c = {c}: {} chunks {:?}, peak {} bytes, {:.2} s",
+            "tiny VGGT on the GPU, N = {n}, c = {c}: {} chunks {:?}, peak {} bytes {:?}, {:.2} s",
             s.chunks,
             s.chunk_sizes,
             s.peak_gpu_bytes.unwrap(),
+            s.stage_peak_gpu_bytes,
             s.total_seconds
         );
-        peaks.push(s.peak_gpu_bytes.unwrap());
+        let chunk_peak =
+            s.stage_peak_gpu_bytes["chunks"].max(s.stage_peak_gpu_bytes["reference_chunk"]);
+        peaks.push((s.peak_gpu_bytes.unwrap(), chunk_peak));
     }
+    // The whole run's peak (weights + the largest chunk) and that of the chunk runs alone.
     assert_eq!(peaks[0], peaks[1]);
 }
 

@@ -93,4 +93,7 @@ pub trait ChunkModel {
         None
     }
     fn reset_peak_gpu_bytes(&mut self) {}
+    /// Returns pooled device buffers to the driver between stages (the authors' `empty_cache`),
+    /// so what one stage pooled does not count against the next.
+    fn release_device_memory(&mut self) {}
 }

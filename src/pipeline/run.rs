@@ -131,13 +131,22 @@ fn with_extra_anchors(chunks: &[Vec<usize>], anchors: &[usize]) -> Vec<Vec<usize
 
 struct Clock<'a> {
     seconds: BTreeMap<String, f64>,
+    peaks: BTreeMap<String, u64>,
     progress: &'a mut dyn FnMut(&Event),
 }
 
 impl Clock<'_> {
-    fn start(&mut self, stage: Stage, total: u64) -> Instant {
+    fn start(&mut self, model: &mut dyn ChunkModel, stage: Stage, total: u64) -> Instant {
+        model.reset_peak_gpu_bytes();
         (self.progress)(&Event::Started { stage, total });
         Instant::now()
+    }
+    /// The stage's device high-water mark (each stage is its own measurement window).
+    fn peak(&mut self, model: &dyn ChunkModel, stage: Stage) {
+        if let Some(b) = model.peak_gpu_bytes() {
+            let e = self.peaks.entry(stage.name().to_string()).or_default();
+            *e = (*e).max(b);
+        }
     }
     fn advance(&mut self, stage: Stage, done: u64) {
         (self.progress)(&Event::Advanced { stage, done });
@@ -176,13 +185,13 @@ pub fn reconstruct(
     let (h, w) = model.image_size();
     let mut clock = Clock {
         seconds: BTreeMap::new(),
+        peaks: BTreeMap::new(),
         progress,
     };
     let mut notes = Vec::new();
-    model.reset_peak_gpu_bytes();
 
     // 1. DINO over every frame; tokens to the cache, descriptors kept.
-    let t = clock.start(Stage::Encode, n as u64);
+    let t = clock.start(model, Stage::Encode, n as u64);
     let mut cache: Option<TokenCache> = None;
     let mut desc: Vec<f32> = Vec::new();
     let all: Vec<usize> = (0..n).collect();
@@ -204,6 +213,9 @@ pub fn reconstruct(
             )
         });
         c.put(batch, &enc)?;
+        // As the authors' `empty_cache`: each batch starts from the weights alone, so the
+        // device peak is one batch's, whatever N.
+        model.release_device_memory();
         // The descriptor is the mean over the patch tokens, from the exact (f32) tokens.
         for f in enc.tokens.chunks_exact(enc.patches * enc.dim) {
             let mut m = vec![0f64; enc.dim];
@@ -218,10 +230,11 @@ pub fn reconstruct(
     }
     let cache = cache.expect("n ≥ 1 frames were encoded");
     let dim = desc.len() / n;
+    clock.peak(model, Stage::Encode);
     clock.finish(Stage::Encode, t);
 
     // 2. Similarity and the phase-1 partition.
-    let t = clock.start(Stage::Partition, 1);
+    let t = clock.start(model, Stage::Partition, 1);
     let k = partition::split::num_chunks(n, opts.chunk_size, opts.k_rule);
     let single_pass = opts.partition == PartitionMode::None || k <= 1;
     let cfg = PartitionConfig {
@@ -274,19 +287,24 @@ pub fn reconstruct(
         );
     }
     let mut run_chunks = with_extra_anchors(&plan_chunks, &anchors);
+    clock.peak(model, Stage::Partition);
     clock.finish(Stage::Partition, t);
+    // The similarity's blocks are pooled; chunk runs should not carry them.
+    model.release_device_memory();
 
     // 3. The reference chunk.
-    let t = clock.start(Stage::ReferenceChunk, 1);
+    let t = clock.start(model, Stage::ReferenceChunk, 1);
     let p0 =
         run_one(model, &cache, &run_chunks[0], (h, w)).context("running the reference chunk 0")?;
+    model.release_device_memory();
+    clock.peak(model, Stage::ReferenceChunk);
     clock.finish(Stage::ReferenceChunk, t);
 
     // 4. Soft pose propagation from chunk 0's camera centres and refinement of chunks 1..K−1.
     if let Some((s, plan)) = &sim
         && opts.partition == PartitionMode::Da
     {
-        let t = clock.start(Stage::Refine, 1);
+        let t = clock.start(model, Stage::Refine, 1);
         let centres: Vec<[f64; 3]> = plan.chunks[0]
             .iter()
             .map(|f| {
@@ -308,12 +326,13 @@ pub fn reconstruct(
         objective = Some(report.objective);
         plan_chunks = refined.chunks;
         run_chunks = with_extra_anchors(&plan_chunks, &anchors);
+        clock.peak(model, Stage::Refine);
         clock.finish(Stage::Refine, t);
     }
 
     // 5. Every other chunk, merged into chunk 0's world as it finishes.
     let kk = run_chunks.len();
-    let t = clock.start(Stage::Chunks, kk as u64);
+    let t = clock.start(model, Stage::Chunks, kk as u64);
     clock.advance(Stage::Chunks, 1);
     let mut merge_s = 0.0;
     let tm = Instant::now();
@@ -322,13 +341,15 @@ pub fn reconstruct(
     for (ci, frames) in run_chunks.iter().enumerate().skip(1) {
         let p = run_one(model, &cache, frames, (h, w))
             .with_context(|| format!("running chunk {ci}"))?;
+        model.release_device_memory();
         let tm = Instant::now();
         merger.add_chunk(ci, frames, &p)?;
         merge_s += tm.elapsed().as_secs_f64();
         clock.advance(Stage::Chunks, ci as u64 + 1);
     }
+    clock.peak(model, Stage::Chunks);
     clock.finish(Stage::Chunks, t);
-    let t = clock.start(Stage::Merge, 1);
+    let t = clock.start(model, Stage::Merge, 1);
     let recon = merger.finish()?;
     clock.finish(Stage::Merge, t);
     // Alignment ran inside the chunk loop; report it as its own stage and keep Chunks honest.
@@ -353,7 +374,8 @@ pub fn reconstruct(
         objective,
         seconds: clock.seconds,
         total_seconds: t_all.elapsed().as_secs_f64(),
-        peak_gpu_bytes: model.peak_gpu_bytes(),
+        peak_gpu_bytes: clock.peaks.values().copied().max(),
+        stage_peak_gpu_bytes: clock.peaks,
         token_cache: cache.stats(),
         alignment: recon.alignment.clone(),
     };

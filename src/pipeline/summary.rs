@@ -29,8 +29,10 @@ pub struct Summary {
     pub objective: Option<f64>,
     pub seconds: BTreeMap<String, f64>,
     pub total_seconds: f64,
-    /// Device high-water mark over the whole run, when the model counts it.
+    /// Device high-water mark over the whole run (weights included), when the model counts it.
     pub peak_gpu_bytes: Option<u64>,
+    /// The high-water mark of each stage.
+    pub stage_peak_gpu_bytes: BTreeMap<String, u64>,
     pub token_cache: CacheStats,
     pub alignment: Vec<ChunkAlignment>,
 }

@@ -60,6 +60,7 @@ impl FrameSource for MemoryFrames {
 pub trait MemoryProbe {
     fn peak_bytes(&self) -> Option<u64>;
     fn reset_peak(&self);
+    fn trim(&self) {}
     /// The N×N similarity, on the device where there is one.
     fn similarity(&self, d: Descriptors) -> Result<Similarity> {
         Ok(Similarity::from_descriptors(d))
@@ -73,8 +74,13 @@ impl MemoryProbe for Gpu {
     fn reset_peak(&self) {
         self.alloc.reset_peaks();
     }
-    // The similarity stays on the host (the default) until the partitioner's tiled GPU Gram
-    // (`Similarity::from_descriptors_gpu`) is implemented; switch here then.
+    fn trim(&self) {
+        self.alloc.trim();
+    }
+    // N×N dot products of 1024-wide descriptors: the tiled GPU Gram, not O(N²d) host work.
+    fn similarity(&self, d: Descriptors) -> Result<Similarity> {
+        Ok(Similarity::from_descriptors_gpu(self, d)?)
+    }
 }
 
 impl MemoryProbe for Cpu {
@@ -181,5 +187,9 @@ impl<B: Backend + MemoryProbe> ChunkModel for VggtChunkModel<B> {
 
     fn reset_peak_gpu_bytes(&mut self) {
         self.backend.reset_peak();
+    }
+
+    fn release_device_memory(&mut self) {
+        self.backend.trim();
     }
 }
