@@ -266,10 +266,10 @@ pub fn decode_bytes(bytes: &[u8], path: &Path) -> Result<RgbImage> {
             // Pillow decodes with libjpeg-turbo; the image crate's decoder differs by up to 4
             // levels (IDCT, chroma upsampling, colour conversion), more than the 2/255 budget
             // after resizing. mozjpeg is libjpeg-turbo's decoder: Pillow's pixels exactly.
-            if let Some((w, h, rgb)) = decode_jpeg_libjpeg(bytes, &name)? {
-                if (w as u32, h as u32) == dims {
-                    return finish(w, h, rgb, orientation, &name);
-                }
+            if let Some((w, h, rgb)) = decode_jpeg_libjpeg(bytes, &name)?
+                && (w as u32, h as u32) == dims
+            {
+                return finish(w, h, rgb, orientation, &name);
             }
             // CMYK / arithmetic-coded JPEGs: the image crate's pixels.
             let decoded = std::panic::catch_unwind(|| image::load_from_memory(bytes));
@@ -343,7 +343,9 @@ impl std::io::BufRead for EofFlagReader<'_> {
 /// RGB pixels through libjpeg-turbo's decoder (ISLOW IDCT, fancy upsampling: Pillow's
 /// defaults). `Ok(None)` where libjpeg cannot produce RGB (CMYK, arithmetic coding).
 fn decode_jpeg_libjpeg(bytes: &[u8], name: &str) -> Result<Option<(usize, usize, Vec<u8>)>> {
-    let run = || -> std::io::Result<Option<(usize, usize, Vec<u8>, bool)>> {
+    /// Width, height, RGB and whether the data ran out before the end of the image.
+    type Pixels = (usize, usize, Vec<u8>, bool);
+    let run = || -> std::io::Result<Option<Pixels>> {
         let reader = EofFlagReader {
             data: bytes,
             pos: 0,
