@@ -88,6 +88,8 @@ fn single_image_shapes_and_windows_match_fixture() {
     for mode in [PreprocessMode::Crop, PreprocessMode::Pad] {
         let want = fixture_batch(&dir, mode);
         let (bh, bw) = (want.shape[2], want.shape[3]);
+        let paths: Vec<PathBuf> = FILES.iter().map(|f| dir.join(f)).collect();
+        let batch = load_and_preprocess(&paths, &opts(mode)).unwrap();
         for (i, entry) in json[mode_name(mode)]["single"]
             .as_array()
             .unwrap()
@@ -115,11 +117,6 @@ fn single_image_shapes_and_windows_match_fixture() {
             let tol = if file.ends_with(".jpg") { 2.0 } else { 0.0 };
             assert!(worst <= tol + 1e-3, "{mode} {file}: {worst}/255");
             // In the batch, this frame sits at (top, left) on top of its own placement.
-            let batch = load_and_preprocess(
-                &FILES.iter().map(|f| dir.join(f)).collect::<Vec<_>>(),
-                &opts(mode),
-            )
-            .unwrap();
             let [px, py] = batch.frames[i].placement;
             let [ox, oy] = one.frames[0].placement;
             assert_eq!([py - oy, px - ox], [tl[0], tl[1]], "{mode} {file} window");
