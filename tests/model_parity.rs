@@ -69,25 +69,8 @@ fn check_all<B: Backend>(b: &B, fx: &Fixture, label: &str) {
     let pred = model.forward_taps(b, &x, &mut taps).unwrap();
     let host = pred.read_back(b).unwrap();
     let mut got: Vec<(String, Vec<usize>, Vec<f32>)> = host.named();
-    // The GPU descriptor reductions belong to the partition work and may still be todo!();
-    // then the descriptors are checked on the CPU twin from this backend's patch tokens.
-    let on_backend = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        let (m, n, g) = descriptors(b, &pred.patch_tokens).unwrap();
-        [&m, &n, &g].map(|t| (b.shape(t), b.download(t).unwrap()))
-    }));
-    let desc = match on_backend {
-        Ok(d) => d,
-        Err(_) => {
-            eprintln!(
-                "{label}: descriptor ops not implemented on this backend yet; using the CPU twin"
-            );
-            let tokens = Cpu
-                .upload(&host.patch_tokens, &b.shape(&pred.patch_tokens))
-                .unwrap();
-            let (m, n, g) = descriptors(&Cpu, &tokens).unwrap();
-            [&m, &n, &g].map(|t| (Cpu.shape(t), Cpu.download(t).unwrap()))
-        }
-    };
+    let (m, n, g) = descriptors(b, &pred.patch_tokens).unwrap();
+    let desc = [&m, &n, &g].map(|t| (b.shape(t), b.download(t).unwrap()));
     for (name, (shape, data)) in [
         "descriptor.mean_pooled",
         "descriptor.normalized",

@@ -131,7 +131,7 @@ fn go<B: Backend>(
             vec![cfg.aggregator.patch_start_idx() as f32],
         ));
         tensors.extend(host.named());
-        for (name, shape, data) in descriptor_tensors(b, &pred.patch_tokens, &host.patch_tokens)? {
+        for (name, shape, data) in descriptor_tensors(b, &pred.patch_tokens)? {
             tensors.push((name.to_string(), shape, data));
         }
         let mut meta = BTreeMap::new();
@@ -146,44 +146,17 @@ fn go<B: Backend>(
 
 type Named = (&'static str, Vec<usize>, Vec<f32>);
 
-/// The DA-VGGT descriptors on the backend; where its reductions are not implemented yet (the
-/// GPU's belong to the partition work), on the CPU twin from the same patch tokens.
-fn descriptor_tensors<B: Backend>(b: &B, tokens: &B::T, host_tokens: &[f32]) -> Result<Vec<Named>> {
+/// The DA-VGGT descriptors (mean-pooled, normalised, similarity) on the backend.
+fn descriptor_tensors<B: Backend>(b: &B, tokens: &B::T) -> Result<Vec<Named>> {
     let names = [
         "descriptor.mean_pooled",
         "descriptor.normalized",
         "descriptor.similarity",
     ];
-    // A todo!() there is expected for now: keep its panic message off the terminal.
-    let hook = std::panic::take_hook();
-    std::panic::set_hook(Box::new(|_| {}));
-    let on_backend = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| -> Result<_> {
-        let (m, n, g) = descriptors(b, tokens)?;
-        let mut v = Vec::new();
-        for t in [&m, &n, &g] {
-            v.push((b.shape(t), b.download(t)?));
-        }
-        Ok(v)
-    }));
-    std::panic::set_hook(hook);
-    let v = match on_backend {
-        Ok(r) => r?,
-        Err(_) => {
-            eprintln!(
-                "note: descriptor reductions are not available on {}; computed on the CPU",
-                b.name()
-            );
-            let t = Cpu.upload(host_tokens, &b.shape(tokens))?;
-            let (m, n, g) = descriptors(&Cpu, &t)?;
-            [m, n, g]
-                .into_iter()
-                .map(|t| (t.shape.clone(), t.data.to_vec()))
-                .collect()
-        }
-    };
-    Ok(names
-        .into_iter()
-        .zip(v)
-        .map(|(n, (s, d))| (n, s, d))
-        .collect())
+    let (m, n, g) = descriptors(b, tokens)?;
+    let mut out = Vec::new();
+    for (name, t) in names.into_iter().zip([&m, &n, &g]) {
+        out.push((name, b.shape(t), b.download(t)?));
+    }
+    Ok(out)
 }
