@@ -203,3 +203,57 @@ fn flash(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) li
         fml[fp.shift_ml2 + row] = vec2<f32>(m, l);
     }
 }
+
+// Row softmax in place, for the unfused path (S = Q·Kᵀ, softmax, P·V with the rows-per-lane
+// matmul, the faster route on CPU adapters while a block of score rows fits one binding).
+// Scores are in log2 units (q carries log2 e), hence exp2. One workgroup per row, fixed
+// reduction tree: reproducible bits.
+struct SoftmaxParams {
+    rows: u32,
+    width: u32,
+    shift: u32,
+    row_groups: u32,
+}
+
+@group(0) @binding(0) var<storage, read_write> scores: array<f32>;
+@group(0) @binding(1) var<uniform> smp: SoftmaxParams;
+
+const SM_WG: u32 = 64u;
+var<workgroup> red: array<f32, SM_WG>;
+
+fn tree(lid: u32, v: f32, is_max: bool) -> f32 {
+    red[lid] = v;
+    workgroupBarrier();
+    for (var s = SM_WG / 2u; s > 0u; s = s / 2u) {
+        if lid < s {
+            if is_max {
+                red[lid] = max(red[lid], red[lid + s]);
+            } else {
+                red[lid] = red[lid] + red[lid + s];
+            }
+        }
+        workgroupBarrier();
+    }
+    let r = red[0];
+    workgroupBarrier();
+    return r;
+}
+
+@compute @workgroup_size(SM_WG)
+fn softmax_rows(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid3: vec3<u32>) {
+    let row = wid.x + wid.y * smp.row_groups;
+    if row >= smp.rows { return; }
+    let lid = lid3.x;
+    let base = smp.shift + row * smp.width;
+    var m = NEG;
+    for (var i = lid; i < smp.width; i += SM_WG) { m = max(m, scores[base + i]); }
+    m = tree(lid, m, true);
+    var s = 0.0;
+    for (var i = lid; i < smp.width; i += SM_WG) {
+        let e = exp2(scores[base + i] - m);
+        scores[base + i] = e;
+        s += e;
+    }
+    let inv = 1.0 / tree(lid, s, false);
+    for (var i = lid; i < smp.width; i += SM_WG) { scores[base + i] = scores[base + i] * inv; }
+}

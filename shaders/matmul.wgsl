@@ -28,6 +28,9 @@ struct Params {
     shift_out: u32,
     epi: u32,       // 0 none, 1 GELU, 2 residual
     flags: u32,     // bit 0: bias, bit 1: gamma
+    ldx: u32,       // row stride of x
+    ldw: u32,       // stride of W between output columns
+    skw: u32,       // stride of W along k (1 for a Linear weight; >1 reads Vᵀ in place)
 }
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
@@ -111,38 +114,38 @@ fn linear_rl(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id
     // Rows and columns past the edge read the last valid one (results are discarded); k past
     // the end reads the last k and is zeroed through the mask.
 
-    let xb0 = p.shift_x + min(row0 + 0u, mm1) * p.k;
-    let xb1 = p.shift_x + min(row0 + 1u, mm1) * p.k;
-    let xb2 = p.shift_x + min(row0 + 2u, mm1) * p.k;
-    let xb3 = p.shift_x + min(row0 + 3u, mm1) * p.k;
-    let xb4 = p.shift_x + min(row0 + 4u, mm1) * p.k;
-    let xb5 = p.shift_x + min(row0 + 5u, mm1) * p.k;
-    let xb6 = p.shift_x + min(row0 + 6u, mm1) * p.k;
-    let xb7 = p.shift_x + min(row0 + 7u, mm1) * p.k;
-    let xb8 = p.shift_x + min(row0 + 8u, mm1) * p.k;
-    let xb9 = p.shift_x + min(row0 + 9u, mm1) * p.k;
-    let xb10 = p.shift_x + min(row0 + 10u, mm1) * p.k;
-    let xb11 = p.shift_x + min(row0 + 11u, mm1) * p.k;
-    let xb12 = p.shift_x + min(row0 + 12u, mm1) * p.k;
-    let xb13 = p.shift_x + min(row0 + 13u, mm1) * p.k;
-    let xb14 = p.shift_x + min(row0 + 14u, mm1) * p.k;
-    let xb15 = p.shift_x + min(row0 + 15u, mm1) * p.k;
-    let wb0 = p.shift_w + min(col0 + 0u, nm1) * p.k;
-    let wb1 = p.shift_w + min(col0 + 1u, nm1) * p.k;
-    let wb2 = p.shift_w + min(col0 + 2u, nm1) * p.k;
-    let wb3 = p.shift_w + min(col0 + 3u, nm1) * p.k;
-    let wb4 = p.shift_w + min(col0 + 4u, nm1) * p.k;
-    let wb5 = p.shift_w + min(col0 + 5u, nm1) * p.k;
-    let wb6 = p.shift_w + min(col0 + 6u, nm1) * p.k;
-    let wb7 = p.shift_w + min(col0 + 7u, nm1) * p.k;
-    let wb8 = p.shift_w + min(col0 + 8u, nm1) * p.k;
-    let wb9 = p.shift_w + min(col0 + 9u, nm1) * p.k;
-    let wb10 = p.shift_w + min(col0 + 10u, nm1) * p.k;
-    let wb11 = p.shift_w + min(col0 + 11u, nm1) * p.k;
-    let wb12 = p.shift_w + min(col0 + 12u, nm1) * p.k;
-    let wb13 = p.shift_w + min(col0 + 13u, nm1) * p.k;
-    let wb14 = p.shift_w + min(col0 + 14u, nm1) * p.k;
-    let wb15 = p.shift_w + min(col0 + 15u, nm1) * p.k;
+    let xb0 = p.shift_x + min(row0 + 0u, mm1) * p.ldx;
+    let xb1 = p.shift_x + min(row0 + 1u, mm1) * p.ldx;
+    let xb2 = p.shift_x + min(row0 + 2u, mm1) * p.ldx;
+    let xb3 = p.shift_x + min(row0 + 3u, mm1) * p.ldx;
+    let xb4 = p.shift_x + min(row0 + 4u, mm1) * p.ldx;
+    let xb5 = p.shift_x + min(row0 + 5u, mm1) * p.ldx;
+    let xb6 = p.shift_x + min(row0 + 6u, mm1) * p.ldx;
+    let xb7 = p.shift_x + min(row0 + 7u, mm1) * p.ldx;
+    let xb8 = p.shift_x + min(row0 + 8u, mm1) * p.ldx;
+    let xb9 = p.shift_x + min(row0 + 9u, mm1) * p.ldx;
+    let xb10 = p.shift_x + min(row0 + 10u, mm1) * p.ldx;
+    let xb11 = p.shift_x + min(row0 + 11u, mm1) * p.ldx;
+    let xb12 = p.shift_x + min(row0 + 12u, mm1) * p.ldx;
+    let xb13 = p.shift_x + min(row0 + 13u, mm1) * p.ldx;
+    let xb14 = p.shift_x + min(row0 + 14u, mm1) * p.ldx;
+    let xb15 = p.shift_x + min(row0 + 15u, mm1) * p.ldx;
+    let wb0 = p.shift_w + min(col0 + 0u, nm1) * p.ldw;
+    let wb1 = p.shift_w + min(col0 + 1u, nm1) * p.ldw;
+    let wb2 = p.shift_w + min(col0 + 2u, nm1) * p.ldw;
+    let wb3 = p.shift_w + min(col0 + 3u, nm1) * p.ldw;
+    let wb4 = p.shift_w + min(col0 + 4u, nm1) * p.ldw;
+    let wb5 = p.shift_w + min(col0 + 5u, nm1) * p.ldw;
+    let wb6 = p.shift_w + min(col0 + 6u, nm1) * p.ldw;
+    let wb7 = p.shift_w + min(col0 + 7u, nm1) * p.ldw;
+    let wb8 = p.shift_w + min(col0 + 8u, nm1) * p.ldw;
+    let wb9 = p.shift_w + min(col0 + 9u, nm1) * p.ldw;
+    let wb10 = p.shift_w + min(col0 + 10u, nm1) * p.ldw;
+    let wb11 = p.shift_w + min(col0 + 11u, nm1) * p.ldw;
+    let wb12 = p.shift_w + min(col0 + 12u, nm1) * p.ldw;
+    let wb13 = p.shift_w + min(col0 + 13u, nm1) * p.ldw;
+    let wb14 = p.shift_w + min(col0 + 14u, nm1) * p.ldw;
+    let wb15 = p.shift_w + min(col0 + 15u, nm1) * p.ldw;
     var acc0_0 = vec4<f32>(0.0); var acc0_1 = vec4<f32>(0.0); var acc0_2 = vec4<f32>(0.0); var acc0_3 = vec4<f32>(0.0);
     var acc1_0 = vec4<f32>(0.0); var acc1_1 = vec4<f32>(0.0); var acc1_2 = vec4<f32>(0.0); var acc1_3 = vec4<f32>(0.0);
     var acc2_0 = vec4<f32>(0.0); var acc2_1 = vec4<f32>(0.0); var acc2_2 = vec4<f32>(0.0); var acc2_3 = vec4<f32>(0.0);
@@ -163,11 +166,15 @@ fn linear_rl(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id
         let k1 = min(k + 1u, km1);
         let k2 = min(k + 2u, km1);
         let k3 = min(k + 3u, km1);
+        let kw0 = k * p.skw;
+        let kw1 = k1 * p.skw;
+        let kw2 = k2 * p.skw;
+        let kw3 = k3 * p.skw;
         let mask = select(vec4<f32>(0.0), vec4<f32>(1.0), vec4<u32>(k, k + 1u, k + 2u, k + 3u) < vec4<u32>(p.k));
-        let w0 = mat4x4<f32>(vec4<f32>(wload(wb0 + k), wload(wb0 + k1), wload(wb0 + k2), wload(wb0 + k3)), vec4<f32>(wload(wb1 + k), wload(wb1 + k1), wload(wb1 + k2), wload(wb1 + k3)), vec4<f32>(wload(wb2 + k), wload(wb2 + k1), wload(wb2 + k2), wload(wb2 + k3)), vec4<f32>(wload(wb3 + k), wload(wb3 + k1), wload(wb3 + k2), wload(wb3 + k3)));
-        let w1 = mat4x4<f32>(vec4<f32>(wload(wb4 + k), wload(wb4 + k1), wload(wb4 + k2), wload(wb4 + k3)), vec4<f32>(wload(wb5 + k), wload(wb5 + k1), wload(wb5 + k2), wload(wb5 + k3)), vec4<f32>(wload(wb6 + k), wload(wb6 + k1), wload(wb6 + k2), wload(wb6 + k3)), vec4<f32>(wload(wb7 + k), wload(wb7 + k1), wload(wb7 + k2), wload(wb7 + k3)));
-        let w2 = mat4x4<f32>(vec4<f32>(wload(wb8 + k), wload(wb8 + k1), wload(wb8 + k2), wload(wb8 + k3)), vec4<f32>(wload(wb9 + k), wload(wb9 + k1), wload(wb9 + k2), wload(wb9 + k3)), vec4<f32>(wload(wb10 + k), wload(wb10 + k1), wload(wb10 + k2), wload(wb10 + k3)), vec4<f32>(wload(wb11 + k), wload(wb11 + k1), wload(wb11 + k2), wload(wb11 + k3)));
-        let w3 = mat4x4<f32>(vec4<f32>(wload(wb12 + k), wload(wb12 + k1), wload(wb12 + k2), wload(wb12 + k3)), vec4<f32>(wload(wb13 + k), wload(wb13 + k1), wload(wb13 + k2), wload(wb13 + k3)), vec4<f32>(wload(wb14 + k), wload(wb14 + k1), wload(wb14 + k2), wload(wb14 + k3)), vec4<f32>(wload(wb15 + k), wload(wb15 + k1), wload(wb15 + k2), wload(wb15 + k3)));
+        let w0 = mat4x4<f32>(vec4<f32>(wload(wb0 + kw0), wload(wb0 + kw1), wload(wb0 + kw2), wload(wb0 + kw3)), vec4<f32>(wload(wb1 + kw0), wload(wb1 + kw1), wload(wb1 + kw2), wload(wb1 + kw3)), vec4<f32>(wload(wb2 + kw0), wload(wb2 + kw1), wload(wb2 + kw2), wload(wb2 + kw3)), vec4<f32>(wload(wb3 + kw0), wload(wb3 + kw1), wload(wb3 + kw2), wload(wb3 + kw3)));
+        let w1 = mat4x4<f32>(vec4<f32>(wload(wb4 + kw0), wload(wb4 + kw1), wload(wb4 + kw2), wload(wb4 + kw3)), vec4<f32>(wload(wb5 + kw0), wload(wb5 + kw1), wload(wb5 + kw2), wload(wb5 + kw3)), vec4<f32>(wload(wb6 + kw0), wload(wb6 + kw1), wload(wb6 + kw2), wload(wb6 + kw3)), vec4<f32>(wload(wb7 + kw0), wload(wb7 + kw1), wload(wb7 + kw2), wload(wb7 + kw3)));
+        let w2 = mat4x4<f32>(vec4<f32>(wload(wb8 + kw0), wload(wb8 + kw1), wload(wb8 + kw2), wload(wb8 + kw3)), vec4<f32>(wload(wb9 + kw0), wload(wb9 + kw1), wload(wb9 + kw2), wload(wb9 + kw3)), vec4<f32>(wload(wb10 + kw0), wload(wb10 + kw1), wload(wb10 + kw2), wload(wb10 + kw3)), vec4<f32>(wload(wb11 + kw0), wload(wb11 + kw1), wload(wb11 + kw2), wload(wb11 + kw3)));
+        let w3 = mat4x4<f32>(vec4<f32>(wload(wb12 + kw0), wload(wb12 + kw1), wload(wb12 + kw2), wload(wb12 + kw3)), vec4<f32>(wload(wb13 + kw0), wload(wb13 + kw1), wload(wb13 + kw2), wload(wb13 + kw3)), vec4<f32>(wload(wb14 + kw0), wload(wb14 + kw1), wload(wb14 + kw2), wload(wb14 + kw3)), vec4<f32>(wload(wb15 + kw0), wload(wb15 + kw1), wload(wb15 + kw2), wload(wb15 + kw3)));
         let a0 = vec4<f32>(x[xb0 + k], x[xb0 + k1], x[xb0 + k2], x[xb0 + k3]) * mask;
         acc0_0 += a0 * w0; acc0_1 += a0 * w1; acc0_2 += a0 * w2; acc0_3 += a0 * w3;
         let a1 = vec4<f32>(x[xb1 + k], x[xb1 + k1], x[xb1 + k2], x[xb1 + k3]) * mask;
@@ -243,7 +250,7 @@ fn linear_tiled(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
             let gk = k0 + kk;
             var v = 0.0;
             if gr < p.m && gk < p.k {
-                v = x[p.shift_x + gr * p.k + gk];
+                v = x[p.shift_x + gr * p.ldx + gk];
             }
             tile_x[kk * bm + r] = v;
         }
@@ -254,7 +261,7 @@ fn linear_tiled(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
             let gk = k0 + kk;
             var v = 0.0;
             if gc < p.n && gk < p.k {
-                v = wload(p.shift_w + gc * p.k + gk);
+                v = wload(p.shift_w + gc * p.ldw + gk * p.skw);
             }
             tile_w[kk * bn + c] = v;
         }

@@ -6,14 +6,17 @@
 //!   rational fit; the CPU reference is f64-exact then rounded. A few f32 ulp: rtol 4e-6 and an
 //!   atol of 3e-7 for results near 0.
 //! * LayerNorm: f32 two-pass statistics over up to 2051 values vs the f64 reference, so the
-//!   normalised value is off by ~√width·ulp: atol 1e-5 on O(1) outputs, rtol 1e-5.
+//!   normalised value is off by a few ulp of O(1) outputs (measured ≈ 2e-7): atol 2e-6,
+//!   rtol 2e-6.
 //! * linear: both sides accumulate K products in f32 in different orders; the rounding error
 //!   grows like √K·ulp·|terms| (values in [-1, 1]): atol 2e-6·√K, rtol 1e-5.
-//! * attention: scores are K = head_dim dot products (as linear), softmax weights sum to 1 and
-//!   the output averages values in [-1, 1]; exp2 with the scale folded into q differs from the
-//!   reference's exp by a few ulp of the score: atol 1e-5, rtol 1e-4.
+//! * attention: scores are head_dim-long f32 dot products (as linear); softmax weights sum to 1
+//!   and the output averages values in [-1, 1]; exp2 with the scale folded into q differs from
+//!   the reference's exp by a few ulp of the score. Measured worst ≈ 3e-7 absolute: atol 2e-6,
+//!   rtol 2e-5 (≈ 16 and 160 ulp of an O(1) value).
 mod common;
 
+use davggt::gpu::kernels::attention::{Route, attention_via};
 use davggt::gpu::{AdapterClass, DType, Gpu, GpuOptions, Tensor};
 use davggt::ops::cpu::{Cpu, CpuTensor};
 use davggt::ops::{Backend, Binary, Epilogue, QkNorm, Rope, Unary};
@@ -130,7 +133,7 @@ fn elementwise_and_norm_split_over_bindings() {
         .download(&g.layer_norm(&v, Some(&w), None, 1e-6).unwrap())
         .unwrap();
     let want = Cpu.layer_norm(&vc, Some(&wc), None, 1e-6).unwrap();
-    common::assert_close("layer_norm split", &got, &want.data, 1e-5, 1e-5);
+    common::assert_close("layer_norm split", &got, &want.data, 2e-6, 2e-6);
 }
 
 #[test]
@@ -157,8 +160,8 @@ fn layer_norm_matches_cpu() {
                 &format!("layer_norm {rows}x{width} affine={affine}"),
                 &got,
                 &want.data,
-                1e-5,
-                1e-5,
+                2e-6,
+                2e-6,
             );
         }
     }
@@ -380,13 +383,15 @@ fn check_attention(g: &Gpu, c: &AttnCase, seed: u64) {
             up(g, &v, &[c.d])
         })
         .collect();
-    let qn = c.norm.then(|| QkNorm {
-        q_weight: &params[0].0,
-        q_bias: &params[1].0,
-        k_weight: &params[2].0,
-        k_bias: &params[3].0,
-        eps: 1e-6,
-    });
+    let qn = || {
+        c.norm.then(|| QkNorm {
+            q_weight: &params[0].0,
+            q_bias: &params[1].0,
+            k_weight: &params[2].0,
+            k_bias: &params[3].0,
+            eps: 1e-6,
+        })
+    };
     let qnc = c.norm.then(|| QkNorm {
         q_weight: &params[0].1,
         q_bias: &params[1].1,
@@ -402,20 +407,21 @@ fn check_attention(g: &Gpu, c: &AttnCase, seed: u64) {
             .collect(),
         base: 100.0,
     });
-    let got = g
-        .download(&g.attention(&x, c.heads, qn, rope.as_ref()).unwrap())
-        .unwrap();
     let want = Cpu.attention(&xc, c.heads, qnc, rope.as_ref()).unwrap();
-    common::assert_close(
-        &format!(
-            "attention b{} l{} h{} d{} norm={} rope={}",
-            c.b, c.l, c.heads, c.d, c.norm, c.rope
-        ),
-        &got,
-        &want.data,
-        1e-5,
-        1e-4,
-    );
+    for route in [Route::Flash, Route::Unfused] {
+        let got = attention_via(g, &x, c.heads, qn(), rope.as_ref(), route).unwrap();
+        assert_eq!(g.shape(&got), vec![c.b, c.l, cdim]);
+        common::assert_close(
+            &format!(
+                "attention {route:?} b{} l{} h{} d{} norm={} rope={}",
+                c.b, c.l, c.heads, c.d, c.norm, c.rope
+            ),
+            &g.download(&got).unwrap(),
+            &want.data,
+            2e-6,
+            2e-5,
+        );
+    }
 }
 
 #[test]
@@ -428,6 +434,8 @@ fn attention_matches_cpu_odd_shapes() {
         (1, 37, 2, 64),
         (3, 13, 1, 128),
         (1, 70, 2, 16),
+        // Two key chunks per sequence, three sequences per dispatch.
+        (3, 2100, 1, 8),
     ] {
         for (norm, rope) in [(false, false), (true, true), (false, true)] {
             seed += 1;
@@ -454,7 +462,7 @@ fn attention_matches_cpu_odd_shapes() {
 
 /// 10,410 keys: one flash invocation looping over every key would run 1,300 steps of 8 keys
 /// with inner loops, far past Mesa 22.3's 65,535 trips; the chunked kernel must still agree.
-/// head_dim 128 makes the key loop split into several dispatches.
+/// The keys are split into chunks of 2048 (several dispatches carrying the online-softmax state).
 #[test]
 fn attention_10410_keys_loop_cap() {
     let Some(g) = common::gpu() else { return };
@@ -464,7 +472,7 @@ fn attention_10410_keys_loop_cap() {
             b: 1,
             l: 10410,
             heads: 1,
-            d: 128,
+            d: 64,
             norm: false,
             rope: true,
         },

@@ -1,5 +1,148 @@
-//! `davggt bench kernels`.
+//! `davggt bench kernels`: GFLOP/s of the dense kernels at VGGT shapes on the default adapter,
+//! next to the CPU's own sgemm (matrixmultiply), plus upload/download GB/s.
+//! `DAVGGT_BENCH_QUICK=1` skips the largest attention (10,410 tokens: minutes on lavapipe).
+
+use std::time::Instant;
+
+use davggt::gpu::{AdapterClass, Gpu, GpuOptions, Tensor};
+use davggt::ops::{Backend, Epilogue};
+
+fn rand(n: usize, seed: u64) -> Vec<f32> {
+    let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    (0..n)
+        .map(|_| {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        })
+        .collect()
+}
+
+/// Best wall time of `reps` runs of `f` (each ends with a sync), after one warm-up run that
+/// also pays the shader JIT.
+fn time(gpu: &Gpu, reps: usize, warm: bool, mut f: impl FnMut()) -> anyhow::Result<f64> {
+    if warm {
+        f();
+        gpu.sync()?;
+    }
+    let mut best = f64::INFINITY;
+    for _ in 0..reps {
+        let t = Instant::now();
+        f();
+        gpu.sync()?;
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    Ok(best)
+}
+
+fn bench_linear(gpu: &Gpu, label: &str, shapes: &[(usize, usize, usize)]) -> anyhow::Result<()> {
+    for &(m, k, n) in shapes {
+        let x = gpu.upload(&rand(m * k, 1), &[m, k])?;
+        let w = gpu.upload_weight(&rand(n * k, 2), &[n, k])?;
+        let b = gpu.upload(&rand(n, 3), &[n])?;
+        let secs = time(gpu, 2, true, || {
+            gpu.linear(&x, &w, Some(&b), Epilogue::None)
+                .expect("linear");
+        })?;
+        let gflop = 2.0 * (m * k * n) as f64 / 1e9;
+        println!(
+            "  linear {label:<22} {m:>5} x {k:>4} -> {n:>4}: {:>8.3} s {:>7.1} GFLOP/s",
+            secs,
+            gflop / secs
+        );
+    }
+    Ok(())
+}
 
 pub fn run() -> anyhow::Result<()> {
-    anyhow::bail!("`davggt bench kernels` is not implemented yet")
+    let quick = std::env::var("DAVGGT_BENCH_QUICK").is_ok_and(|v| !v.is_empty() && v != "0");
+    let gpu = Gpu::new_headless(GpuOptions::default())?;
+    println!(
+        "adapter: {} ({:?}, {:?} kernels)",
+        gpu.info.name, gpu.info.backend, gpu.class
+    );
+    let shapes: Vec<(usize, usize, usize)> = [1041usize, 4164]
+        .iter()
+        .flat_map(|&m| [(m, 1024, 3072), (m, 1024, 4096), (m, 4096, 1024)])
+        .collect();
+
+    println!(
+        "linear  Y = X·Wᵀ + b, f32 weights ({:?} variant)",
+        gpu.class
+    );
+    bench_linear(&gpu, "f32", &shapes)?;
+    if gpu.set_weights_f16(true) {
+        println!("linear, f16 weights");
+        bench_linear(&gpu, "f16 weights", &shapes[..3])?;
+        gpu.set_weights_f16(false);
+    }
+    let other = match gpu.class {
+        AdapterClass::Cpu => AdapterClass::Gpu,
+        AdapterClass::Gpu => AdapterClass::Cpu,
+    };
+    let g2 = Gpu::new_headless(GpuOptions {
+        force_class: Some(other),
+        ..Default::default()
+    })?;
+    println!("linear, the other variant ({other:?}) on the same adapter");
+    bench_linear(&g2, &format!("{other:?} variant"), &shapes[..1])?;
+    drop(g2);
+
+    println!("attention  16 heads x 64, flash (online softmax), FLOPs = 4·L²·d·heads");
+    let lens: &[usize] = if quick {
+        &[1041, 4164]
+    } else {
+        &[1041, 4164, 10410]
+    };
+    for &l in lens {
+        let heads = 16;
+        let d = 64;
+        let qkv = gpu.upload(&rand(l * 3 * heads * d, 4), &[1, l, 3 * heads * d])?;
+        // The small size warms the pipeline; the big ones run once (minutes on lavapipe).
+        let secs = time(&gpu, 1, l == lens[0], || {
+            gpu.attention(&qkv, heads, None, None).expect("attention");
+        })?;
+        let gflop = 4.0 * (l * l * d * heads) as f64 / 1e9;
+        println!(
+            "  attention L = {l:>5}: {:>8.3} s {:>7.2} GFLOP/s",
+            secs,
+            gflop / secs
+        );
+    }
+
+    println!("transfers, 256 MiB");
+    let n = 64 << 20;
+    let host = rand(n, 5);
+    let t = Tensor::from_f32(&gpu, &host, &[n])?;
+    gpu.sync()?;
+    drop(t);
+    let t0 = Instant::now();
+    let t = Tensor::from_f32(&gpu, &host, &[n])?;
+    gpu.sync()?;
+    let up = t0.elapsed().as_secs_f64();
+    let _ = t.to_vec(&gpu)?;
+    let t0 = Instant::now();
+    let back = t.to_vec(&gpu)?;
+    let down = t0.elapsed().as_secs_f64();
+    anyhow::ensure!(back == host, "download differs from upload");
+    let gb = (n * 4) as f64 / 1e9;
+    println!("  upload   {:>6.2} GB/s", gb / up);
+    println!("  download {:>6.2} GB/s", gb / down);
+
+    println!("CPU sgemm (matrixmultiply, davggt::ops::cpu::matmul_nt)");
+    for &(m, k, n) in &shapes[..3] {
+        let a = rand(m * k, 6);
+        let b = rand(n * k, 7);
+        let _ = davggt::ops::cpu::matmul_nt(&a, &b, m, k, n);
+        let t0 = Instant::now();
+        let _ = davggt::ops::cpu::matmul_nt(&a, &b, m, k, n);
+        let secs = t0.elapsed().as_secs_f64();
+        println!(
+            "  sgemm {m:>5} x {k:>4} -> {n:>4}: {:>8.3} s {:>7.1} GFLOP/s",
+            secs,
+            2.0 * (m * k * n) as f64 / 1e9 / secs
+        );
+    }
+    Ok(())
 }

@@ -6,7 +6,8 @@
 //! length, and all bindings are slices, so sequences of 100k tokens stay under the storage
 //! binding limit.
 use super::elementwise::{as_f32, shape_err, slices};
-use crate::gpu::{Access, DType, Gpu, Kernel, Result, Tensor};
+use super::matmul::{RL_ROWS_PER_WG, Strided, launch_strided_rl};
+use crate::gpu::{Access, AdapterClass, DType, Gpu, Kernel, Result, Tensor};
 use crate::ops::{QkNorm, Rope};
 
 const SRC: &str = include_str!("../../../shaders/attention.wgsl");
@@ -39,7 +40,17 @@ const FLASH: Kernel = Kernel {
     has_params: true,
 };
 
+const SOFTMAX_ROWS: Kernel = Kernel {
+    name: "attention.softmax_rows",
+    source: SRC,
+    entry: "softmax_rows",
+    storage: &[Access::ReadWrite],
+    has_params: true,
+};
+
 const MAX_HEAD_DIM: usize = 128;
+/// Longest sequence for the unfused route: P·V loops over keys 4 at a time.
+const MAX_UNFUSED_SEQ: usize = 200_000;
 /// Queries per flash workgroup (one per lane) and tokens per split_heads workgroup.
 const WG: usize = 64;
 /// Loop trips one flash invocation may spend on its key chunk: well under Mesa 22.3's 65,535,
@@ -84,10 +95,51 @@ struct FlashParams {
     _pad: u32,
 }
 
-/// Keys per flash dispatch for head_dim `d`: each step of 8 keys costs 2·d/4 + 1 trips.
+#[repr(C)]
+#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
+struct SoftmaxParams {
+    rows: u32,
+    width: u32,
+    shift: u32,
+    row_groups: u32,
+}
+
+/// Which attention route a launch takes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Route {
+    /// Online-softmax flash kernel: any length, never materialises scores.
+    Flash,
+    /// S = Q·Kᵀ, row softmax, P·V on the rows-per-lane matmul, in blocks of query rows whose
+    /// scores fit one binding (faster on CPU adapters, where the matmul kernel is ~5× the
+    /// flash kernel's throughput).
+    Unfused,
+}
+
+/// The route [`attention`] picks: unfused on CPU adapters while at least one full
+/// rows-per-lane block of score rows fits a binding and P·V's k loop (seq/4 trips) stays far
+/// under the 65,535-trip cap; flash otherwise.
+pub fn route(gpu: &Gpu, seq: usize) -> Route {
+    let max = Tensor::max_binding_elems(gpu, DType::F32);
+    if gpu.class == AdapterClass::Cpu
+        && seq <= MAX_UNFUSED_SEQ
+        && max / seq.max(1) >= RL_ROWS_PER_WG
+    {
+        Route::Unfused
+    } else {
+        Route::Flash
+    }
+}
+
+/// Keys per flash dispatch beyond which the key loop is split: long enough that reloading the
+/// running state per chunk costs nothing measurable (2·d values per query against 2048·2·d
+/// multiply-adds), short enough that splitting is the everyday path, tested at small sizes.
+const KEY_CHUNK: usize = 2048;
+
+/// Keys per flash dispatch for head_dim `d`: each step of 8 keys costs 2·d/4 + 2 trips (if the
+/// compiler unrolls nothing), plus 4·d/4 outside the key loop.
 pub fn key_chunk(d: usize) -> usize {
     let per_step = 2 * (d / 4) + 2;
-    8 * ((TRIP_BUDGET - 4 * (d / 4)) / per_step)
+    (8 * ((TRIP_BUDGET - 4 * (d / 4)) / per_step)).min(KEY_CHUNK)
 }
 
 /// The cos/sin table `[positions][row, col][d/4][cos, sin]`, computed exactly as the CPU
@@ -116,6 +168,19 @@ pub fn attention(
     heads: usize,
     qk: Option<QkNorm<'_, Tensor>>,
     rope: Option<&Rope>,
+) -> Result<Tensor> {
+    let seq = if qkv.dims() == 3 { qkv.dim(1) } else { 0 };
+    attention_via(gpu, qkv, heads, qk, rope, route(gpu, seq))
+}
+
+/// [`attention`] on a chosen route (tests and benchmarks compare the two).
+pub fn attention_via(
+    gpu: &Gpu,
+    qkv: &Tensor,
+    heads: usize,
+    qk: Option<QkNorm<'_, Tensor>>,
+    rope: Option<&Rope>,
+    via: Route,
 ) -> Result<Tensor> {
     if qkv.dims() != 3 || heads == 0 || !qkv.dim(2).is_multiple_of(3 * heads) {
         return Err(shape_err(
@@ -225,6 +290,11 @@ pub fn attention(
         }
     }
 
+    if via == Route::Unfused {
+        unfused(gpu, &qkvh, &out, heads, bsz, l, d)?;
+        return Ok(out);
+    }
+
     // 2. flash. Sequences are grouped per dispatch when a group's rows fit one binding;
     // otherwise one sequence at a time, its queries sliced to fit.
     let row_elems = (3 * d).max(c);
@@ -287,4 +357,85 @@ pub fn attention(
         }
     }
     Ok(out)
+}
+
+/// Unfused attention over split heads: per (head, sequence, block of query rows) one S = Q·Kᵀ,
+/// one row softmax and one P·V straight into the head's columns of `out`.
+fn unfused(
+    gpu: &Gpu,
+    qkvh: &Tensor,
+    out: &Tensor,
+    heads: usize,
+    bsz: usize,
+    l: usize,
+    d: usize,
+) -> Result<()> {
+    let max = Tensor::max_binding_elems(gpu, DType::F32);
+    let c = heads * d;
+    let rows = bsz * l;
+    let mut block = (max / l).min(l);
+    if block < l {
+        block -= block % RL_ROWS_PER_WG;
+    }
+    if block == 0 {
+        return Err(shape_err(
+            "attention",
+            format!("unfused attention: a score row of {l} keys exceeds one binding"),
+        ));
+    }
+    let s = Tensor::empty(gpu, &[block, l], DType::F32)?;
+    let stride = 3 * d;
+    for h in 0..heads {
+        for b in 0..bsz {
+            let base = (h * rows + b * l) * stride;
+            let kb = qkvh.bind_elems(gpu, base + d, (l - 1) * stride + d)?;
+            let vb = qkvh.bind_elems(gpu, base + 2 * d, (l - 1) * stride + d)?;
+            for (q0, nq) in slices(l, block) {
+                let qb = qkvh.bind_elems(gpu, base + q0 * stride, (nq - 1) * stride + d)?;
+                let sb = s.bind_elems(gpu, 0, nq * l)?;
+                launch_strided_rl(
+                    gpu,
+                    &Strided {
+                        x: &qb,
+                        ldx: stride,
+                        w: &kb,
+                        ldw: stride,
+                        skw: 1,
+                        out: &sb,
+                        ldo: l,
+                        col0: 0,
+                        m: nq,
+                        n: l,
+                        k: d,
+                    },
+                )?;
+                let grid = gpu.grid(nq as u32);
+                let p = SoftmaxParams {
+                    rows: nq as u32,
+                    width: l as u32,
+                    shift: sb.elem_shift,
+                    row_groups: grid[0],
+                };
+                gpu.launch(&SOFTMAX_ROWS, &[], &[&sb], bytemuck::bytes_of(&p), grid)?;
+                let ob = out.bind_elems(gpu, (b * l + q0) * c, nq * c)?;
+                launch_strided_rl(
+                    gpu,
+                    &Strided {
+                        x: &sb,
+                        ldx: l,
+                        w: &vb,
+                        ldw: 1,
+                        skw: stride,
+                        out: &ob,
+                        ldo: c,
+                        col0: h * d,
+                        m: nq,
+                        n: d,
+                        k: l,
+                    },
+                )?;
+            }
+        }
+    }
+    Ok(())
 }

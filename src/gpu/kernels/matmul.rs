@@ -5,7 +5,7 @@
 //! fuse bias and the epilogue. Work is split over row slices (and, for weights above one storage
 //! binding, column slices) so every binding stays under the device limit.
 use super::elementwise::{as_f32, shape_err, slices};
-use crate::gpu::{Access, AdapterClass, DType, Gpu, Kernel, Result, Tensor};
+use crate::gpu::{Access, AdapterClass, Binding, DType, Gpu, Kernel, Result, Tensor};
 use crate::ops::Epilogue;
 
 const SRC: &str = include_str!("../../../shaders/matmul.wgsl");
@@ -58,8 +58,63 @@ struct Params {
     shift_out: u32,
     epi: u32,
     flags: u32,
-    _pad: [u32; 3],
+    ldx: u32,
+    ldw: u32,
+    skw: u32,
 }
+
+/// One strided product `out[r, col0 + c] = Σ_k x[r·ldx + k] · W[c·ldw + k·skw]` on the
+/// rows-per-lane kernel, no bias or epilogue: the building block of unfused attention
+/// (S = Q·Kᵀ with K read in place, O = P·V with V read in place as Vᵀ).
+pub(crate) struct Strided<'a> {
+    pub x: &'a Binding<'a>,
+    pub ldx: usize,
+    pub w: &'a Binding<'a>,
+    pub ldw: usize,
+    pub skw: usize,
+    pub out: &'a Binding<'a>,
+    pub ldo: usize,
+    pub col0: usize,
+    pub m: usize,
+    pub n: usize,
+    pub k: usize,
+}
+
+pub(crate) fn launch_strided_rl(gpu: &Gpu, s: &Strided<'_>) -> Result<()> {
+    let p = Params {
+        m: s.m as u32,
+        n: s.n as u32,
+        k: s.k as u32,
+        ldo: s.ldo as u32,
+        col0: s.col0 as u32,
+        shift_x: s.x.elem_shift,
+        shift_w: s.w.elem_shift,
+        shift_b: 0,
+        shift_r: 0,
+        shift_g: 0,
+        shift_out: s.out.elem_shift,
+        epi: 0,
+        flags: 0,
+        ldx: s.ldx as u32,
+        ldw: s.ldw as u32,
+        skw: s.skw as u32,
+    };
+    let groups = [
+        s.n.div_ceil(RL_COLS) as u32,
+        s.m.div_ceil(RL_ROWS * RL_LANES) as u32,
+        1,
+    ];
+    gpu.launch(
+        &LINEAR_RL,
+        &[("W_F16", 0.0), ("L", RL_LANES as f64)],
+        &[s.x, s.w, s.x, s.x, s.x, s.out],
+        bytemuck::bytes_of(&p),
+        groups,
+    )
+}
+
+/// Rows per rows-per-lane workgroup (callers slicing rows keep slices a multiple of it).
+pub(crate) const RL_ROWS_PER_WG: usize = RL_ROWS * RL_LANES;
 
 pub fn linear(
     gpu: &Gpu,
@@ -188,7 +243,9 @@ pub fn linear(
                 shift_out: bo.elem_shift,
                 epi,
                 flags,
-                _pad: [0; 3],
+                ldx: k as u32,
+                ldw: k as u32,
+                skw: 1,
             };
             let groups = [
                 nc.div_ceil(cols_per_wg) as u32,
