@@ -4,6 +4,7 @@
 
 use std::time::Instant;
 
+use davggt::gpu::kernels::attention::{Route, attention_via, route};
 use davggt::gpu::{AdapterClass, Gpu, GpuOptions, Tensor};
 use davggt::ops::{Backend, Epilogue};
 
@@ -37,11 +38,12 @@ fn time(gpu: &Gpu, reps: usize, warm: bool, mut f: impl FnMut()) -> anyhow::Resu
 }
 
 fn bench_linear(gpu: &Gpu, label: &str, shapes: &[(usize, usize, usize)]) -> anyhow::Result<()> {
-    for &(m, k, n) in shapes {
+    for (i, &(m, k, n)) in shapes.iter().enumerate() {
         let x = gpu.upload(&rand(m * k, 1), &[m, k])?;
         let w = gpu.upload_weight(&rand(n * k, 2), &[n, k])?;
         let b = gpu.upload(&rand(n, 3), &[n])?;
-        let secs = time(gpu, 2, true, || {
+        // The first shape also pays the JIT in a warm-up run; the rest reuse the pipeline.
+        let secs = time(gpu, 1, i == 0, || {
             gpu.linear(&x, &w, Some(&b), Epilogue::None)
                 .expect("linear");
         })?;
@@ -89,7 +91,7 @@ pub fn run() -> anyhow::Result<()> {
     bench_linear(&g2, &format!("{other:?} variant"), &shapes[..1])?;
     drop(g2);
 
-    println!("attention  16 heads x 64, flash (online softmax), FLOPs = 4·L²·d·heads");
+    println!("attention  16 heads x 64, FLOPs = 4·L²·d·heads");
     let lens: &[usize] = if quick {
         &[1041, 4164]
     } else {
@@ -99,16 +101,25 @@ pub fn run() -> anyhow::Result<()> {
         let heads = 16;
         let d = 64;
         let qkv = gpu.upload(&rand(l * 3 * heads * d, 4), &[1, l, 3 * heads * d])?;
-        // The small size warms the pipeline; the big ones run once (minutes on lavapipe).
-        let secs = time(&gpu, 1, l == lens[0], || {
-            gpu.attention(&qkv, heads, None, None).expect("attention");
-        })?;
-        let gflop = 4.0 * (l * l * d * heads) as f64 / 1e9;
-        println!(
-            "  attention L = {l:>5}: {:>8.3} s {:>7.2} GFLOP/s",
-            secs,
-            gflop / secs
-        );
+        let default = route(&gpu, l);
+        let mut routes = vec![default];
+        if default != Route::Flash {
+            routes.push(Route::Flash);
+        }
+        for r in routes {
+            // The small size warms the pipelines; the big ones run once (minutes on lavapipe).
+            let secs = time(&gpu, 1, l == lens[0], || {
+                attention_via(&gpu, &qkv, heads, None, None, r).expect("attention");
+            })?;
+            let gflop = 4.0 * (l * l * d * heads) as f64 / 1e9;
+            let tag = if r == default { "(default route)" } else { "" };
+            println!(
+                "  attention {:<8} L = {l:>5}: {:>8.3} s {:>7.2} GFLOP/s {tag}",
+                format!("{r:?}"),
+                secs,
+                gflop / secs
+            );
+        }
     }
 
     println!("transfers, 256 MiB");
