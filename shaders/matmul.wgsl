@@ -12,7 +12,7 @@
 // W is bound as raw 32-bit words so one source serves f32 and f16 weights (W_F16 selects
 // unpack2x16float); accumulation is always f32. The K loop advances 4 (rl) or BK (tiled) per
 // trip, so K = 4096 is 1024 trips, far under Mesa 22.3's 65,535-iteration cap.
-// The unrolled body of linear_rl is regular; it was written by a generator (R, C as above).
+// The unrolled body of linear_rl is regular; it is written by shaders/matmul_gen.py.
 
 struct Params {
     m: u32,         // rows in this slice

@@ -1,0 +1,208 @@
+# Writes shaders/matmul.wgsl (the unrolled 16x16 rows-per-lane body is regular; edit here, then run
+# `python3 shaders/matmul_gen.py`).
+R, C = 16, 16
+B = C // 4
+o = []
+w = o.append
+w("""// Linear layers: Y = X·Wᵀ + b (PyTorch layout, W is [out, in]) with fused epilogues
+// (GELU with exact erf; residual + LayerScale `r + γ ⊙ y`). Two designs behind one launcher:
+//
+// * `linear_rl` (CPU adapters such as lavapipe): every invocation owns R = 16 rows and the
+//   workgroup owns C = 16 output columns picked from workgroup_id alone, so every W load is at a
+//   subgroup-uniform address (one scalar load + broadcast on llvmpipe), no workgroup memory, no
+//   barriers. The 16×16 block is unrolled into named accumulators (arrays were slower there).
+//   See shared/docs/wgpu-lavapipe.md §3.1.
+// * `linear_tiled` (GPUs): a 64×64 output tile per workgroup, K staged through workgroup memory
+//   in BK-wide slabs, 4×4 outputs per invocation.
+//
+// W is bound as raw 32-bit words so one source serves f32 and f16 weights (W_F16 selects
+// unpack2x16float); accumulation is always f32. The K loop advances 4 (rl) or BK (tiled) per
+// trip, so K = 4096 is 1024 trips, far under Mesa 22.3's 65,535-iteration cap.
+// The unrolled body of linear_rl is regular; it is written by shaders/matmul_gen.py.
+
+struct Params {
+    m: u32,         // rows in this slice
+    n: u32,         // output columns in this slice
+    k: u32,
+    ldo: u32,       // row stride of out / residual (all output columns)
+    col0: u32,      // first output column of this slice (bias, gamma, out, residual)
+    shift_x: u32,
+    shift_w: u32,
+    shift_b: u32,
+    shift_r: u32,
+    shift_g: u32,
+    shift_out: u32,
+    epi: u32,       // 0 none, 1 GELU, 2 residual
+    flags: u32,     // bit 0: bias, bit 1: gamma
+    ldx: u32,       // row stride of x
+    ldw: u32,       // stride of W between output columns
+    skw: u32,       // stride of W along k (1 for a Linear weight; >1 reads Vᵀ in place)
+}
+
+@group(0) @binding(0) var<storage, read> x: array<f32>;
+@group(0) @binding(1) var<storage, read> w: array<u32>;
+@group(0) @binding(2) var<storage, read> bias: array<f32>;
+@group(0) @binding(3) var<storage, read> res: array<f32>;
+@group(0) @binding(4) var<storage, read> gamma: array<f32>;
+@group(0) @binding(5) var<storage, read_write> out: array<f32>;
+@group(0) @binding(6) var<uniform> p: Params;
+
+override W_F16: bool = false;
+// linear_rl: lanes per workgroup (rows per workgroup = 16 · L).
+override L: u32 = 8u;
+// linear_tiled: invocations per workgroup along columns / rows, and the K slab width. The tile
+// is (4·TY) × (4·TX) outputs; the slabs must fit the workgroup arrays below.
+override TX: u32 = 16u;
+override TY: u32 = 16u;
+override BK: u32 = 16u;
+const SLAB: u32 = 2048u;
+
+fn wload(e: u32) -> f32 {
+    if W_F16 {
+        let pair = unpack2x16float(w[e >> 1u]);
+        return select(pair.x, pair.y, (e & 1u) == 1u);
+    }
+    return bitcast<f32>(w[e]);
+}
+
+const SQRT1_2: f32 = 0.70710678118654752;
+const TWO_OVER_SQRT_PI: f32 = 1.1283791670955126;
+
+// Same erf as elementwise.wgsl (about 1e-7 absolute): series near 0, Numerical Recipes' erfc
+// Chebyshev fit elsewhere.
+fn erf_f32(v: f32) -> f32 {
+    let z = abs(v);
+    if z < 0.5 {
+        let x2 = v * v;
+        let s = 1.0 + x2 * (-1.0 / 3.0 + x2 * (1.0 / 10.0 + x2 * (-1.0 / 42.0 + x2 * (1.0 / 216.0 + x2 * (-1.0 / 1320.0)))));
+        return TWO_OVER_SQRT_PI * v * s;
+    }
+    let t = 1.0 / (1.0 + 0.5 * z);
+    let poly = -1.26551223 + t * (1.00002368 + t * (0.37409196 + t * (0.09678418 + t * (-0.18628806 + t * (0.27886807 + t * (-1.13520398 + t * (1.48851587 + t * (-0.82215223 + t * 0.17087277))))))));
+    return sign(v) * (1.0 - t * exp(-z * z + poly));
+}
+
+fn epilogue(row: u32, c: u32, acc: f32) {
+    var y = acc;
+    let col = p.col0 + c;
+    if (p.flags & 1u) != 0u {
+        y += bias[p.shift_b + col];
+    }
+    if p.epi == 1u {
+        y = 0.5 * y * (1.0 + erf_f32(y * SQRT1_2));
+    } else if p.epi == 2u {
+        var g = 1.0;
+        if (p.flags & 2u) != 0u {
+            g = gamma[p.shift_g + col];
+        }
+        y = fma(g, y, res[p.shift_r + row * p.ldo + col]);
+    }
+    out[p.shift_out + row * p.ldo + col] = y;
+}
+
+fn store4(row: u32, c: u32, v: vec4<f32>) {
+    if row >= p.m {
+        return;
+    }
+    if c < p.n { epilogue(row, c, v.x); }
+    if c + 1u < p.n { epilogue(row, c + 1u, v.y); }
+    if c + 2u < p.n { epilogue(row, c + 2u, v.z); }
+    if c + 3u < p.n { epilogue(row, c + 3u, v.w); }
+}
+
+@compute @workgroup_size(L)
+fn linear_rl(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let col0 = wid.x * 16u;
+    let row0 = (wid.y * L + lid.x) * 16u;
+    let km1 = p.k - 1u;
+    let mm1 = p.m - 1u;
+    let nm1 = p.n - 1u;
+    // Rows and columns past the edge read the last valid one (results are discarded); k past
+    // the end reads the last k and is zeroed through the mask.
+""")
+for r in range(R):
+    w(f"    let xb{r} = p.shift_x + min(row0 + {r}u, mm1) * p.ldx;")
+for c in range(C):
+    w(f"    let wb{c} = p.shift_w + min(col0 + {c}u, nm1) * p.ldw;")
+for r in range(R):
+    w("    " + " ".join(f"var acc{r}_{b} = vec4<f32>(0.0);" for b in range(B)))
+w("""    for (var k = 0u; k < p.k; k += 4u) {
+        let k1 = min(k + 1u, km1);
+        let k2 = min(k + 2u, km1);
+        let k3 = min(k + 3u, km1);
+        let kw0 = k * p.skw;
+        let kw1 = k1 * p.skw;
+        let kw2 = k2 * p.skw;
+        let kw3 = k3 * p.skw;
+        let mask = select(vec4<f32>(0.0), vec4<f32>(1.0), vec4<u32>(k, k + 1u, k + 2u, k + 3u) < vec4<u32>(p.k));""")
+for b in range(B):
+    cols = ", ".join(f"vec4<f32>(wload(wb{c} + kw0), wload(wb{c} + kw1), wload(wb{c} + kw2), wload(wb{c} + kw3))" for c in range(4*b, 4*b+4))
+    w(f"        let w{b} = mat4x4<f32>({cols});")
+for r in range(R):
+    w(f"        let a{r} = vec4<f32>(x[xb{r} + k], x[xb{r} + k1], x[xb{r} + k2], x[xb{r} + k3]) * mask;")
+    w("        " + " ".join(f"acc{r}_{b} += a{r} * w{b};" for b in range(B)))
+w("    }")
+for r in range(R):
+    w("    " + " ".join(f"store4(row0 + {r}u, col0 + {4*b}u, acc{r}_{b});" for b in range(B)))
+w("}")
+w("""
+var<workgroup> tile_x: array<f32, SLAB>;
+var<workgroup> tile_w: array<f32, SLAB>;
+
+@compute @workgroup_size(TX, TY)
+fn linear_tiled(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let bm = 4u * TY;
+    let bn = 4u * TX;
+    let row0 = wid.y * bm;
+    let col0 = wid.x * bn;
+    let t = lid.y * TX + lid.x;
+    let threads = TX * TY;
+    var acc0 = vec4<f32>(0.0);
+    var acc1 = vec4<f32>(0.0);
+    var acc2 = vec4<f32>(0.0);
+    var acc3 = vec4<f32>(0.0);
+    for (var k0 = 0u; k0 < p.k; k0 += BK) {
+        // Stage the slabs transposed ([kk][row], [kk][col]) so the inner loop reads vec4 runs.
+        for (var i = t; i < bm * BK; i += threads) {
+            let r = i / BK;
+            let kk = i % BK;
+            let gr = row0 + r;
+            let gk = k0 + kk;
+            var v = 0.0;
+            if gr < p.m && gk < p.k {
+                v = x[p.shift_x + gr * p.ldx + gk];
+            }
+            tile_x[kk * bm + r] = v;
+        }
+        for (var i = t; i < bn * BK; i += threads) {
+            let c = i / BK;
+            let kk = i % BK;
+            let gc = col0 + c;
+            let gk = k0 + kk;
+            var v = 0.0;
+            if gc < p.n && gk < p.k {
+                v = wload(p.shift_w + gc * p.ldw + gk * p.skw);
+            }
+            tile_w[kk * bn + c] = v;
+        }
+        workgroupBarrier();
+        for (var kk = 0u; kk < BK; kk++) {
+            let xo = kk * bm + lid.y * 4u;
+            let wo = kk * bn + lid.x * 4u;
+            let a = vec4<f32>(tile_x[xo], tile_x[xo + 1u], tile_x[xo + 2u], tile_x[xo + 3u]);
+            let b = vec4<f32>(tile_w[wo], tile_w[wo + 1u], tile_w[wo + 2u], tile_w[wo + 3u]);
+            acc0 = fma(vec4<f32>(a.x), b, acc0);
+            acc1 = fma(vec4<f32>(a.y), b, acc1);
+            acc2 = fma(vec4<f32>(a.z), b, acc2);
+            acc3 = fma(vec4<f32>(a.w), b, acc3);
+        }
+        workgroupBarrier();
+    }
+    let r = row0 + lid.y * 4u;
+    let c = col0 + lid.x * 4u;
+    store4(r, c, acc0);
+    store4(r + 1u, c, acc1);
+    store4(r + 2u, c, acc2);
+    store4(r + 3u, c, acc3);
+}""")
+open(__import__("os").path.join(__import__("os").path.dirname(__file__), "matmul.wgsl"), "w").write("\n".join(o) + "\n")
