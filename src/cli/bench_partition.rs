@@ -90,6 +90,19 @@ pub fn run() -> Result<()> {
         let desc = Descriptors::new(raw.clone(), n, d)?;
         let sim = Similarity::from_descriptors(desc.clone());
         let sim_cpu = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let fast = Similarity::from_descriptors_f32(desc.clone());
+        let sim_f32 = t.elapsed().as_secs_f64();
+        let worst = fast
+            .matrix()
+            .iter()
+            .zip(sim.matrix())
+            .map(|(a, b)| (a - b).abs())
+            .fold(0f32, f32::max);
+        println!(
+            "  N={n}: host similarity f64-accumulate {sim_cpu:.3} s, f32 sgemm {sim_f32:.3} s (max diff {worst:.1e})"
+        );
+        drop(fast);
         let sim_gpu = match &gpu {
             Some(g) if n >= 3000 => {
                 let t = Instant::now();
@@ -120,7 +133,7 @@ pub fn run() -> Result<()> {
             let (_, rr) = partition::refine_with_positions(&sim, &plan, &pos0, &cfg)?;
             let authors = AUTHORS_S.iter().find(|a| a.0 == n && a.1 == c).map(|a| a.2);
             let best = if n == 10_000 {
-                sim_gpu.unwrap_or(sim_cpu).min(sim_cpu)
+                sim_gpu.unwrap_or(f64::INFINITY).min(sim_f32)
             } else {
                 0.0
             };
@@ -141,7 +154,7 @@ pub fn run() -> Result<()> {
             );
             if n == 10_000 {
                 println!(
-                    "        N = 10,000, c = {c}: similarity (best of cpu/gpu, wall) + partition (cpu) = {:.3} s",
+                    "        N = 10,000, c = {c}: similarity (best of f32 host/gpu, wall) + partition (cpu) = {:.3} s",
                     best + part_cpu
                 );
             }

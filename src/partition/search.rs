@@ -6,10 +6,10 @@
 //! `(row[a] + col[b]) − 2·U[F_a, G_b]`, the first maximum in row-major order wins, the swap
 //! threshold is `> 1e-8`, and the update adds `U[:, g] − U[:, f]` (formed first, then added).
 //!
-//! Speed: for a fixed first chunk k1, the block `U[F, C_k]` of every later chunk is gathered once
-//! into a contiguous slab (one cache-resident row of U per frame of F), so each pair's gain matrix
-//! is a dense |F|×|G| sweep; a swap patches one slab row and one slab column, and the two `u_k`
-//! rows in O(N).
+//! Speed: a pair's block `U[F, G]` is gathered once into a dense |F|×|G| array, so each gain
+//! matrix is a straight sweep; a swap patches one row and one column of it and the two `u_k` rows
+//! in O(N). A pair whose two chunks have not changed since it was last exhausted cannot have a
+//! gain now, so later passes skip it (exactly: it would find the same gains and stop again).
 
 /// A score matrix the search maximises within chunks. `U` must have a zero diagonal.
 pub trait Score {
@@ -118,6 +118,26 @@ pub fn objective<S: Score>(chunks: &[Vec<u32>], u: &S) -> f64 {
     j
 }
 
+/// `max_b (ra + cold[b]) − 2·block[b]`, the exact gain expression, with four independent maxima
+/// so the comparison chain does not serialise the sweep.
+#[inline]
+fn row_max(ra: f64, cold: &[f64], block: &[f64]) -> f64 {
+    let mut m = [f64::NEG_INFINITY; 4];
+    let (c4, b4) = (cold.chunks_exact(4), block.chunks_exact(4));
+    let (cr, br) = (c4.remainder(), b4.remainder());
+    for (c, b) in c4.zip(b4) {
+        for l in 0..4 {
+            let v = (ra + c[l]) - 2.0 * b[l];
+            m[l] = if v > m[l] { v } else { m[l] };
+        }
+    }
+    for (&c, &b) in cr.iter().zip(br) {
+        let v = (ra + c) - 2.0 * b;
+        m[0] = if v > m[0] { v } else { m[0] };
+    }
+    m[0].max(m[1]).max(m[2].max(m[3]))
+}
+
 /// The swap threshold of the authors' code (`delta <= 1e-8` ends a pair).
 pub const SWAP_EPS: f64 = 1e-8;
 
@@ -151,35 +171,36 @@ pub fn local_search<S: Score>(
     }
     let mut colg = vec![0f64; n];
     let mut colf = vec![0f64; n];
-    let mut slab: Vec<f64> = Vec::new();
-    let mut cols: Vec<u32> = Vec::new();
-    let mut off = vec![0usize; k];
+    let mut block: Vec<f64> = Vec::new();
     let mut rowd: Vec<f64> = Vec::new();
     let mut cold: Vec<f64> = Vec::new();
+    // A pair's gains depend only on the two chunks' memberships (u_k changes only when chunk k
+    // swaps), so a pair that ended without a gain stays without one until either chunk changes:
+    // skipping it is exact. `version[k]` counts chunk k's swaps; `settled` holds the versions at
+    // which a pair was last found exhausted.
+    let mut version = vec![0u64; k];
+    let mut settled = vec![u64::MAX; k * k * 2];
 
     for _pass in 0..iters {
         let mut improved = false;
         for k1 in 0..k.saturating_sub(1) {
-            cols.clear();
             for k2 in k1 + 1..k {
-                off[k2] = cols.len();
-                cols.extend_from_slice(&chunks[k2]);
-            }
-            let w = cols.len();
-            let fl = chunks[k1].len();
-            if fl == 0 || w == 0 {
-                continue;
-            }
-            slab.resize(fl * w, 0.0);
-            for a in 0..fl {
-                u.gather(chunks[k1][a] as usize, &cols, &mut slab[a * w..(a + 1) * w]);
-            }
-            for k2 in k1 + 1..k {
-                let gl = chunks[k2].len();
-                if gl == 0 {
+                let key = (k1 * k + k2) * 2;
+                if settled[key] == version[k1] && settled[key + 1] == version[k2] {
                     continue;
                 }
-                let o2 = off[k2];
+                let (fl, gl) = (chunks[k1].len(), chunks[k2].len());
+                if fl == 0 || gl == 0 {
+                    continue;
+                }
+                block.resize(fl * gl, 0.0);
+                for a in 0..fl {
+                    u.gather(
+                        chunks[k1][a] as usize,
+                        &chunks[k2],
+                        &mut block[a * gl..(a + 1) * gl],
+                    );
+                }
                 loop {
                     let (c1, c2) = (&cu[k1 * n..(k1 + 1) * n], &cu[k2 * n..(k2 + 1) * n]);
                     rowd.clear();
@@ -188,24 +209,21 @@ pub fn local_search<S: Score>(
                     cold.extend(chunks[k2].iter().map(|&g| c1[g as usize] - c2[g as usize]));
                     let (mut best, mut ba) = (f64::NEG_INFINITY, 0usize);
                     for (a, &ra) in rowd.iter().enumerate() {
-                        let s = &slab[a * w + o2..a * w + o2 + gl];
-                        let mut m = f64::NEG_INFINITY;
-                        for (&cb, &ub) in cold.iter().zip(s) {
-                            m = m.max((ra + cb) - 2.0 * ub);
-                        }
+                        let m = row_max(ra, &cold, &block[a * gl..(a + 1) * gl]);
                         if m > best {
                             best = m;
                             ba = a;
                         }
                     }
                     if best.is_nan() || best <= SWAP_EPS {
+                        settled[key] = version[k1];
+                        settled[key + 1] = version[k2];
                         break;
                     }
                     let ra = rowd[ba];
-                    let s = &slab[ba * w + o2..ba * w + o2 + gl];
                     let bb = cold
                         .iter()
-                        .zip(s)
+                        .zip(&block[ba * gl..(ba + 1) * gl])
                         .position(|(&cb, &ub)| (ra + cb) - 2.0 * ub == best)
                         .expect("the row maximum is attained in its row");
                     let f = chunks[k1][ba];
@@ -222,11 +240,12 @@ pub fn local_search<S: Score>(
                         *u1 += ug - uf;
                         *u2 += uf - ug;
                     }
-                    cols[o2 + bb] = f;
                     for a in 0..fl {
-                        slab[a * w + o2 + bb] = u.at(chunks[k1][a] as usize, f as usize);
+                        block[a * gl + bb] = u.at(chunks[k1][a] as usize, f as usize);
                     }
-                    u.gather(g as usize, &cols, &mut slab[ba * w..(ba + 1) * w]);
+                    u.gather(g as usize, &chunks[k2], &mut block[ba * gl..(ba + 1) * gl]);
+                    version[k1] += 1;
+                    version[k2] += 1;
                     stats.swaps += 1;
                     improved = true;
                 }

@@ -175,6 +175,44 @@ impl Similarity {
         }
     }
 
+    /// As [`Similarity::from_descriptors`] with float32 accumulation (`matrixmultiply::sgemm`,
+    /// about twice as fast): entries may differ from the float64 path in the last bit.
+    pub fn from_descriptors_f32(desc: Descriptors) -> Similarity {
+        let (n, d) = (desc.n, desc.d);
+        let x = &desc.data;
+        let mut s = vec![0f32; n * n];
+        for r0 in (0..n).step_by(HOST_BLOCK_ROWS) {
+            let rows = HOST_BLOCK_ROWS.min(n - r0);
+            // SAFETY: as in `from_descriptors`, but writing straight into rows r0.. of `s`,
+            // columns r0.. (row stride n).
+            unsafe {
+                matrixmultiply::sgemm(
+                    rows,
+                    d,
+                    n - r0,
+                    1.0,
+                    x.as_ptr().add(r0 * d),
+                    d as isize,
+                    1,
+                    x.as_ptr().add(r0 * d),
+                    1,
+                    d as isize,
+                    0.0,
+                    s.as_mut_ptr().add(r0 * n + r0),
+                    n as isize,
+                    1,
+                );
+            }
+        }
+        mirror_upper(&mut s, n);
+        Similarity {
+            n,
+            s,
+            st: None,
+            descriptors: Some(desc),
+        }
+    }
+
     /// The similarity of descriptors computed on the GPU ([`similarity_host`]).
     pub fn from_descriptors_gpu(
         gpu: &Gpu,
