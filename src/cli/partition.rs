@@ -8,8 +8,15 @@ use davggt::io::tensorfile;
 use davggt::partition::{self, Descriptors, KRule, Method, PartitionConfig, RngKind, Similarity};
 use serde_json::json;
 
+/// Boxed so the subcommand enum stays small (its arguments are mostly paths and strings).
 #[derive(clap::Args)]
 pub struct Args {
+    #[command(flatten)]
+    inner: Box<PartitionArgs>,
+}
+
+#[derive(clap::Args)]
+struct PartitionArgs {
     /// Safetensors file with `descriptors` [N, d] (or a similarity [N, N], see --similarity-key).
     #[arg(long)]
     descriptors: PathBuf,
@@ -83,7 +90,7 @@ enum RngArg {
     Numpy,
 }
 
-fn load_similarity(a: &Args) -> Result<Similarity> {
+fn load_similarity(a: &PartitionArgs) -> Result<Similarity> {
     let (mut all, _) = tensorfile::read(&a.descriptors)?;
     let mut names: Vec<String> = all.keys().cloned().collect();
     names.sort();
@@ -132,6 +139,7 @@ fn load_similarity(a: &Args) -> Result<Similarity> {
 }
 
 pub fn run(a: Args) -> Result<()> {
+    let a = *a.inner;
     let t0 = Instant::now();
     let initial_split = match &a.initial_split {
         Some(p) => {

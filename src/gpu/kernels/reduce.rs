@@ -130,7 +130,7 @@ pub fn l2_normalize(gpu: &Gpu, x: &Tensor) -> Result<Tensor> {
         });
     }
     let c = *x.shape().last().unwrap();
-    let rows = if c == 0 { 0 } else { x.numel() / c };
+    let rows = x.numel().checked_div(c).unwrap_or(0);
     let out = Tensor::empty(gpu, x.shape(), DType::F32)?;
     if rows == 0 {
         return Ok(out);
