@@ -20,6 +20,17 @@ pub trait Score {
     fn gather(&self, i: usize, cols: &[u32], out: &mut [f64]);
     /// `out[m] = U[m, j]` for all m (column j).
     fn column(&self, j: usize, out: &mut [f64]);
+    /// The authors' update after f (in chunk 1) and g (in chunk 2) trade places:
+    /// `u1 += U[:, g] − U[:, f]`, `u2 += U[:, f] − U[:, g]`. `buf` is scratch of length 2·N.
+    fn swap_update(&self, g: usize, f: usize, u1: &mut [f64], u2: &mut [f64], buf: &mut [f64]) {
+        let (colg, colf) = buf.split_at_mut(self.n());
+        self.column(g, colg);
+        self.column(f, colf);
+        for (((a, b), &ug), &uf) in u1.iter_mut().zip(u2.iter_mut()).zip(&*colg).zip(&*colf) {
+            *a += ug - uf;
+            *b += uf - ug;
+        }
+    }
 }
 
 /// δ = 1 − max(s, 0) with a zero diagonal, computed from the float32 similarity on the fly
@@ -60,6 +71,28 @@ impl Score for Dissimilarity<'_> {
             *o = delta_of(s);
         }
         out[j] = 0.0;
+    }
+    /// Fused: δ is formed from the float32 columns inside the update loop (no scratch rows), with
+    /// the two diagonal entries (i = g, i = f) handled on their own so the values match exactly.
+    fn swap_update(&self, g: usize, f: usize, u1: &mut [f64], u2: &mut [f64], _buf: &mut [f64]) {
+        let (sg, sf) = (self.0.col(g), self.0.col(f));
+        let run = |lo: usize, hi: usize, u1: &mut [f64], u2: &mut [f64]| {
+            for i in lo..hi {
+                let (ug, uf) = (delta_of(sg[i]), delta_of(sf[i]));
+                u1[i] += ug - uf;
+                u2[i] += uf - ug;
+            }
+        };
+        let (a, b) = (g.min(f), g.max(f));
+        run(0, a, u1, u2);
+        run(a + 1, b, u1, u2);
+        run(b + 1, sg.len(), u1, u2);
+        for i in [a, b] {
+            let ug = if i == g { 0.0 } else { delta_of(sg[i]) };
+            let uf = if i == f { 0.0 } else { delta_of(sf[i]) };
+            u1[i] += ug - uf;
+            u2[i] += uf - ug;
+        }
     }
 }
 
@@ -169,8 +202,7 @@ pub fn local_search<S: Score>(
             }
         }
     }
-    let mut colg = vec![0f64; n];
-    let mut colf = vec![0f64; n];
+    let mut scratch = vec![0f64; 2 * n];
     let mut block: Vec<f64> = Vec::new();
     let mut rowd: Vec<f64> = Vec::new();
     let mut cold: Vec<f64> = Vec::new();
@@ -230,16 +262,9 @@ pub fn local_search<S: Score>(
                     let g = chunks[k2][bb];
                     chunks[k1][ba] = g;
                     chunks[k2][bb] = f;
-                    u.column(g as usize, &mut colg);
-                    u.column(f as usize, &mut colf);
                     let (lo, hi) = cu.split_at_mut(k2 * n);
                     let (c1, c2) = (&mut lo[k1 * n..(k1 + 1) * n], &mut hi[..n]);
-                    for (((u1, u2), &ug), &uf) in
-                        c1.iter_mut().zip(c2.iter_mut()).zip(&colg).zip(&colf)
-                    {
-                        *u1 += ug - uf;
-                        *u2 += uf - ug;
-                    }
+                    u.swap_update(g as usize, f as usize, c1, c2, &mut scratch);
                     for a in 0..fl {
                         block[a * gl + bb] = u.at(chunks[k1][a] as usize, f as usize);
                     }
