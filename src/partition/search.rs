@@ -20,6 +20,8 @@ pub trait Score {
     fn gather(&self, i: usize, cols: &[u32], out: &mut [f64]);
     /// `out[m] = U[m, j]` for all m (column j).
     fn column(&self, j: usize, out: &mut [f64]);
+    /// A lower bound on every entry of U (lets the search rule out a pair from its u_k alone).
+    fn lower_bound(&self) -> f64;
     /// The authors' update after f (in chunk 1) and g (in chunk 2) trade places:
     /// `u1 += U[:, g] − U[:, f]`, `u2 += U[:, f] − U[:, g]`. `buf` is scratch of length 2·N.
     fn swap_update(&self, g: usize, f: usize, u1: &mut [f64], u2: &mut [f64], buf: &mut [f64]) {
@@ -65,6 +67,9 @@ impl Score for Dissimilarity<'_> {
                 *o = 0.0;
             }
         }
+    }
+    fn lower_bound(&self) -> f64 {
+        0.0
     }
     fn column(&self, j: usize, out: &mut [f64]) {
         for (o, &s) in out.iter_mut().zip(self.0.col(j)) {
@@ -117,6 +122,9 @@ impl Score for Dense {
         for (o, &c) in out.iter_mut().zip(cols) {
             *o = row[c as usize];
         }
+    }
+    fn lower_bound(&self) -> f64 {
+        self.u.iter().copied().fold(0.0, f64::min)
     }
     fn column(&self, j: usize, out: &mut [f64]) {
         let src = match &self.ut {
@@ -211,6 +219,7 @@ pub fn local_search<S: Score>(
     // skipping it is exact. `version[k]` counts chunk k's swaps; `settled` holds the versions at
     // which a pair was last found exhausted.
     let mut version = vec![0u64; k];
+    let u_lo = u.lower_bound();
     let mut settled = vec![u64::MAX; k * k * 2];
 
     for _pass in 0..iters {
@@ -224,6 +233,25 @@ pub fn local_search<S: Score>(
                 let (fl, gl) = (chunks[k1].len(), chunks[k2].len());
                 if fl == 0 || gl == 0 {
                     continue;
+                }
+                // Every gain is fl(fl(row[a] + col[b]) − 2·U) ≤ fl(fl(max row + max col) − 2·U_lo)
+                // (rounding is monotone), so when that bound is ≤ 1e-8 the pair would stop at
+                // once: the same decision, without gathering its block.
+                {
+                    let (c1, c2) = (&cu[k1 * n..(k1 + 1) * n], &cu[k2 * n..(k2 + 1) * n]);
+                    let mr = chunks[k1]
+                        .iter()
+                        .map(|&f| c2[f as usize] - c1[f as usize])
+                        .fold(f64::NEG_INFINITY, f64::max);
+                    let mc = chunks[k2]
+                        .iter()
+                        .map(|&g| c1[g as usize] - c2[g as usize])
+                        .fold(f64::NEG_INFINITY, f64::max);
+                    if (mr + mc) - 2.0 * u_lo <= SWAP_EPS {
+                        settled[key] = version[k1];
+                        settled[key + 1] = version[k2];
+                        continue;
+                    }
                 }
                 block.resize(fl * gl, 0.0);
                 for a in 0..fl {
