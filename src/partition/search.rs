@@ -6,10 +6,10 @@
 //! `(row[a] + col[b]) − 2·U[F_a, G_b]`, the first maximum in row-major order wins, the swap
 //! threshold is `> 1e-8`, and the update adds `U[:, g] − U[:, f]` (formed first, then added).
 //!
-//! Speed: for a fixed first chunk k1, the block `U[F, C_k]` of every later chunk is gathered once
-//! into a contiguous slab (one cache-resident row of U per frame of F), so each pair's gain matrix
-//! is a dense |F|×|G| sweep; a swap patches one slab row and one slab column, and the two `u_k`
-//! rows in O(N).
+//! Speed: a pair's block `U[F, G]` is gathered once into a dense |F|×|G| array, so each gain
+//! matrix is a straight sweep; a swap patches one row and one column of it and the two `u_k` rows
+//! in O(N). A pair whose two chunks have not changed since it was last exhausted cannot have a
+//! gain now, so later passes skip it (exactly: it would find the same gains and stop again).
 
 /// A score matrix the search maximises within chunks. `U` must have a zero diagonal.
 pub trait Score {
@@ -20,6 +20,19 @@ pub trait Score {
     fn gather(&self, i: usize, cols: &[u32], out: &mut [f64]);
     /// `out[m] = U[m, j]` for all m (column j).
     fn column(&self, j: usize, out: &mut [f64]);
+    /// A lower bound on every entry of U (lets the search rule out a pair from its u_k alone).
+    fn lower_bound(&self) -> f64;
+    /// The authors' update after f (in chunk 1) and g (in chunk 2) trade places:
+    /// `u1 += U[:, g] − U[:, f]`, `u2 += U[:, f] − U[:, g]`. `buf` is scratch of length 2·N.
+    fn swap_update(&self, g: usize, f: usize, u1: &mut [f64], u2: &mut [f64], buf: &mut [f64]) {
+        let (colg, colf) = buf.split_at_mut(self.n());
+        self.column(g, colg);
+        self.column(f, colf);
+        for (((a, b), &ug), &uf) in u1.iter_mut().zip(u2.iter_mut()).zip(&*colg).zip(&*colf) {
+            *a += ug - uf;
+            *b += uf - ug;
+        }
+    }
 }
 
 /// δ = 1 − max(s, 0) with a zero diagonal, computed from the float32 similarity on the fly
@@ -55,11 +68,36 @@ impl Score for Dissimilarity<'_> {
             }
         }
     }
+    fn lower_bound(&self) -> f64 {
+        0.0
+    }
     fn column(&self, j: usize, out: &mut [f64]) {
         for (o, &s) in out.iter_mut().zip(self.0.col(j)) {
             *o = delta_of(s);
         }
         out[j] = 0.0;
+    }
+    /// Fused: δ is formed from the float32 columns inside the update loop (no scratch rows), with
+    /// the two diagonal entries (i = g, i = f) handled on their own so the values match exactly.
+    fn swap_update(&self, g: usize, f: usize, u1: &mut [f64], u2: &mut [f64], _buf: &mut [f64]) {
+        let (sg, sf) = (self.0.col(g), self.0.col(f));
+        let run = |lo: usize, hi: usize, u1: &mut [f64], u2: &mut [f64]| {
+            for i in lo..hi {
+                let (ug, uf) = (delta_of(sg[i]), delta_of(sf[i]));
+                u1[i] += ug - uf;
+                u2[i] += uf - ug;
+            }
+        };
+        let (a, b) = (g.min(f), g.max(f));
+        run(0, a, u1, u2);
+        run(a + 1, b, u1, u2);
+        run(b + 1, sg.len(), u1, u2);
+        for i in [a, b] {
+            let ug = if i == g { 0.0 } else { delta_of(sg[i]) };
+            let uf = if i == f { 0.0 } else { delta_of(sf[i]) };
+            u1[i] += ug - uf;
+            u2[i] += uf - ug;
+        }
     }
 }
 
@@ -84,6 +122,9 @@ impl Score for Dense {
         for (o, &c) in out.iter_mut().zip(cols) {
             *o = row[c as usize];
         }
+    }
+    fn lower_bound(&self) -> f64 {
+        self.u.iter().copied().fold(0.0, f64::min)
     }
     fn column(&self, j: usize, out: &mut [f64]) {
         let src = match &self.ut {
@@ -118,6 +159,26 @@ pub fn objective<S: Score>(chunks: &[Vec<u32>], u: &S) -> f64 {
     j
 }
 
+/// `max_b (ra + cold[b]) − 2·block[b]`, the exact gain expression, with four independent maxima
+/// so the comparison chain does not serialise the sweep.
+#[inline]
+fn row_max(ra: f64, cold: &[f64], block: &[f64]) -> f64 {
+    let mut m = [f64::NEG_INFINITY; 4];
+    let (c4, b4) = (cold.chunks_exact(4), block.chunks_exact(4));
+    let (cr, br) = (c4.remainder(), b4.remainder());
+    for (c, b) in c4.zip(b4) {
+        for l in 0..4 {
+            let v = (ra + c[l]) - 2.0 * b[l];
+            m[l] = if v > m[l] { v } else { m[l] };
+        }
+    }
+    for (&c, &b) in cr.iter().zip(br) {
+        let v = (ra + c) - 2.0 * b;
+        m[0] = if v > m[0] { v } else { m[0] };
+    }
+    m[0].max(m[1]).max(m[2].max(m[3]))
+}
+
 /// The swap threshold of the authors' code (`delta <= 1e-8` ends a pair).
 pub const SWAP_EPS: f64 = 1e-8;
 
@@ -149,37 +210,57 @@ pub fn local_search<S: Score>(
             }
         }
     }
-    let mut colg = vec![0f64; n];
-    let mut colf = vec![0f64; n];
-    let mut slab: Vec<f64> = Vec::new();
-    let mut cols: Vec<u32> = Vec::new();
-    let mut off = vec![0usize; k];
+    let mut scratch = vec![0f64; 2 * n];
+    let mut block: Vec<f64> = Vec::new();
     let mut rowd: Vec<f64> = Vec::new();
     let mut cold: Vec<f64> = Vec::new();
+    // A pair's gains depend only on the two chunks' memberships (u_k changes only when chunk k
+    // swaps), so a pair that ended without a gain stays without one until either chunk changes:
+    // skipping it is exact. `version[k]` counts chunk k's swaps; `settled` holds the versions at
+    // which a pair was last found exhausted.
+    let mut version = vec![0u64; k];
+    let u_lo = u.lower_bound();
+    let mut settled = vec![u64::MAX; k * k * 2];
 
     for _pass in 0..iters {
         let mut improved = false;
         for k1 in 0..k.saturating_sub(1) {
-            cols.clear();
             for k2 in k1 + 1..k {
-                off[k2] = cols.len();
-                cols.extend_from_slice(&chunks[k2]);
-            }
-            let w = cols.len();
-            let fl = chunks[k1].len();
-            if fl == 0 || w == 0 {
-                continue;
-            }
-            slab.resize(fl * w, 0.0);
-            for a in 0..fl {
-                u.gather(chunks[k1][a] as usize, &cols, &mut slab[a * w..(a + 1) * w]);
-            }
-            for k2 in k1 + 1..k {
-                let gl = chunks[k2].len();
-                if gl == 0 {
+                let key = (k1 * k + k2) * 2;
+                if settled[key] == version[k1] && settled[key + 1] == version[k2] {
                     continue;
                 }
-                let o2 = off[k2];
+                let (fl, gl) = (chunks[k1].len(), chunks[k2].len());
+                if fl == 0 || gl == 0 {
+                    continue;
+                }
+                // Every gain is fl(fl(row[a] + col[b]) − 2·U) ≤ fl(fl(max row + max col) − 2·U_lo)
+                // (rounding is monotone), so when that bound is ≤ 1e-8 the pair would stop at
+                // once: the same decision, without gathering its block.
+                {
+                    let (c1, c2) = (&cu[k1 * n..(k1 + 1) * n], &cu[k2 * n..(k2 + 1) * n]);
+                    let mr = chunks[k1]
+                        .iter()
+                        .map(|&f| c2[f as usize] - c1[f as usize])
+                        .fold(f64::NEG_INFINITY, f64::max);
+                    let mc = chunks[k2]
+                        .iter()
+                        .map(|&g| c1[g as usize] - c2[g as usize])
+                        .fold(f64::NEG_INFINITY, f64::max);
+                    if (mr + mc) - 2.0 * u_lo <= SWAP_EPS {
+                        settled[key] = version[k1];
+                        settled[key + 1] = version[k2];
+                        continue;
+                    }
+                }
+                block.resize(fl * gl, 0.0);
+                for a in 0..fl {
+                    u.gather(
+                        chunks[k1][a] as usize,
+                        &chunks[k2],
+                        &mut block[a * gl..(a + 1) * gl],
+                    );
+                }
                 loop {
                     let (c1, c2) = (&cu[k1 * n..(k1 + 1) * n], &cu[k2 * n..(k2 + 1) * n]);
                     rowd.clear();
@@ -188,45 +269,36 @@ pub fn local_search<S: Score>(
                     cold.extend(chunks[k2].iter().map(|&g| c1[g as usize] - c2[g as usize]));
                     let (mut best, mut ba) = (f64::NEG_INFINITY, 0usize);
                     for (a, &ra) in rowd.iter().enumerate() {
-                        let s = &slab[a * w + o2..a * w + o2 + gl];
-                        let mut m = f64::NEG_INFINITY;
-                        for (&cb, &ub) in cold.iter().zip(s) {
-                            m = m.max((ra + cb) - 2.0 * ub);
-                        }
+                        let m = row_max(ra, &cold, &block[a * gl..(a + 1) * gl]);
                         if m > best {
                             best = m;
                             ba = a;
                         }
                     }
                     if best.is_nan() || best <= SWAP_EPS {
+                        settled[key] = version[k1];
+                        settled[key + 1] = version[k2];
                         break;
                     }
                     let ra = rowd[ba];
-                    let s = &slab[ba * w + o2..ba * w + o2 + gl];
                     let bb = cold
                         .iter()
-                        .zip(s)
+                        .zip(&block[ba * gl..(ba + 1) * gl])
                         .position(|(&cb, &ub)| (ra + cb) - 2.0 * ub == best)
                         .expect("the row maximum is attained in its row");
                     let f = chunks[k1][ba];
                     let g = chunks[k2][bb];
                     chunks[k1][ba] = g;
                     chunks[k2][bb] = f;
-                    u.column(g as usize, &mut colg);
-                    u.column(f as usize, &mut colf);
                     let (lo, hi) = cu.split_at_mut(k2 * n);
                     let (c1, c2) = (&mut lo[k1 * n..(k1 + 1) * n], &mut hi[..n]);
-                    for (((u1, u2), &ug), &uf) in
-                        c1.iter_mut().zip(c2.iter_mut()).zip(&colg).zip(&colf)
-                    {
-                        *u1 += ug - uf;
-                        *u2 += uf - ug;
-                    }
-                    cols[o2 + bb] = f;
+                    u.swap_update(g as usize, f as usize, c1, c2, &mut scratch);
                     for a in 0..fl {
-                        slab[a * w + o2 + bb] = u.at(chunks[k1][a] as usize, f as usize);
+                        block[a * gl + bb] = u.at(chunks[k1][a] as usize, f as usize);
                     }
-                    u.gather(g as usize, &cols, &mut slab[ba * w..(ba + 1) * w]);
+                    u.gather(g as usize, &chunks[k2], &mut block[ba * gl..(ba + 1) * gl]);
+                    version[k1] += 1;
+                    version[k2] += 1;
                     stats.swaps += 1;
                     improved = true;
                 }
