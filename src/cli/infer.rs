@@ -66,9 +66,17 @@ pub fn run(a: Args) -> Result<()> {
         }
         t
     } else if !a.images.is_empty() {
-        bail!(
-            "--images is not available yet (the official preprocessing, davggt::io::preprocess, is not merged into this build); preprocess elsewhere and pass --input-tensor"
-        );
+        // The same loader `preprocess` and `reconstruct` use: the official crop mode at 518.
+        let inputs: Vec<String> = a.images.iter().map(|p| p.display().to_string()).collect();
+        let paths = davggt::io::images::discover(&inputs)?;
+        let batch = davggt::io::preprocess::load_and_preprocess(
+            &paths,
+            &davggt::io::preprocess::PreprocessOptions::default(),
+        )?;
+        tensorfile::HostTensor {
+            shape: batch.shape.to_vec(),
+            data: batch.images,
+        }
     } else {
         bail!("give --images DIR|FILES… or --input-tensor T.safetensors");
     };
