@@ -1,7 +1,7 @@
 //! `davggt infer`: VGGT on a batch of frames, optionally dumping every output tensor.
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
@@ -49,16 +49,8 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let cfg = match &a.config {
-        Some(p) => Config::from_json_file(p)?,
-        None => Config::vggt_1b(),
-    };
-    let weights = match (&a.weights, a.random_weights) {
-        (Some(_), true) => bail!("give either --weights or --random-weights, not both"),
-        (None, false) => bail!("--weights W.safetensors (or --random-weights) is required"),
-        (Some(p), false) => Weights::open(p, &cfg)?,
-        (None, true) => Weights::random(&cfg, a.seed),
-    };
+    let cfg = load_config(a.config.as_deref())?;
+    let weights = load_weights(a.weights.as_deref(), a.random_weights, a.seed, &cfg)?;
     let images = if let Some(t) = &a.input_tensor {
         let t = tensorfile::read_one(t, "images")?;
         if t.data.iter().any(|v| !v.is_finite()) {
@@ -75,13 +67,42 @@ pub fn run(a: Args) -> Result<()> {
     if a.cpu {
         go(&Cpu, &a, &cfg, &weights, &images, None)
     } else {
-        let gpu = Gpu::new_headless(GpuOptions::default())?;
-        if a.f16_weights && !gpu.set_weights_f16(true) {
-            eprintln!("note: this device has no f16 support; weights stay f32");
-        }
+        let gpu = open_gpu(a.f16_weights)?;
         let limit = gpu.limits.max_buffer_size;
         go(&gpu, &a, &cfg, &weights, &images, Some(limit))
     }
+}
+
+/// `--config C.json`, else VGGT-1B (shared with `reconstruct`).
+pub(crate) fn load_config(path: Option<&Path>) -> Result<Config> {
+    match path {
+        Some(p) => Config::from_json_file(p),
+        None => Ok(Config::vggt_1b()),
+    }
+}
+
+/// `--weights W` or `--random-weights` (seeded), verified against `cfg`.
+pub(crate) fn load_weights(
+    path: Option<&Path>,
+    random: bool,
+    seed: u64,
+    cfg: &Config,
+) -> Result<Weights> {
+    Ok(match (path, random) {
+        (Some(_), true) => bail!("give either --weights or --random-weights, not both"),
+        (None, false) => bail!("--weights W.safetensors (or --random-weights) is required"),
+        (Some(p), false) => Weights::open(p, cfg)?,
+        (None, true) => Weights::random(cfg, seed),
+    })
+}
+
+/// The headless GPU, with f16 weight storage when asked and supported.
+pub(crate) fn open_gpu(f16_weights: bool) -> Result<Gpu> {
+    let gpu = Gpu::new_headless(GpuOptions::default())?;
+    if f16_weights && !gpu.set_weights_f16(true) {
+        eprintln!("note: this device has no f16 support; weights stay f32");
+    }
+    Ok(gpu)
 }
 
 fn go<B: Backend>(

@@ -18,6 +18,7 @@ pub mod merge;
 pub mod model;
 pub mod progress;
 pub mod run;
+pub mod sources;
 pub mod summary;
 pub mod synthetic;
 pub mod vggt;
