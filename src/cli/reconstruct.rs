@@ -176,7 +176,6 @@ pub fn run(a: Args) -> Result<()> {
     let t0 = Instant::now();
     let frames = Arc::new(PreprocessedFrames::load(&paths, &pre)?);
     let t_pre = t0.elapsed().as_secs_f64();
-    let t1 = Instant::now();
     let weights = load_weights(weights_file.as_deref(), a.random_weights, a.seed, &cfg)?;
     let (recon, mut summary) = if a.cpu {
         go(Cpu, &a, &cfg, &weights, frames.clone(), None)?
@@ -208,7 +207,6 @@ pub fn run(a: Args) -> Result<()> {
         .seconds
         .insert("export".into(), t.elapsed().as_secs_f64());
     summary.total_seconds = t0.elapsed().as_secs_f64();
-    let _ = t1;
     davggt::io::atomic::write_bytes(&a.out.join("summary.json"), summary.to_json().as_bytes())?;
 
     if a.json {
@@ -330,7 +328,7 @@ fn to_export(
     let mut rec = export::Reconstruction::new(out);
     let anchor = r.anchors.first().copied().unwrap_or(0);
     rec.world_frame = WorldFrame::Aligned(format!(
-        "the camera of the anchor frame {anchor} (the first frame of chunk 0; OpenCV axes: x right, y down, z forward); every chunk aligned into it"
+        "chunk 0's VGGT world: the camera of its first frame, the anchor frame {anchor} (OpenCV axes: x right, y down, z forward), as VGGT predicts it; every other chunk aligned into it"
     ));
     Ok(rec)
 }

@@ -1,0 +1,390 @@
+//! `davggt reconstruct` end to end: the built binary on the tiny fixture model over the sample
+//! photos, and the frame source against the official preprocessing.
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use davggt::io::preprocess::{self, PreprocessMode, PreprocessOptions};
+use davggt::pipeline::sources::{PreprocessedFrames, window_of};
+use davggt::pipeline::vggt::FrameSource;
+use serde_json::Value;
+
+fn samples() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/sample")
+}
+
+fn tiny() -> Option<(PathBuf, PathBuf)> {
+    let f = common::fixtures("vggt-tiny")?;
+    Some((f.join("config.json"), f.join("weights.safetensors")))
+}
+
+fn davggt(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_davggt"))
+        .args(args)
+        .env_remove("DAVGGT_WEIGHTS")
+        .env(
+            "XDG_RUNTIME_DIR",
+            std::env::var("XDG_RUNTIME_DIR").unwrap_or("/tmp".into()),
+        )
+        .output()
+        .expect("running davggt")
+}
+
+/// `reconstruct` with the tiny model on the CPU backend at 56 px, plus `extra`.
+fn tiny_run(images: &Path, out: &Path, extra: &[&str]) -> Option<Output> {
+    let (cfg, w) = tiny()?;
+    let mut args = vec![
+        "reconstruct".to_string(),
+        images.display().to_string(),
+        "--config".into(),
+        cfg.display().to_string(),
+        "--weights".into(),
+        w.display().to_string(),
+        "--out".into(),
+        out.display().to_string(),
+        "--size".into(),
+        "56".into(),
+        "--no-progress".into(),
+    ];
+    args.extend(extra.iter().map(|s| s.to_string()));
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    Some(davggt(&refs))
+}
+
+fn ok(o: &Output) -> String {
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "davggt failed: {err}");
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn json(p: &Path) -> Value {
+    serde_json::from_slice(&std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display())))
+        .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+/// Every file under `dir`, relative path → bytes.
+fn tree(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    fn walk(base: &Path, d: &Path, out: &mut BTreeMap<PathBuf, Vec<u8>>) {
+        for e in std::fs::read_dir(d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                walk(base, &p, out);
+            } else {
+                out.insert(
+                    p.strip_prefix(base).unwrap().to_path_buf(),
+                    std::fs::read(&p).unwrap(),
+                );
+            }
+        }
+    }
+    let mut out = BTreeMap::new();
+    walk(dir, dir, &mut out);
+    out
+}
+
+#[test]
+fn results_dir_complete_ordered_and_reproducible() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    // 8 frames in chunks of 2: K = 4 chunks, three of them aligned to chunk 0.
+    let args = ["--cpu", "--chunk-size", "2", "--seed", "7", "--json"];
+    let Some(out) = tiny_run(&samples(), &a, &args) else {
+        return;
+    };
+    let stdout = ok(&out);
+    let summary: Value = serde_json::from_str(&stdout).expect("--json prints the summary");
+    assert_eq!(summary["frames"], 8);
+    assert_eq!(summary["chunks"], 4);
+    assert_eq!(summary["single_pass"], false);
+    assert_eq!(json(&a.join("summary.json"))["chunks"], 4);
+    let slots: u64 = summary["chunk_sizes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap())
+        .sum();
+    // Every frame once, plus the anchor repeated in each chunk after the first.
+    assert_eq!(slots, 8 + 3);
+
+    for f in [
+        "cameras.json",
+        "points.ply",
+        "scene.glb",
+        "transforms.json",
+        "sparse/0/cameras.txt",
+        "sparse/0/images.txt",
+        "sparse/0/points3D.txt",
+    ] {
+        assert!(a.join(f).is_file(), "{f} missing");
+    }
+    let inputs = davggt::io::images::discover(&[samples().display().to_string()]).unwrap();
+    assert_eq!(inputs.len(), 8);
+    let cams = json(&a.join("cameras.json"));
+    let frames = cams["frames"].as_array().unwrap();
+    assert_eq!(frames.len(), inputs.len());
+    for (i, (f, p)) in frames.iter().zip(&inputs).enumerate() {
+        assert_eq!(f["index"], i);
+        assert_eq!(
+            f["source"],
+            p.display().to_string(),
+            "frame {i} out of order"
+        );
+        assert!(a.join(format!("depth/{i:04}.npy")).is_file());
+        assert!(a.join(format!("depth/{i:04}.png")).is_file());
+    }
+    let images_txt = std::fs::read_to_string(a.join("sparse/0/images.txt")).unwrap();
+    for p in &inputs {
+        let name = p.file_name().unwrap().to_string_lossy();
+        assert_eq!(
+            images_txt.matches(&*name).count(),
+            1,
+            "{name} in images.txt"
+        );
+    }
+
+    ok(&tiny_run(&samples(), &b, &args).unwrap());
+    let (ta, tb) = (tree(&a), tree(&b));
+    assert_eq!(ta.keys().collect::<Vec<_>>(), tb.keys().collect::<Vec<_>>());
+    for (k, v) in &ta {
+        // The summary holds wall-clock seconds; everything else must repeat byte for byte.
+        if k != Path::new("summary.json") {
+            assert!(v == &tb[k], "{} differs between two runs", k.display());
+        }
+    }
+}
+
+#[test]
+fn partition_none_is_one_pass() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("r");
+    let Some(o) = tiny_run(
+        &samples(),
+        &out,
+        &["--cpu", "--partition", "none", "--json"],
+    ) else {
+        return;
+    };
+    let s: Value = serde_json::from_str(&ok(&o)).unwrap();
+    assert_eq!(s["single_pass"], true);
+    assert_eq!(s["chunks"], 1);
+    assert_eq!(s["chunk_sizes"][0], 8);
+    assert_eq!(
+        json(&out.join("cameras.json"))["frames"]
+            .as_array()
+            .unwrap()
+            .len(),
+        8
+    );
+}
+
+#[test]
+fn fewer_frames_than_two_chunks_fall_back_with_a_note() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("r");
+    let Some(o) = tiny_run(&samples(), &out, &["--cpu", "--chunk-size", "5"]) else {
+        return;
+    };
+    let stdout = ok(&o);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        stdout.contains("note: 8 frames make fewer than two chunks"),
+        "{stdout}"
+    );
+    assert!(
+        stderr.contains("note: 8 frames make fewer than two chunks"),
+        "{stderr}"
+    );
+    let s = json(&out.join("summary.json"));
+    assert_eq!(s["single_pass"], true);
+    assert_eq!(s["chunks"], 1);
+}
+
+#[test]
+fn existing_output_dir_is_refused_without_overwrite() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("r");
+    std::fs::create_dir(&out).unwrap();
+    std::fs::write(out.join("keep.txt"), b"mine").unwrap();
+    let Some(o) = tiny_run(&samples(), &out, &["--cpu", "--chunk-size", "4"]) else {
+        return;
+    };
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("--overwrite") && err.contains(&out.display().to_string()),
+        "{err}"
+    );
+    let t = tree(&out);
+    assert_eq!(t.len(), 1, "the refused run wrote {:?}", t.keys());
+    assert_eq!(t[Path::new("keep.txt")], b"mine");
+    // Nothing beside it either (no staging directory left behind).
+    assert_eq!(std::fs::read_dir(tmp.path()).unwrap().count(), 1);
+
+    ok(&tiny_run(
+        &samples(),
+        &out,
+        &["--cpu", "--chunk-size", "4", "--overwrite"],
+    )
+    .unwrap());
+    assert!(!out.join("keep.txt").exists());
+    assert!(out.join("cameras.json").is_file());
+}
+
+#[test]
+fn no_weights_stops_with_the_advice() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("r");
+    let o = davggt(&[
+        "reconstruct",
+        &samples().display().to_string(),
+        "--out",
+        &out.display().to_string(),
+    ]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    for s in [
+        "facebook/VGGT-1B",
+        "model.safetensors",
+        "5.03 GB",
+        "CC BY-NC 4.0",
+        "--weights",
+        "DAVGGT_WEIGHTS",
+    ] {
+        assert!(err.contains(s), "advice lacks {s:?}: {err}");
+    }
+    assert!(!out.exists());
+}
+
+#[test]
+fn missing_weights_file_is_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("r");
+    let missing = tmp.path().join("nowhere/model.safetensors");
+    let img = samples().display().to_string();
+    let o = davggt(&[
+        "reconstruct",
+        &img,
+        "--weights",
+        &missing.display().to_string(),
+        "--out",
+        &out.display().to_string(),
+    ]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains(&missing.display().to_string()), "{err}");
+    assert!(err.contains("facebook/VGGT-1B"), "{err}");
+    // The same through the environment variable.
+    let o = Command::new(env!("CARGO_BIN_EXE_davggt"))
+        .args(["reconstruct", &img, "--out", &out.display().to_string()])
+        .env("DAVGGT_WEIGHTS", &missing)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains(&missing.display().to_string()), "{err}");
+    assert!(!out.exists());
+}
+
+/// The GPU path once (lavapipe here): same layout, and the peak GPU bytes are reported.
+#[test]
+fn gpu_run_reports_peak_bytes() {
+    if common::gpu().is_none() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("r");
+    let Some(o) = tiny_run(&samples(), &out, &["--chunk-size", "3", "--json"]) else {
+        return;
+    };
+    let s: Value = serde_json::from_str(&ok(&o)).unwrap();
+    assert_eq!(s["chunks"], 2);
+    assert!(s["peak_gpu_bytes"].as_u64().unwrap() > 0, "{s}");
+    assert_eq!(
+        json(&out.join("cameras.json"))["frames"]
+            .as_array()
+            .unwrap()
+            .len(),
+        8
+    );
+}
+
+/// A portrait among landscapes: the frame source pads exactly as `load_and_preprocess`.
+#[test]
+fn frame_source_matches_official_batch_padding() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut paths = Vec::new();
+    for (i, name) in ["view_0.png", "view_1.png", "view_2.png"]
+        .iter()
+        .enumerate()
+    {
+        let img = image::open(samples().join(name)).unwrap().to_rgb8();
+        // Frame 1 becomes a 97×168 portrait, frame 2 a 224×61 strip: three shapes in one batch.
+        let img = match i {
+            1 => image::imageops::crop_imm(&img, 20, 0, 97, 168).to_image(),
+            2 => image::imageops::crop_imm(&img, 0, 50, 224, 61).to_image(),
+            _ => img,
+        };
+        let p = tmp.path().join(format!("f{i}.png"));
+        img.save(&p).unwrap();
+        paths.push(p);
+    }
+    for mode in [PreprocessMode::Crop, PreprocessMode::Pad] {
+        let opts = PreprocessOptions { mode, size: 70 };
+        let batch = preprocess::load_and_preprocess(&paths, &opts).unwrap();
+        let src = PreprocessedFrames::load(&paths, &opts).unwrap();
+        let [s, _, h, w] = batch.shape;
+        assert_eq!(src.len(), s);
+        assert_eq!(src.size(), (h, w));
+        assert_eq!(src.infos(), &batch.frames[..]);
+        let plane = 3 * h * w;
+        for i in 0..s {
+            let mine = src.load(i).unwrap();
+            assert!(
+                mine == batch.images[i * plane..(i + 1) * plane],
+                "{mode} frame {i}"
+            );
+            let colors = src.colors(i);
+            assert_eq!(colors.len(), h * w);
+            for (o, c) in colors.iter().enumerate() {
+                for (ch, &v) in c.iter().enumerate() {
+                    assert_eq!(f32::from(v) / 255.0, mine[ch * h * w + o]);
+                }
+            }
+            // The export window and the preprocessing's own map agree on every corner.
+            let info = &batch.frames[i];
+            let win = window_of(info);
+            let [ow, oh] = info.original_size;
+            for (x, y) in [
+                (0.0, 0.0),
+                (ow as f64, 0.0),
+                (0.0, oh as f64),
+                (ow as f64, oh as f64),
+            ] {
+                let m = info.original_to_model(x, y);
+                let q = win.original_to_model(glam::DVec2::new(x, y));
+                assert!(
+                    (q.x - m[0]).abs() < 1e-9 && (q.y - m[1]).abs() < 1e-9,
+                    "{mode} {i}"
+                );
+            }
+        }
+        // The mixed shapes really were padded.
+        assert!(batch.frames.iter().any(|f| f.placement != [0, 0]), "{mode}");
+    }
+    assert!(src_out_of_range(&paths));
+}
+
+fn src_out_of_range(paths: &[PathBuf]) -> bool {
+    let src = PreprocessedFrames::load(
+        paths,
+        &PreprocessOptions {
+            mode: PreprocessMode::Crop,
+            size: 56,
+        },
+    )
+    .unwrap();
+    src.load(src.len()).is_err()
+}
