@@ -234,11 +234,15 @@ fn go<B: Backend + MemoryProbe>(
     let mut model = Vggt::new(&backend, cfg, weights)?;
     model.opts.max_tensor_bytes = limit;
     let (h, w) = davggt::pipeline::vggt::FrameSource::size(&*frames);
-    // The largest pass: one chunk (or every frame for `--partition none`).
-    let per_pass = if a.partition == PartitionMode::None {
-        paths_len(&frames)
+    // The largest pass, refused now rather than after the encode: every frame in one pass, or
+    // the biggest of K = ⌊N/c⌋ balanced chunks (up to ⌈N/K⌉ frames) plus the anchors.
+    let n = paths_len(&frames);
+    let opts_k = ReconstructOptions::default().k_rule;
+    let k = davggt::partition::split::num_chunks(n, a.chunk_size.max(1), opts_k);
+    let per_pass = if a.partition == PartitionMode::None || k <= 1 {
+        n
     } else {
-        (a.chunk_size + a.anchors).min(paths_len(&frames))
+        (n.div_ceil(k) + a.anchors).min(n)
     };
     model.check_sizes(per_pass, h, w)?;
     let mut chunk_model = VggtChunkModel::new(backend, model, Box::new(frames))?;
