@@ -202,7 +202,22 @@ pub fn run(a: Args) -> Result<()> {
         overwrite: a.overwrite,
         ..ExportOptions::default()
     };
-    let written = export::export_all(&rec, &a.out, &opts)?;
+    let written = match export::export_all(&rec, &a.out, &opts) {
+        Ok(w) => w,
+        Err(e) => {
+            // The long run is done: its figures are still worth reading.
+            eprint!("{}", summary.to_text());
+            let hint = if a.random_weights {
+                " (random weights predict arbitrary cameras; a real checkpoint is needed for usable exports)"
+            } else {
+                ""
+            };
+            return Err(e.context(format!(
+                "exporting into {}: nothing was written{hint}",
+                a.out.display()
+            )));
+        }
+    };
     summary
         .seconds
         .insert("export".into(), t.elapsed().as_secs_f64());
