@@ -411,3 +411,26 @@ fn full_size_layout_is_accepted_and_inspected() {
     assert!(stdout.contains("matches VGGT-1B: no"), "{stdout}");
     assert!(stdout.contains("shape mismatch(es)"), "{stdout}");
 }
+
+/// A seeded random model (the benchmark model) predicts usable cameras: positive fields of view,
+/// hence finite intrinsics, so its results can be exported. Zero-mean pose weights alone would give
+/// FoV ≤ 0 after the ReLU for about half the seeds.
+#[test]
+fn random_weights_predict_finite_cameras() {
+    let Some(t) = tiny() else { return };
+    for seed in 0..4 {
+        let m = Vggt::random(&Cpu, &t.cfg, seed).unwrap();
+        let p = run(&Cpu, &m, &t.images.data, &t.images.shape);
+        let named = p.named();
+        let intr = &named
+            .iter()
+            .find(|(n, _, _)| n == "camera.intrinsic")
+            .unwrap()
+            .2;
+        assert!(intr.iter().all(|v| v.is_finite()), "seed {seed}: {intr:?}");
+        let pe = p.pose_enc();
+        for f in pe.chunks(9) {
+            assert!(f[7] > 0.3 && f[8] > 0.3, "seed {seed}: fov {f:?}");
+        }
+    }
+}

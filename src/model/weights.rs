@@ -546,7 +546,7 @@ impl Weights {
         let spec = self.spec(name)?;
         let data = match &self.source {
             Source::File(f) => f.read_f32(name)?,
-            Source::Random { seed } => random_tensor(spec, *seed),
+            Source::Random { seed } => random_weight(spec, *seed),
         };
         Ok((data, spec.shape.clone()))
     }
@@ -580,6 +580,28 @@ fn random_tensor(spec: &Spec, seed: u64) -> Vec<f32> {
             ((z >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0) * amp
         })
         .collect()
+}
+
+/// The pose delta of a random model: the camera head accumulates four deltas, so a bias of 0.25 on
+/// the quaternion's real part and on both FoVs, with the delta's weights scaled down tenfold, gives
+/// cameras near the identity with a field of view near 1 rad. Zero-mean weights alone give a
+/// FoV ≤ 0 after the ReLU for about half the frames, an infinite focal length, and exports that
+/// must refuse the frame.
+const RANDOM_POSE_BIAS: [(usize, f32); 3] = [(6, 0.25), (7, 0.25), (8, 0.25)];
+
+fn random_weight(spec: &Spec, seed: u64) -> Vec<f32> {
+    let mut v = random_tensor(spec, seed);
+    if spec.name == "camera_head.pose_branch.fc2.weight" {
+        v.iter_mut().for_each(|x| *x *= 0.1);
+    }
+    if spec.name == "camera_head.pose_branch.fc2.bias" {
+        for (i, b) in RANDOM_POSE_BIAS {
+            if i < v.len() {
+                v[i] += b;
+            }
+        }
+    }
+    v
 }
 
 #[cfg(test)]
