@@ -38,12 +38,13 @@ fn time(gpu: &Gpu, reps: usize, warm: bool, mut f: impl FnMut()) -> anyhow::Resu
 }
 
 fn bench_linear(gpu: &Gpu, label: &str, shapes: &[(usize, usize, usize)]) -> anyhow::Result<()> {
-    for (i, &(m, k, n)) in shapes.iter().enumerate() {
+    for &(m, k, n) in shapes {
         let x = gpu.upload(&rand(m * k, 1), &[m, k])?;
         let w = gpu.upload_weight(&rand(n * k, 2), &[n, k])?;
         let b = gpu.upload(&rand(n, 3), &[n])?;
-        // The first shape also pays the JIT in a warm-up run; the rest reuse the pipeline.
-        let secs = time(gpu, 1, i == 0, || {
+        // A warm-up run per shape pays the JIT and the first touch of fresh buffers (page
+        // faults dominate a cold run on lavapipe); then the best of three.
+        let secs = time(gpu, 3, true, || {
             gpu.linear(&x, &w, Some(&b), Epilogue::None)
                 .expect("linear");
         })?;
