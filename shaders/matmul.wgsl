@@ -34,6 +34,8 @@ struct Params {
 }
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
+// The same binding seen as vec4s, for linear_rl4 (rows of x 16-byte aligned, k % 4 == 0).
+@group(0) @binding(0) var<storage, read> x4: array<vec4<f32>>;
 @group(0) @binding(1) var<storage, read> w: array<u32>;
 @group(0) @binding(2) var<storage, read> bias: array<f32>;
 @group(0) @binding(3) var<storage, read> res: array<f32>;
@@ -171,42 +173,102 @@ fn linear_rl(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id
         let kw2 = k2 * p.skw;
         let kw3 = k3 * p.skw;
         let mask = select(vec4<f32>(0.0), vec4<f32>(1.0), vec4<u32>(k, k + 1u, k + 2u, k + 3u) < vec4<u32>(p.k));
-        let w0 = mat4x4<f32>(vec4<f32>(wload(wb0 + kw0), wload(wb0 + kw1), wload(wb0 + kw2), wload(wb0 + kw3)), vec4<f32>(wload(wb1 + kw0), wload(wb1 + kw1), wload(wb1 + kw2), wload(wb1 + kw3)), vec4<f32>(wload(wb2 + kw0), wload(wb2 + kw1), wload(wb2 + kw2), wload(wb2 + kw3)), vec4<f32>(wload(wb3 + kw0), wload(wb3 + kw1), wload(wb3 + kw2), wload(wb3 + kw3)));
-        let w1 = mat4x4<f32>(vec4<f32>(wload(wb4 + kw0), wload(wb4 + kw1), wload(wb4 + kw2), wload(wb4 + kw3)), vec4<f32>(wload(wb5 + kw0), wload(wb5 + kw1), wload(wb5 + kw2), wload(wb5 + kw3)), vec4<f32>(wload(wb6 + kw0), wload(wb6 + kw1), wload(wb6 + kw2), wload(wb6 + kw3)), vec4<f32>(wload(wb7 + kw0), wload(wb7 + kw1), wload(wb7 + kw2), wload(wb7 + kw3)));
-        let w2 = mat4x4<f32>(vec4<f32>(wload(wb8 + kw0), wload(wb8 + kw1), wload(wb8 + kw2), wload(wb8 + kw3)), vec4<f32>(wload(wb9 + kw0), wload(wb9 + kw1), wload(wb9 + kw2), wload(wb9 + kw3)), vec4<f32>(wload(wb10 + kw0), wload(wb10 + kw1), wload(wb10 + kw2), wload(wb10 + kw3)), vec4<f32>(wload(wb11 + kw0), wload(wb11 + kw1), wload(wb11 + kw2), wload(wb11 + kw3)));
-        let w3 = mat4x4<f32>(vec4<f32>(wload(wb12 + kw0), wload(wb12 + kw1), wload(wb12 + kw2), wload(wb12 + kw3)), vec4<f32>(wload(wb13 + kw0), wload(wb13 + kw1), wload(wb13 + kw2), wload(wb13 + kw3)), vec4<f32>(wload(wb14 + kw0), wload(wb14 + kw1), wload(wb14 + kw2), wload(wb14 + kw3)), vec4<f32>(wload(wb15 + kw0), wload(wb15 + kw1), wload(wb15 + kw2), wload(wb15 + kw3)));
+        let wk0_0 = vec4<f32>(wload(wb0 + kw0), wload(wb1 + kw0), wload(wb2 + kw0), wload(wb3 + kw0));
+        let wk0_1 = vec4<f32>(wload(wb4 + kw0), wload(wb5 + kw0), wload(wb6 + kw0), wload(wb7 + kw0));
+        let wk0_2 = vec4<f32>(wload(wb8 + kw0), wload(wb9 + kw0), wload(wb10 + kw0), wload(wb11 + kw0));
+        let wk0_3 = vec4<f32>(wload(wb12 + kw0), wload(wb13 + kw0), wload(wb14 + kw0), wload(wb15 + kw0));
+        let wk1_0 = vec4<f32>(wload(wb0 + kw1), wload(wb1 + kw1), wload(wb2 + kw1), wload(wb3 + kw1));
+        let wk1_1 = vec4<f32>(wload(wb4 + kw1), wload(wb5 + kw1), wload(wb6 + kw1), wload(wb7 + kw1));
+        let wk1_2 = vec4<f32>(wload(wb8 + kw1), wload(wb9 + kw1), wload(wb10 + kw1), wload(wb11 + kw1));
+        let wk1_3 = vec4<f32>(wload(wb12 + kw1), wload(wb13 + kw1), wload(wb14 + kw1), wload(wb15 + kw1));
+        let wk2_0 = vec4<f32>(wload(wb0 + kw2), wload(wb1 + kw2), wload(wb2 + kw2), wload(wb3 + kw2));
+        let wk2_1 = vec4<f32>(wload(wb4 + kw2), wload(wb5 + kw2), wload(wb6 + kw2), wload(wb7 + kw2));
+        let wk2_2 = vec4<f32>(wload(wb8 + kw2), wload(wb9 + kw2), wload(wb10 + kw2), wload(wb11 + kw2));
+        let wk2_3 = vec4<f32>(wload(wb12 + kw2), wload(wb13 + kw2), wload(wb14 + kw2), wload(wb15 + kw2));
+        let wk3_0 = vec4<f32>(wload(wb0 + kw3), wload(wb1 + kw3), wload(wb2 + kw3), wload(wb3 + kw3));
+        let wk3_1 = vec4<f32>(wload(wb4 + kw3), wload(wb5 + kw3), wload(wb6 + kw3), wload(wb7 + kw3));
+        let wk3_2 = vec4<f32>(wload(wb8 + kw3), wload(wb9 + kw3), wload(wb10 + kw3), wload(wb11 + kw3));
+        let wk3_3 = vec4<f32>(wload(wb12 + kw3), wload(wb13 + kw3), wload(wb14 + kw3), wload(wb15 + kw3));
         let a0 = vec4<f32>(x[xb0 + k], x[xb0 + k1], x[xb0 + k2], x[xb0 + k3]) * mask;
-        acc0_0 += a0 * w0; acc0_1 += a0 * w1; acc0_2 += a0 * w2; acc0_3 += a0 * w3;
+        acc0_0 = fma(vec4<f32>(a0.x), wk0_0, acc0_0); acc0_1 = fma(vec4<f32>(a0.x), wk0_1, acc0_1); acc0_2 = fma(vec4<f32>(a0.x), wk0_2, acc0_2); acc0_3 = fma(vec4<f32>(a0.x), wk0_3, acc0_3);
+        acc0_0 = fma(vec4<f32>(a0.y), wk1_0, acc0_0); acc0_1 = fma(vec4<f32>(a0.y), wk1_1, acc0_1); acc0_2 = fma(vec4<f32>(a0.y), wk1_2, acc0_2); acc0_3 = fma(vec4<f32>(a0.y), wk1_3, acc0_3);
+        acc0_0 = fma(vec4<f32>(a0.z), wk2_0, acc0_0); acc0_1 = fma(vec4<f32>(a0.z), wk2_1, acc0_1); acc0_2 = fma(vec4<f32>(a0.z), wk2_2, acc0_2); acc0_3 = fma(vec4<f32>(a0.z), wk2_3, acc0_3);
+        acc0_0 = fma(vec4<f32>(a0.w), wk3_0, acc0_0); acc0_1 = fma(vec4<f32>(a0.w), wk3_1, acc0_1); acc0_2 = fma(vec4<f32>(a0.w), wk3_2, acc0_2); acc0_3 = fma(vec4<f32>(a0.w), wk3_3, acc0_3);
         let a1 = vec4<f32>(x[xb1 + k], x[xb1 + k1], x[xb1 + k2], x[xb1 + k3]) * mask;
-        acc1_0 += a1 * w0; acc1_1 += a1 * w1; acc1_2 += a1 * w2; acc1_3 += a1 * w3;
+        acc1_0 = fma(vec4<f32>(a1.x), wk0_0, acc1_0); acc1_1 = fma(vec4<f32>(a1.x), wk0_1, acc1_1); acc1_2 = fma(vec4<f32>(a1.x), wk0_2, acc1_2); acc1_3 = fma(vec4<f32>(a1.x), wk0_3, acc1_3);
+        acc1_0 = fma(vec4<f32>(a1.y), wk1_0, acc1_0); acc1_1 = fma(vec4<f32>(a1.y), wk1_1, acc1_1); acc1_2 = fma(vec4<f32>(a1.y), wk1_2, acc1_2); acc1_3 = fma(vec4<f32>(a1.y), wk1_3, acc1_3);
+        acc1_0 = fma(vec4<f32>(a1.z), wk2_0, acc1_0); acc1_1 = fma(vec4<f32>(a1.z), wk2_1, acc1_1); acc1_2 = fma(vec4<f32>(a1.z), wk2_2, acc1_2); acc1_3 = fma(vec4<f32>(a1.z), wk2_3, acc1_3);
+        acc1_0 = fma(vec4<f32>(a1.w), wk3_0, acc1_0); acc1_1 = fma(vec4<f32>(a1.w), wk3_1, acc1_1); acc1_2 = fma(vec4<f32>(a1.w), wk3_2, acc1_2); acc1_3 = fma(vec4<f32>(a1.w), wk3_3, acc1_3);
         let a2 = vec4<f32>(x[xb2 + k], x[xb2 + k1], x[xb2 + k2], x[xb2 + k3]) * mask;
-        acc2_0 += a2 * w0; acc2_1 += a2 * w1; acc2_2 += a2 * w2; acc2_3 += a2 * w3;
+        acc2_0 = fma(vec4<f32>(a2.x), wk0_0, acc2_0); acc2_1 = fma(vec4<f32>(a2.x), wk0_1, acc2_1); acc2_2 = fma(vec4<f32>(a2.x), wk0_2, acc2_2); acc2_3 = fma(vec4<f32>(a2.x), wk0_3, acc2_3);
+        acc2_0 = fma(vec4<f32>(a2.y), wk1_0, acc2_0); acc2_1 = fma(vec4<f32>(a2.y), wk1_1, acc2_1); acc2_2 = fma(vec4<f32>(a2.y), wk1_2, acc2_2); acc2_3 = fma(vec4<f32>(a2.y), wk1_3, acc2_3);
+        acc2_0 = fma(vec4<f32>(a2.z), wk2_0, acc2_0); acc2_1 = fma(vec4<f32>(a2.z), wk2_1, acc2_1); acc2_2 = fma(vec4<f32>(a2.z), wk2_2, acc2_2); acc2_3 = fma(vec4<f32>(a2.z), wk2_3, acc2_3);
+        acc2_0 = fma(vec4<f32>(a2.w), wk3_0, acc2_0); acc2_1 = fma(vec4<f32>(a2.w), wk3_1, acc2_1); acc2_2 = fma(vec4<f32>(a2.w), wk3_2, acc2_2); acc2_3 = fma(vec4<f32>(a2.w), wk3_3, acc2_3);
         let a3 = vec4<f32>(x[xb3 + k], x[xb3 + k1], x[xb3 + k2], x[xb3 + k3]) * mask;
-        acc3_0 += a3 * w0; acc3_1 += a3 * w1; acc3_2 += a3 * w2; acc3_3 += a3 * w3;
+        acc3_0 = fma(vec4<f32>(a3.x), wk0_0, acc3_0); acc3_1 = fma(vec4<f32>(a3.x), wk0_1, acc3_1); acc3_2 = fma(vec4<f32>(a3.x), wk0_2, acc3_2); acc3_3 = fma(vec4<f32>(a3.x), wk0_3, acc3_3);
+        acc3_0 = fma(vec4<f32>(a3.y), wk1_0, acc3_0); acc3_1 = fma(vec4<f32>(a3.y), wk1_1, acc3_1); acc3_2 = fma(vec4<f32>(a3.y), wk1_2, acc3_2); acc3_3 = fma(vec4<f32>(a3.y), wk1_3, acc3_3);
+        acc3_0 = fma(vec4<f32>(a3.z), wk2_0, acc3_0); acc3_1 = fma(vec4<f32>(a3.z), wk2_1, acc3_1); acc3_2 = fma(vec4<f32>(a3.z), wk2_2, acc3_2); acc3_3 = fma(vec4<f32>(a3.z), wk2_3, acc3_3);
+        acc3_0 = fma(vec4<f32>(a3.w), wk3_0, acc3_0); acc3_1 = fma(vec4<f32>(a3.w), wk3_1, acc3_1); acc3_2 = fma(vec4<f32>(a3.w), wk3_2, acc3_2); acc3_3 = fma(vec4<f32>(a3.w), wk3_3, acc3_3);
         let a4 = vec4<f32>(x[xb4 + k], x[xb4 + k1], x[xb4 + k2], x[xb4 + k3]) * mask;
-        acc4_0 += a4 * w0; acc4_1 += a4 * w1; acc4_2 += a4 * w2; acc4_3 += a4 * w3;
+        acc4_0 = fma(vec4<f32>(a4.x), wk0_0, acc4_0); acc4_1 = fma(vec4<f32>(a4.x), wk0_1, acc4_1); acc4_2 = fma(vec4<f32>(a4.x), wk0_2, acc4_2); acc4_3 = fma(vec4<f32>(a4.x), wk0_3, acc4_3);
+        acc4_0 = fma(vec4<f32>(a4.y), wk1_0, acc4_0); acc4_1 = fma(vec4<f32>(a4.y), wk1_1, acc4_1); acc4_2 = fma(vec4<f32>(a4.y), wk1_2, acc4_2); acc4_3 = fma(vec4<f32>(a4.y), wk1_3, acc4_3);
+        acc4_0 = fma(vec4<f32>(a4.z), wk2_0, acc4_0); acc4_1 = fma(vec4<f32>(a4.z), wk2_1, acc4_1); acc4_2 = fma(vec4<f32>(a4.z), wk2_2, acc4_2); acc4_3 = fma(vec4<f32>(a4.z), wk2_3, acc4_3);
+        acc4_0 = fma(vec4<f32>(a4.w), wk3_0, acc4_0); acc4_1 = fma(vec4<f32>(a4.w), wk3_1, acc4_1); acc4_2 = fma(vec4<f32>(a4.w), wk3_2, acc4_2); acc4_3 = fma(vec4<f32>(a4.w), wk3_3, acc4_3);
         let a5 = vec4<f32>(x[xb5 + k], x[xb5 + k1], x[xb5 + k2], x[xb5 + k3]) * mask;
-        acc5_0 += a5 * w0; acc5_1 += a5 * w1; acc5_2 += a5 * w2; acc5_3 += a5 * w3;
+        acc5_0 = fma(vec4<f32>(a5.x), wk0_0, acc5_0); acc5_1 = fma(vec4<f32>(a5.x), wk0_1, acc5_1); acc5_2 = fma(vec4<f32>(a5.x), wk0_2, acc5_2); acc5_3 = fma(vec4<f32>(a5.x), wk0_3, acc5_3);
+        acc5_0 = fma(vec4<f32>(a5.y), wk1_0, acc5_0); acc5_1 = fma(vec4<f32>(a5.y), wk1_1, acc5_1); acc5_2 = fma(vec4<f32>(a5.y), wk1_2, acc5_2); acc5_3 = fma(vec4<f32>(a5.y), wk1_3, acc5_3);
+        acc5_0 = fma(vec4<f32>(a5.z), wk2_0, acc5_0); acc5_1 = fma(vec4<f32>(a5.z), wk2_1, acc5_1); acc5_2 = fma(vec4<f32>(a5.z), wk2_2, acc5_2); acc5_3 = fma(vec4<f32>(a5.z), wk2_3, acc5_3);
+        acc5_0 = fma(vec4<f32>(a5.w), wk3_0, acc5_0); acc5_1 = fma(vec4<f32>(a5.w), wk3_1, acc5_1); acc5_2 = fma(vec4<f32>(a5.w), wk3_2, acc5_2); acc5_3 = fma(vec4<f32>(a5.w), wk3_3, acc5_3);
         let a6 = vec4<f32>(x[xb6 + k], x[xb6 + k1], x[xb6 + k2], x[xb6 + k3]) * mask;
-        acc6_0 += a6 * w0; acc6_1 += a6 * w1; acc6_2 += a6 * w2; acc6_3 += a6 * w3;
+        acc6_0 = fma(vec4<f32>(a6.x), wk0_0, acc6_0); acc6_1 = fma(vec4<f32>(a6.x), wk0_1, acc6_1); acc6_2 = fma(vec4<f32>(a6.x), wk0_2, acc6_2); acc6_3 = fma(vec4<f32>(a6.x), wk0_3, acc6_3);
+        acc6_0 = fma(vec4<f32>(a6.y), wk1_0, acc6_0); acc6_1 = fma(vec4<f32>(a6.y), wk1_1, acc6_1); acc6_2 = fma(vec4<f32>(a6.y), wk1_2, acc6_2); acc6_3 = fma(vec4<f32>(a6.y), wk1_3, acc6_3);
+        acc6_0 = fma(vec4<f32>(a6.z), wk2_0, acc6_0); acc6_1 = fma(vec4<f32>(a6.z), wk2_1, acc6_1); acc6_2 = fma(vec4<f32>(a6.z), wk2_2, acc6_2); acc6_3 = fma(vec4<f32>(a6.z), wk2_3, acc6_3);
+        acc6_0 = fma(vec4<f32>(a6.w), wk3_0, acc6_0); acc6_1 = fma(vec4<f32>(a6.w), wk3_1, acc6_1); acc6_2 = fma(vec4<f32>(a6.w), wk3_2, acc6_2); acc6_3 = fma(vec4<f32>(a6.w), wk3_3, acc6_3);
         let a7 = vec4<f32>(x[xb7 + k], x[xb7 + k1], x[xb7 + k2], x[xb7 + k3]) * mask;
-        acc7_0 += a7 * w0; acc7_1 += a7 * w1; acc7_2 += a7 * w2; acc7_3 += a7 * w3;
+        acc7_0 = fma(vec4<f32>(a7.x), wk0_0, acc7_0); acc7_1 = fma(vec4<f32>(a7.x), wk0_1, acc7_1); acc7_2 = fma(vec4<f32>(a7.x), wk0_2, acc7_2); acc7_3 = fma(vec4<f32>(a7.x), wk0_3, acc7_3);
+        acc7_0 = fma(vec4<f32>(a7.y), wk1_0, acc7_0); acc7_1 = fma(vec4<f32>(a7.y), wk1_1, acc7_1); acc7_2 = fma(vec4<f32>(a7.y), wk1_2, acc7_2); acc7_3 = fma(vec4<f32>(a7.y), wk1_3, acc7_3);
+        acc7_0 = fma(vec4<f32>(a7.z), wk2_0, acc7_0); acc7_1 = fma(vec4<f32>(a7.z), wk2_1, acc7_1); acc7_2 = fma(vec4<f32>(a7.z), wk2_2, acc7_2); acc7_3 = fma(vec4<f32>(a7.z), wk2_3, acc7_3);
+        acc7_0 = fma(vec4<f32>(a7.w), wk3_0, acc7_0); acc7_1 = fma(vec4<f32>(a7.w), wk3_1, acc7_1); acc7_2 = fma(vec4<f32>(a7.w), wk3_2, acc7_2); acc7_3 = fma(vec4<f32>(a7.w), wk3_3, acc7_3);
         let a8 = vec4<f32>(x[xb8 + k], x[xb8 + k1], x[xb8 + k2], x[xb8 + k3]) * mask;
-        acc8_0 += a8 * w0; acc8_1 += a8 * w1; acc8_2 += a8 * w2; acc8_3 += a8 * w3;
+        acc8_0 = fma(vec4<f32>(a8.x), wk0_0, acc8_0); acc8_1 = fma(vec4<f32>(a8.x), wk0_1, acc8_1); acc8_2 = fma(vec4<f32>(a8.x), wk0_2, acc8_2); acc8_3 = fma(vec4<f32>(a8.x), wk0_3, acc8_3);
+        acc8_0 = fma(vec4<f32>(a8.y), wk1_0, acc8_0); acc8_1 = fma(vec4<f32>(a8.y), wk1_1, acc8_1); acc8_2 = fma(vec4<f32>(a8.y), wk1_2, acc8_2); acc8_3 = fma(vec4<f32>(a8.y), wk1_3, acc8_3);
+        acc8_0 = fma(vec4<f32>(a8.z), wk2_0, acc8_0); acc8_1 = fma(vec4<f32>(a8.z), wk2_1, acc8_1); acc8_2 = fma(vec4<f32>(a8.z), wk2_2, acc8_2); acc8_3 = fma(vec4<f32>(a8.z), wk2_3, acc8_3);
+        acc8_0 = fma(vec4<f32>(a8.w), wk3_0, acc8_0); acc8_1 = fma(vec4<f32>(a8.w), wk3_1, acc8_1); acc8_2 = fma(vec4<f32>(a8.w), wk3_2, acc8_2); acc8_3 = fma(vec4<f32>(a8.w), wk3_3, acc8_3);
         let a9 = vec4<f32>(x[xb9 + k], x[xb9 + k1], x[xb9 + k2], x[xb9 + k3]) * mask;
-        acc9_0 += a9 * w0; acc9_1 += a9 * w1; acc9_2 += a9 * w2; acc9_3 += a9 * w3;
+        acc9_0 = fma(vec4<f32>(a9.x), wk0_0, acc9_0); acc9_1 = fma(vec4<f32>(a9.x), wk0_1, acc9_1); acc9_2 = fma(vec4<f32>(a9.x), wk0_2, acc9_2); acc9_3 = fma(vec4<f32>(a9.x), wk0_3, acc9_3);
+        acc9_0 = fma(vec4<f32>(a9.y), wk1_0, acc9_0); acc9_1 = fma(vec4<f32>(a9.y), wk1_1, acc9_1); acc9_2 = fma(vec4<f32>(a9.y), wk1_2, acc9_2); acc9_3 = fma(vec4<f32>(a9.y), wk1_3, acc9_3);
+        acc9_0 = fma(vec4<f32>(a9.z), wk2_0, acc9_0); acc9_1 = fma(vec4<f32>(a9.z), wk2_1, acc9_1); acc9_2 = fma(vec4<f32>(a9.z), wk2_2, acc9_2); acc9_3 = fma(vec4<f32>(a9.z), wk2_3, acc9_3);
+        acc9_0 = fma(vec4<f32>(a9.w), wk3_0, acc9_0); acc9_1 = fma(vec4<f32>(a9.w), wk3_1, acc9_1); acc9_2 = fma(vec4<f32>(a9.w), wk3_2, acc9_2); acc9_3 = fma(vec4<f32>(a9.w), wk3_3, acc9_3);
         let a10 = vec4<f32>(x[xb10 + k], x[xb10 + k1], x[xb10 + k2], x[xb10 + k3]) * mask;
-        acc10_0 += a10 * w0; acc10_1 += a10 * w1; acc10_2 += a10 * w2; acc10_3 += a10 * w3;
+        acc10_0 = fma(vec4<f32>(a10.x), wk0_0, acc10_0); acc10_1 = fma(vec4<f32>(a10.x), wk0_1, acc10_1); acc10_2 = fma(vec4<f32>(a10.x), wk0_2, acc10_2); acc10_3 = fma(vec4<f32>(a10.x), wk0_3, acc10_3);
+        acc10_0 = fma(vec4<f32>(a10.y), wk1_0, acc10_0); acc10_1 = fma(vec4<f32>(a10.y), wk1_1, acc10_1); acc10_2 = fma(vec4<f32>(a10.y), wk1_2, acc10_2); acc10_3 = fma(vec4<f32>(a10.y), wk1_3, acc10_3);
+        acc10_0 = fma(vec4<f32>(a10.z), wk2_0, acc10_0); acc10_1 = fma(vec4<f32>(a10.z), wk2_1, acc10_1); acc10_2 = fma(vec4<f32>(a10.z), wk2_2, acc10_2); acc10_3 = fma(vec4<f32>(a10.z), wk2_3, acc10_3);
+        acc10_0 = fma(vec4<f32>(a10.w), wk3_0, acc10_0); acc10_1 = fma(vec4<f32>(a10.w), wk3_1, acc10_1); acc10_2 = fma(vec4<f32>(a10.w), wk3_2, acc10_2); acc10_3 = fma(vec4<f32>(a10.w), wk3_3, acc10_3);
         let a11 = vec4<f32>(x[xb11 + k], x[xb11 + k1], x[xb11 + k2], x[xb11 + k3]) * mask;
-        acc11_0 += a11 * w0; acc11_1 += a11 * w1; acc11_2 += a11 * w2; acc11_3 += a11 * w3;
+        acc11_0 = fma(vec4<f32>(a11.x), wk0_0, acc11_0); acc11_1 = fma(vec4<f32>(a11.x), wk0_1, acc11_1); acc11_2 = fma(vec4<f32>(a11.x), wk0_2, acc11_2); acc11_3 = fma(vec4<f32>(a11.x), wk0_3, acc11_3);
+        acc11_0 = fma(vec4<f32>(a11.y), wk1_0, acc11_0); acc11_1 = fma(vec4<f32>(a11.y), wk1_1, acc11_1); acc11_2 = fma(vec4<f32>(a11.y), wk1_2, acc11_2); acc11_3 = fma(vec4<f32>(a11.y), wk1_3, acc11_3);
+        acc11_0 = fma(vec4<f32>(a11.z), wk2_0, acc11_0); acc11_1 = fma(vec4<f32>(a11.z), wk2_1, acc11_1); acc11_2 = fma(vec4<f32>(a11.z), wk2_2, acc11_2); acc11_3 = fma(vec4<f32>(a11.z), wk2_3, acc11_3);
+        acc11_0 = fma(vec4<f32>(a11.w), wk3_0, acc11_0); acc11_1 = fma(vec4<f32>(a11.w), wk3_1, acc11_1); acc11_2 = fma(vec4<f32>(a11.w), wk3_2, acc11_2); acc11_3 = fma(vec4<f32>(a11.w), wk3_3, acc11_3);
         let a12 = vec4<f32>(x[xb12 + k], x[xb12 + k1], x[xb12 + k2], x[xb12 + k3]) * mask;
-        acc12_0 += a12 * w0; acc12_1 += a12 * w1; acc12_2 += a12 * w2; acc12_3 += a12 * w3;
+        acc12_0 = fma(vec4<f32>(a12.x), wk0_0, acc12_0); acc12_1 = fma(vec4<f32>(a12.x), wk0_1, acc12_1); acc12_2 = fma(vec4<f32>(a12.x), wk0_2, acc12_2); acc12_3 = fma(vec4<f32>(a12.x), wk0_3, acc12_3);
+        acc12_0 = fma(vec4<f32>(a12.y), wk1_0, acc12_0); acc12_1 = fma(vec4<f32>(a12.y), wk1_1, acc12_1); acc12_2 = fma(vec4<f32>(a12.y), wk1_2, acc12_2); acc12_3 = fma(vec4<f32>(a12.y), wk1_3, acc12_3);
+        acc12_0 = fma(vec4<f32>(a12.z), wk2_0, acc12_0); acc12_1 = fma(vec4<f32>(a12.z), wk2_1, acc12_1); acc12_2 = fma(vec4<f32>(a12.z), wk2_2, acc12_2); acc12_3 = fma(vec4<f32>(a12.z), wk2_3, acc12_3);
+        acc12_0 = fma(vec4<f32>(a12.w), wk3_0, acc12_0); acc12_1 = fma(vec4<f32>(a12.w), wk3_1, acc12_1); acc12_2 = fma(vec4<f32>(a12.w), wk3_2, acc12_2); acc12_3 = fma(vec4<f32>(a12.w), wk3_3, acc12_3);
         let a13 = vec4<f32>(x[xb13 + k], x[xb13 + k1], x[xb13 + k2], x[xb13 + k3]) * mask;
-        acc13_0 += a13 * w0; acc13_1 += a13 * w1; acc13_2 += a13 * w2; acc13_3 += a13 * w3;
+        acc13_0 = fma(vec4<f32>(a13.x), wk0_0, acc13_0); acc13_1 = fma(vec4<f32>(a13.x), wk0_1, acc13_1); acc13_2 = fma(vec4<f32>(a13.x), wk0_2, acc13_2); acc13_3 = fma(vec4<f32>(a13.x), wk0_3, acc13_3);
+        acc13_0 = fma(vec4<f32>(a13.y), wk1_0, acc13_0); acc13_1 = fma(vec4<f32>(a13.y), wk1_1, acc13_1); acc13_2 = fma(vec4<f32>(a13.y), wk1_2, acc13_2); acc13_3 = fma(vec4<f32>(a13.y), wk1_3, acc13_3);
+        acc13_0 = fma(vec4<f32>(a13.z), wk2_0, acc13_0); acc13_1 = fma(vec4<f32>(a13.z), wk2_1, acc13_1); acc13_2 = fma(vec4<f32>(a13.z), wk2_2, acc13_2); acc13_3 = fma(vec4<f32>(a13.z), wk2_3, acc13_3);
+        acc13_0 = fma(vec4<f32>(a13.w), wk3_0, acc13_0); acc13_1 = fma(vec4<f32>(a13.w), wk3_1, acc13_1); acc13_2 = fma(vec4<f32>(a13.w), wk3_2, acc13_2); acc13_3 = fma(vec4<f32>(a13.w), wk3_3, acc13_3);
         let a14 = vec4<f32>(x[xb14 + k], x[xb14 + k1], x[xb14 + k2], x[xb14 + k3]) * mask;
-        acc14_0 += a14 * w0; acc14_1 += a14 * w1; acc14_2 += a14 * w2; acc14_3 += a14 * w3;
+        acc14_0 = fma(vec4<f32>(a14.x), wk0_0, acc14_0); acc14_1 = fma(vec4<f32>(a14.x), wk0_1, acc14_1); acc14_2 = fma(vec4<f32>(a14.x), wk0_2, acc14_2); acc14_3 = fma(vec4<f32>(a14.x), wk0_3, acc14_3);
+        acc14_0 = fma(vec4<f32>(a14.y), wk1_0, acc14_0); acc14_1 = fma(vec4<f32>(a14.y), wk1_1, acc14_1); acc14_2 = fma(vec4<f32>(a14.y), wk1_2, acc14_2); acc14_3 = fma(vec4<f32>(a14.y), wk1_3, acc14_3);
+        acc14_0 = fma(vec4<f32>(a14.z), wk2_0, acc14_0); acc14_1 = fma(vec4<f32>(a14.z), wk2_1, acc14_1); acc14_2 = fma(vec4<f32>(a14.z), wk2_2, acc14_2); acc14_3 = fma(vec4<f32>(a14.z), wk2_3, acc14_3);
+        acc14_0 = fma(vec4<f32>(a14.w), wk3_0, acc14_0); acc14_1 = fma(vec4<f32>(a14.w), wk3_1, acc14_1); acc14_2 = fma(vec4<f32>(a14.w), wk3_2, acc14_2); acc14_3 = fma(vec4<f32>(a14.w), wk3_3, acc14_3);
         let a15 = vec4<f32>(x[xb15 + k], x[xb15 + k1], x[xb15 + k2], x[xb15 + k3]) * mask;
-        acc15_0 += a15 * w0; acc15_1 += a15 * w1; acc15_2 += a15 * w2; acc15_3 += a15 * w3;
+        acc15_0 = fma(vec4<f32>(a15.x), wk0_0, acc15_0); acc15_1 = fma(vec4<f32>(a15.x), wk0_1, acc15_1); acc15_2 = fma(vec4<f32>(a15.x), wk0_2, acc15_2); acc15_3 = fma(vec4<f32>(a15.x), wk0_3, acc15_3);
+        acc15_0 = fma(vec4<f32>(a15.y), wk1_0, acc15_0); acc15_1 = fma(vec4<f32>(a15.y), wk1_1, acc15_1); acc15_2 = fma(vec4<f32>(a15.y), wk1_2, acc15_2); acc15_3 = fma(vec4<f32>(a15.y), wk1_3, acc15_3);
+        acc15_0 = fma(vec4<f32>(a15.z), wk2_0, acc15_0); acc15_1 = fma(vec4<f32>(a15.z), wk2_1, acc15_1); acc15_2 = fma(vec4<f32>(a15.z), wk2_2, acc15_2); acc15_3 = fma(vec4<f32>(a15.z), wk2_3, acc15_3);
+        acc15_0 = fma(vec4<f32>(a15.w), wk3_0, acc15_0); acc15_1 = fma(vec4<f32>(a15.w), wk3_1, acc15_1); acc15_2 = fma(vec4<f32>(a15.w), wk3_2, acc15_2); acc15_3 = fma(vec4<f32>(a15.w), wk3_3, acc15_3);
     }
     store4(row0 + 0u, col0 + 0u, acc0_0); store4(row0 + 0u, col0 + 4u, acc0_1); store4(row0 + 0u, col0 + 8u, acc0_2); store4(row0 + 0u, col0 + 12u, acc0_3);
     store4(row0 + 1u, col0 + 0u, acc1_0); store4(row0 + 1u, col0 + 4u, acc1_1); store4(row0 + 1u, col0 + 8u, acc1_2); store4(row0 + 1u, col0 + 12u, acc1_3);
@@ -224,6 +286,378 @@ fn linear_rl(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id
     store4(row0 + 13u, col0 + 0u, acc13_0); store4(row0 + 13u, col0 + 4u, acc13_1); store4(row0 + 13u, col0 + 8u, acc13_2); store4(row0 + 13u, col0 + 12u, acc13_3);
     store4(row0 + 14u, col0 + 0u, acc14_0); store4(row0 + 14u, col0 + 4u, acc14_1); store4(row0 + 14u, col0 + 8u, acc14_2); store4(row0 + 14u, col0 + 12u, acc14_3);
     store4(row0 + 15u, col0 + 0u, acc15_0); store4(row0 + 15u, col0 + 4u, acc15_1); store4(row0 + 15u, col0 + 8u, acc15_2); store4(row0 + 15u, col0 + 12u, acc15_3);
+}
+
+@compute @workgroup_size(L)
+fn linear_rl4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let col0 = wid.x * 16u;
+    let row0 = (wid.y * L + lid.x) * 16u;
+    let mm1 = p.m - 1u;
+    let nm1 = p.n - 1u;
+    let ldx4 = p.ldx / 4u;
+    let sx4 = p.shift_x / 4u;
+    let xq0 = sx4 + min(row0 + 0u, mm1) * ldx4;
+    let xq1 = sx4 + min(row0 + 1u, mm1) * ldx4;
+    let xq2 = sx4 + min(row0 + 2u, mm1) * ldx4;
+    let xq3 = sx4 + min(row0 + 3u, mm1) * ldx4;
+    let xq4 = sx4 + min(row0 + 4u, mm1) * ldx4;
+    let xq5 = sx4 + min(row0 + 5u, mm1) * ldx4;
+    let xq6 = sx4 + min(row0 + 6u, mm1) * ldx4;
+    let xq7 = sx4 + min(row0 + 7u, mm1) * ldx4;
+    let xq8 = sx4 + min(row0 + 8u, mm1) * ldx4;
+    let xq9 = sx4 + min(row0 + 9u, mm1) * ldx4;
+    let xq10 = sx4 + min(row0 + 10u, mm1) * ldx4;
+    let xq11 = sx4 + min(row0 + 11u, mm1) * ldx4;
+    let xq12 = sx4 + min(row0 + 12u, mm1) * ldx4;
+    let xq13 = sx4 + min(row0 + 13u, mm1) * ldx4;
+    let xq14 = sx4 + min(row0 + 14u, mm1) * ldx4;
+    let xq15 = sx4 + min(row0 + 15u, mm1) * ldx4;
+    let wb0 = p.shift_w + min(col0 + 0u, nm1) * p.ldw;
+    let wb1 = p.shift_w + min(col0 + 1u, nm1) * p.ldw;
+    let wb2 = p.shift_w + min(col0 + 2u, nm1) * p.ldw;
+    let wb3 = p.shift_w + min(col0 + 3u, nm1) * p.ldw;
+    let wb4 = p.shift_w + min(col0 + 4u, nm1) * p.ldw;
+    let wb5 = p.shift_w + min(col0 + 5u, nm1) * p.ldw;
+    let wb6 = p.shift_w + min(col0 + 6u, nm1) * p.ldw;
+    let wb7 = p.shift_w + min(col0 + 7u, nm1) * p.ldw;
+    let wb8 = p.shift_w + min(col0 + 8u, nm1) * p.ldw;
+    let wb9 = p.shift_w + min(col0 + 9u, nm1) * p.ldw;
+    let wb10 = p.shift_w + min(col0 + 10u, nm1) * p.ldw;
+    let wb11 = p.shift_w + min(col0 + 11u, nm1) * p.ldw;
+    let wb12 = p.shift_w + min(col0 + 12u, nm1) * p.ldw;
+    let wb13 = p.shift_w + min(col0 + 13u, nm1) * p.ldw;
+    let wb14 = p.shift_w + min(col0 + 14u, nm1) * p.ldw;
+    let wb15 = p.shift_w + min(col0 + 15u, nm1) * p.ldw;
+    var acc0_0 = vec4<f32>(0.0); var acc0_1 = vec4<f32>(0.0); var acc0_2 = vec4<f32>(0.0); var acc0_3 = vec4<f32>(0.0);
+    var acc1_0 = vec4<f32>(0.0); var acc1_1 = vec4<f32>(0.0); var acc1_2 = vec4<f32>(0.0); var acc1_3 = vec4<f32>(0.0);
+    var acc2_0 = vec4<f32>(0.0); var acc2_1 = vec4<f32>(0.0); var acc2_2 = vec4<f32>(0.0); var acc2_3 = vec4<f32>(0.0);
+    var acc3_0 = vec4<f32>(0.0); var acc3_1 = vec4<f32>(0.0); var acc3_2 = vec4<f32>(0.0); var acc3_3 = vec4<f32>(0.0);
+    var acc4_0 = vec4<f32>(0.0); var acc4_1 = vec4<f32>(0.0); var acc4_2 = vec4<f32>(0.0); var acc4_3 = vec4<f32>(0.0);
+    var acc5_0 = vec4<f32>(0.0); var acc5_1 = vec4<f32>(0.0); var acc5_2 = vec4<f32>(0.0); var acc5_3 = vec4<f32>(0.0);
+    var acc6_0 = vec4<f32>(0.0); var acc6_1 = vec4<f32>(0.0); var acc6_2 = vec4<f32>(0.0); var acc6_3 = vec4<f32>(0.0);
+    var acc7_0 = vec4<f32>(0.0); var acc7_1 = vec4<f32>(0.0); var acc7_2 = vec4<f32>(0.0); var acc7_3 = vec4<f32>(0.0);
+    var acc8_0 = vec4<f32>(0.0); var acc8_1 = vec4<f32>(0.0); var acc8_2 = vec4<f32>(0.0); var acc8_3 = vec4<f32>(0.0);
+    var acc9_0 = vec4<f32>(0.0); var acc9_1 = vec4<f32>(0.0); var acc9_2 = vec4<f32>(0.0); var acc9_3 = vec4<f32>(0.0);
+    var acc10_0 = vec4<f32>(0.0); var acc10_1 = vec4<f32>(0.0); var acc10_2 = vec4<f32>(0.0); var acc10_3 = vec4<f32>(0.0);
+    var acc11_0 = vec4<f32>(0.0); var acc11_1 = vec4<f32>(0.0); var acc11_2 = vec4<f32>(0.0); var acc11_3 = vec4<f32>(0.0);
+    var acc12_0 = vec4<f32>(0.0); var acc12_1 = vec4<f32>(0.0); var acc12_2 = vec4<f32>(0.0); var acc12_3 = vec4<f32>(0.0);
+    var acc13_0 = vec4<f32>(0.0); var acc13_1 = vec4<f32>(0.0); var acc13_2 = vec4<f32>(0.0); var acc13_3 = vec4<f32>(0.0);
+    var acc14_0 = vec4<f32>(0.0); var acc14_1 = vec4<f32>(0.0); var acc14_2 = vec4<f32>(0.0); var acc14_3 = vec4<f32>(0.0);
+    var acc15_0 = vec4<f32>(0.0); var acc15_1 = vec4<f32>(0.0); var acc15_2 = vec4<f32>(0.0); var acc15_3 = vec4<f32>(0.0);
+    for (var k = 0u; k < p.k; k += 4u) {
+        let kq = k / 4u;
+        let kw0 = k * p.skw;
+        let kw1 = kw0 + p.skw;
+        let kw2 = kw1 + p.skw;
+        let kw3 = kw2 + p.skw;
+        let wk0_0 = vec4<f32>(wload(wb0 + kw0), wload(wb1 + kw0), wload(wb2 + kw0), wload(wb3 + kw0));
+        let wk0_1 = vec4<f32>(wload(wb4 + kw0), wload(wb5 + kw0), wload(wb6 + kw0), wload(wb7 + kw0));
+        let wk0_2 = vec4<f32>(wload(wb8 + kw0), wload(wb9 + kw0), wload(wb10 + kw0), wload(wb11 + kw0));
+        let wk0_3 = vec4<f32>(wload(wb12 + kw0), wload(wb13 + kw0), wload(wb14 + kw0), wload(wb15 + kw0));
+        let wk1_0 = vec4<f32>(wload(wb0 + kw1), wload(wb1 + kw1), wload(wb2 + kw1), wload(wb3 + kw1));
+        let wk1_1 = vec4<f32>(wload(wb4 + kw1), wload(wb5 + kw1), wload(wb6 + kw1), wload(wb7 + kw1));
+        let wk1_2 = vec4<f32>(wload(wb8 + kw1), wload(wb9 + kw1), wload(wb10 + kw1), wload(wb11 + kw1));
+        let wk1_3 = vec4<f32>(wload(wb12 + kw1), wload(wb13 + kw1), wload(wb14 + kw1), wload(wb15 + kw1));
+        let wk2_0 = vec4<f32>(wload(wb0 + kw2), wload(wb1 + kw2), wload(wb2 + kw2), wload(wb3 + kw2));
+        let wk2_1 = vec4<f32>(wload(wb4 + kw2), wload(wb5 + kw2), wload(wb6 + kw2), wload(wb7 + kw2));
+        let wk2_2 = vec4<f32>(wload(wb8 + kw2), wload(wb9 + kw2), wload(wb10 + kw2), wload(wb11 + kw2));
+        let wk2_3 = vec4<f32>(wload(wb12 + kw2), wload(wb13 + kw2), wload(wb14 + kw2), wload(wb15 + kw2));
+        let wk3_0 = vec4<f32>(wload(wb0 + kw3), wload(wb1 + kw3), wload(wb2 + kw3), wload(wb3 + kw3));
+        let wk3_1 = vec4<f32>(wload(wb4 + kw3), wload(wb5 + kw3), wload(wb6 + kw3), wload(wb7 + kw3));
+        let wk3_2 = vec4<f32>(wload(wb8 + kw3), wload(wb9 + kw3), wload(wb10 + kw3), wload(wb11 + kw3));
+        let wk3_3 = vec4<f32>(wload(wb12 + kw3), wload(wb13 + kw3), wload(wb14 + kw3), wload(wb15 + kw3));
+        let a0 = x4[xq0 + kq];
+        acc0_0 = fma(vec4<f32>(a0.x), wk0_0, acc0_0); acc0_1 = fma(vec4<f32>(a0.x), wk0_1, acc0_1); acc0_2 = fma(vec4<f32>(a0.x), wk0_2, acc0_2); acc0_3 = fma(vec4<f32>(a0.x), wk0_3, acc0_3);
+        acc0_0 = fma(vec4<f32>(a0.y), wk1_0, acc0_0); acc0_1 = fma(vec4<f32>(a0.y), wk1_1, acc0_1); acc0_2 = fma(vec4<f32>(a0.y), wk1_2, acc0_2); acc0_3 = fma(vec4<f32>(a0.y), wk1_3, acc0_3);
+        acc0_0 = fma(vec4<f32>(a0.z), wk2_0, acc0_0); acc0_1 = fma(vec4<f32>(a0.z), wk2_1, acc0_1); acc0_2 = fma(vec4<f32>(a0.z), wk2_2, acc0_2); acc0_3 = fma(vec4<f32>(a0.z), wk2_3, acc0_3);
+        acc0_0 = fma(vec4<f32>(a0.w), wk3_0, acc0_0); acc0_1 = fma(vec4<f32>(a0.w), wk3_1, acc0_1); acc0_2 = fma(vec4<f32>(a0.w), wk3_2, acc0_2); acc0_3 = fma(vec4<f32>(a0.w), wk3_3, acc0_3);
+        let a1 = x4[xq1 + kq];
+        acc1_0 = fma(vec4<f32>(a1.x), wk0_0, acc1_0); acc1_1 = fma(vec4<f32>(a1.x), wk0_1, acc1_1); acc1_2 = fma(vec4<f32>(a1.x), wk0_2, acc1_2); acc1_3 = fma(vec4<f32>(a1.x), wk0_3, acc1_3);
+        acc1_0 = fma(vec4<f32>(a1.y), wk1_0, acc1_0); acc1_1 = fma(vec4<f32>(a1.y), wk1_1, acc1_1); acc1_2 = fma(vec4<f32>(a1.y), wk1_2, acc1_2); acc1_3 = fma(vec4<f32>(a1.y), wk1_3, acc1_3);
+        acc1_0 = fma(vec4<f32>(a1.z), wk2_0, acc1_0); acc1_1 = fma(vec4<f32>(a1.z), wk2_1, acc1_1); acc1_2 = fma(vec4<f32>(a1.z), wk2_2, acc1_2); acc1_3 = fma(vec4<f32>(a1.z), wk2_3, acc1_3);
+        acc1_0 = fma(vec4<f32>(a1.w), wk3_0, acc1_0); acc1_1 = fma(vec4<f32>(a1.w), wk3_1, acc1_1); acc1_2 = fma(vec4<f32>(a1.w), wk3_2, acc1_2); acc1_3 = fma(vec4<f32>(a1.w), wk3_3, acc1_3);
+        let a2 = x4[xq2 + kq];
+        acc2_0 = fma(vec4<f32>(a2.x), wk0_0, acc2_0); acc2_1 = fma(vec4<f32>(a2.x), wk0_1, acc2_1); acc2_2 = fma(vec4<f32>(a2.x), wk0_2, acc2_2); acc2_3 = fma(vec4<f32>(a2.x), wk0_3, acc2_3);
+        acc2_0 = fma(vec4<f32>(a2.y), wk1_0, acc2_0); acc2_1 = fma(vec4<f32>(a2.y), wk1_1, acc2_1); acc2_2 = fma(vec4<f32>(a2.y), wk1_2, acc2_2); acc2_3 = fma(vec4<f32>(a2.y), wk1_3, acc2_3);
+        acc2_0 = fma(vec4<f32>(a2.z), wk2_0, acc2_0); acc2_1 = fma(vec4<f32>(a2.z), wk2_1, acc2_1); acc2_2 = fma(vec4<f32>(a2.z), wk2_2, acc2_2); acc2_3 = fma(vec4<f32>(a2.z), wk2_3, acc2_3);
+        acc2_0 = fma(vec4<f32>(a2.w), wk3_0, acc2_0); acc2_1 = fma(vec4<f32>(a2.w), wk3_1, acc2_1); acc2_2 = fma(vec4<f32>(a2.w), wk3_2, acc2_2); acc2_3 = fma(vec4<f32>(a2.w), wk3_3, acc2_3);
+        let a3 = x4[xq3 + kq];
+        acc3_0 = fma(vec4<f32>(a3.x), wk0_0, acc3_0); acc3_1 = fma(vec4<f32>(a3.x), wk0_1, acc3_1); acc3_2 = fma(vec4<f32>(a3.x), wk0_2, acc3_2); acc3_3 = fma(vec4<f32>(a3.x), wk0_3, acc3_3);
+        acc3_0 = fma(vec4<f32>(a3.y), wk1_0, acc3_0); acc3_1 = fma(vec4<f32>(a3.y), wk1_1, acc3_1); acc3_2 = fma(vec4<f32>(a3.y), wk1_2, acc3_2); acc3_3 = fma(vec4<f32>(a3.y), wk1_3, acc3_3);
+        acc3_0 = fma(vec4<f32>(a3.z), wk2_0, acc3_0); acc3_1 = fma(vec4<f32>(a3.z), wk2_1, acc3_1); acc3_2 = fma(vec4<f32>(a3.z), wk2_2, acc3_2); acc3_3 = fma(vec4<f32>(a3.z), wk2_3, acc3_3);
+        acc3_0 = fma(vec4<f32>(a3.w), wk3_0, acc3_0); acc3_1 = fma(vec4<f32>(a3.w), wk3_1, acc3_1); acc3_2 = fma(vec4<f32>(a3.w), wk3_2, acc3_2); acc3_3 = fma(vec4<f32>(a3.w), wk3_3, acc3_3);
+        let a4 = x4[xq4 + kq];
+        acc4_0 = fma(vec4<f32>(a4.x), wk0_0, acc4_0); acc4_1 = fma(vec4<f32>(a4.x), wk0_1, acc4_1); acc4_2 = fma(vec4<f32>(a4.x), wk0_2, acc4_2); acc4_3 = fma(vec4<f32>(a4.x), wk0_3, acc4_3);
+        acc4_0 = fma(vec4<f32>(a4.y), wk1_0, acc4_0); acc4_1 = fma(vec4<f32>(a4.y), wk1_1, acc4_1); acc4_2 = fma(vec4<f32>(a4.y), wk1_2, acc4_2); acc4_3 = fma(vec4<f32>(a4.y), wk1_3, acc4_3);
+        acc4_0 = fma(vec4<f32>(a4.z), wk2_0, acc4_0); acc4_1 = fma(vec4<f32>(a4.z), wk2_1, acc4_1); acc4_2 = fma(vec4<f32>(a4.z), wk2_2, acc4_2); acc4_3 = fma(vec4<f32>(a4.z), wk2_3, acc4_3);
+        acc4_0 = fma(vec4<f32>(a4.w), wk3_0, acc4_0); acc4_1 = fma(vec4<f32>(a4.w), wk3_1, acc4_1); acc4_2 = fma(vec4<f32>(a4.w), wk3_2, acc4_2); acc4_3 = fma(vec4<f32>(a4.w), wk3_3, acc4_3);
+        let a5 = x4[xq5 + kq];
+        acc5_0 = fma(vec4<f32>(a5.x), wk0_0, acc5_0); acc5_1 = fma(vec4<f32>(a5.x), wk0_1, acc5_1); acc5_2 = fma(vec4<f32>(a5.x), wk0_2, acc5_2); acc5_3 = fma(vec4<f32>(a5.x), wk0_3, acc5_3);
+        acc5_0 = fma(vec4<f32>(a5.y), wk1_0, acc5_0); acc5_1 = fma(vec4<f32>(a5.y), wk1_1, acc5_1); acc5_2 = fma(vec4<f32>(a5.y), wk1_2, acc5_2); acc5_3 = fma(vec4<f32>(a5.y), wk1_3, acc5_3);
+        acc5_0 = fma(vec4<f32>(a5.z), wk2_0, acc5_0); acc5_1 = fma(vec4<f32>(a5.z), wk2_1, acc5_1); acc5_2 = fma(vec4<f32>(a5.z), wk2_2, acc5_2); acc5_3 = fma(vec4<f32>(a5.z), wk2_3, acc5_3);
+        acc5_0 = fma(vec4<f32>(a5.w), wk3_0, acc5_0); acc5_1 = fma(vec4<f32>(a5.w), wk3_1, acc5_1); acc5_2 = fma(vec4<f32>(a5.w), wk3_2, acc5_2); acc5_3 = fma(vec4<f32>(a5.w), wk3_3, acc5_3);
+        let a6 = x4[xq6 + kq];
+        acc6_0 = fma(vec4<f32>(a6.x), wk0_0, acc6_0); acc6_1 = fma(vec4<f32>(a6.x), wk0_1, acc6_1); acc6_2 = fma(vec4<f32>(a6.x), wk0_2, acc6_2); acc6_3 = fma(vec4<f32>(a6.x), wk0_3, acc6_3);
+        acc6_0 = fma(vec4<f32>(a6.y), wk1_0, acc6_0); acc6_1 = fma(vec4<f32>(a6.y), wk1_1, acc6_1); acc6_2 = fma(vec4<f32>(a6.y), wk1_2, acc6_2); acc6_3 = fma(vec4<f32>(a6.y), wk1_3, acc6_3);
+        acc6_0 = fma(vec4<f32>(a6.z), wk2_0, acc6_0); acc6_1 = fma(vec4<f32>(a6.z), wk2_1, acc6_1); acc6_2 = fma(vec4<f32>(a6.z), wk2_2, acc6_2); acc6_3 = fma(vec4<f32>(a6.z), wk2_3, acc6_3);
+        acc6_0 = fma(vec4<f32>(a6.w), wk3_0, acc6_0); acc6_1 = fma(vec4<f32>(a6.w), wk3_1, acc6_1); acc6_2 = fma(vec4<f32>(a6.w), wk3_2, acc6_2); acc6_3 = fma(vec4<f32>(a6.w), wk3_3, acc6_3);
+        let a7 = x4[xq7 + kq];
+        acc7_0 = fma(vec4<f32>(a7.x), wk0_0, acc7_0); acc7_1 = fma(vec4<f32>(a7.x), wk0_1, acc7_1); acc7_2 = fma(vec4<f32>(a7.x), wk0_2, acc7_2); acc7_3 = fma(vec4<f32>(a7.x), wk0_3, acc7_3);
+        acc7_0 = fma(vec4<f32>(a7.y), wk1_0, acc7_0); acc7_1 = fma(vec4<f32>(a7.y), wk1_1, acc7_1); acc7_2 = fma(vec4<f32>(a7.y), wk1_2, acc7_2); acc7_3 = fma(vec4<f32>(a7.y), wk1_3, acc7_3);
+        acc7_0 = fma(vec4<f32>(a7.z), wk2_0, acc7_0); acc7_1 = fma(vec4<f32>(a7.z), wk2_1, acc7_1); acc7_2 = fma(vec4<f32>(a7.z), wk2_2, acc7_2); acc7_3 = fma(vec4<f32>(a7.z), wk2_3, acc7_3);
+        acc7_0 = fma(vec4<f32>(a7.w), wk3_0, acc7_0); acc7_1 = fma(vec4<f32>(a7.w), wk3_1, acc7_1); acc7_2 = fma(vec4<f32>(a7.w), wk3_2, acc7_2); acc7_3 = fma(vec4<f32>(a7.w), wk3_3, acc7_3);
+        let a8 = x4[xq8 + kq];
+        acc8_0 = fma(vec4<f32>(a8.x), wk0_0, acc8_0); acc8_1 = fma(vec4<f32>(a8.x), wk0_1, acc8_1); acc8_2 = fma(vec4<f32>(a8.x), wk0_2, acc8_2); acc8_3 = fma(vec4<f32>(a8.x), wk0_3, acc8_3);
+        acc8_0 = fma(vec4<f32>(a8.y), wk1_0, acc8_0); acc8_1 = fma(vec4<f32>(a8.y), wk1_1, acc8_1); acc8_2 = fma(vec4<f32>(a8.y), wk1_2, acc8_2); acc8_3 = fma(vec4<f32>(a8.y), wk1_3, acc8_3);
+        acc8_0 = fma(vec4<f32>(a8.z), wk2_0, acc8_0); acc8_1 = fma(vec4<f32>(a8.z), wk2_1, acc8_1); acc8_2 = fma(vec4<f32>(a8.z), wk2_2, acc8_2); acc8_3 = fma(vec4<f32>(a8.z), wk2_3, acc8_3);
+        acc8_0 = fma(vec4<f32>(a8.w), wk3_0, acc8_0); acc8_1 = fma(vec4<f32>(a8.w), wk3_1, acc8_1); acc8_2 = fma(vec4<f32>(a8.w), wk3_2, acc8_2); acc8_3 = fma(vec4<f32>(a8.w), wk3_3, acc8_3);
+        let a9 = x4[xq9 + kq];
+        acc9_0 = fma(vec4<f32>(a9.x), wk0_0, acc9_0); acc9_1 = fma(vec4<f32>(a9.x), wk0_1, acc9_1); acc9_2 = fma(vec4<f32>(a9.x), wk0_2, acc9_2); acc9_3 = fma(vec4<f32>(a9.x), wk0_3, acc9_3);
+        acc9_0 = fma(vec4<f32>(a9.y), wk1_0, acc9_0); acc9_1 = fma(vec4<f32>(a9.y), wk1_1, acc9_1); acc9_2 = fma(vec4<f32>(a9.y), wk1_2, acc9_2); acc9_3 = fma(vec4<f32>(a9.y), wk1_3, acc9_3);
+        acc9_0 = fma(vec4<f32>(a9.z), wk2_0, acc9_0); acc9_1 = fma(vec4<f32>(a9.z), wk2_1, acc9_1); acc9_2 = fma(vec4<f32>(a9.z), wk2_2, acc9_2); acc9_3 = fma(vec4<f32>(a9.z), wk2_3, acc9_3);
+        acc9_0 = fma(vec4<f32>(a9.w), wk3_0, acc9_0); acc9_1 = fma(vec4<f32>(a9.w), wk3_1, acc9_1); acc9_2 = fma(vec4<f32>(a9.w), wk3_2, acc9_2); acc9_3 = fma(vec4<f32>(a9.w), wk3_3, acc9_3);
+        let a10 = x4[xq10 + kq];
+        acc10_0 = fma(vec4<f32>(a10.x), wk0_0, acc10_0); acc10_1 = fma(vec4<f32>(a10.x), wk0_1, acc10_1); acc10_2 = fma(vec4<f32>(a10.x), wk0_2, acc10_2); acc10_3 = fma(vec4<f32>(a10.x), wk0_3, acc10_3);
+        acc10_0 = fma(vec4<f32>(a10.y), wk1_0, acc10_0); acc10_1 = fma(vec4<f32>(a10.y), wk1_1, acc10_1); acc10_2 = fma(vec4<f32>(a10.y), wk1_2, acc10_2); acc10_3 = fma(vec4<f32>(a10.y), wk1_3, acc10_3);
+        acc10_0 = fma(vec4<f32>(a10.z), wk2_0, acc10_0); acc10_1 = fma(vec4<f32>(a10.z), wk2_1, acc10_1); acc10_2 = fma(vec4<f32>(a10.z), wk2_2, acc10_2); acc10_3 = fma(vec4<f32>(a10.z), wk2_3, acc10_3);
+        acc10_0 = fma(vec4<f32>(a10.w), wk3_0, acc10_0); acc10_1 = fma(vec4<f32>(a10.w), wk3_1, acc10_1); acc10_2 = fma(vec4<f32>(a10.w), wk3_2, acc10_2); acc10_3 = fma(vec4<f32>(a10.w), wk3_3, acc10_3);
+        let a11 = x4[xq11 + kq];
+        acc11_0 = fma(vec4<f32>(a11.x), wk0_0, acc11_0); acc11_1 = fma(vec4<f32>(a11.x), wk0_1, acc11_1); acc11_2 = fma(vec4<f32>(a11.x), wk0_2, acc11_2); acc11_3 = fma(vec4<f32>(a11.x), wk0_3, acc11_3);
+        acc11_0 = fma(vec4<f32>(a11.y), wk1_0, acc11_0); acc11_1 = fma(vec4<f32>(a11.y), wk1_1, acc11_1); acc11_2 = fma(vec4<f32>(a11.y), wk1_2, acc11_2); acc11_3 = fma(vec4<f32>(a11.y), wk1_3, acc11_3);
+        acc11_0 = fma(vec4<f32>(a11.z), wk2_0, acc11_0); acc11_1 = fma(vec4<f32>(a11.z), wk2_1, acc11_1); acc11_2 = fma(vec4<f32>(a11.z), wk2_2, acc11_2); acc11_3 = fma(vec4<f32>(a11.z), wk2_3, acc11_3);
+        acc11_0 = fma(vec4<f32>(a11.w), wk3_0, acc11_0); acc11_1 = fma(vec4<f32>(a11.w), wk3_1, acc11_1); acc11_2 = fma(vec4<f32>(a11.w), wk3_2, acc11_2); acc11_3 = fma(vec4<f32>(a11.w), wk3_3, acc11_3);
+        let a12 = x4[xq12 + kq];
+        acc12_0 = fma(vec4<f32>(a12.x), wk0_0, acc12_0); acc12_1 = fma(vec4<f32>(a12.x), wk0_1, acc12_1); acc12_2 = fma(vec4<f32>(a12.x), wk0_2, acc12_2); acc12_3 = fma(vec4<f32>(a12.x), wk0_3, acc12_3);
+        acc12_0 = fma(vec4<f32>(a12.y), wk1_0, acc12_0); acc12_1 = fma(vec4<f32>(a12.y), wk1_1, acc12_1); acc12_2 = fma(vec4<f32>(a12.y), wk1_2, acc12_2); acc12_3 = fma(vec4<f32>(a12.y), wk1_3, acc12_3);
+        acc12_0 = fma(vec4<f32>(a12.z), wk2_0, acc12_0); acc12_1 = fma(vec4<f32>(a12.z), wk2_1, acc12_1); acc12_2 = fma(vec4<f32>(a12.z), wk2_2, acc12_2); acc12_3 = fma(vec4<f32>(a12.z), wk2_3, acc12_3);
+        acc12_0 = fma(vec4<f32>(a12.w), wk3_0, acc12_0); acc12_1 = fma(vec4<f32>(a12.w), wk3_1, acc12_1); acc12_2 = fma(vec4<f32>(a12.w), wk3_2, acc12_2); acc12_3 = fma(vec4<f32>(a12.w), wk3_3, acc12_3);
+        let a13 = x4[xq13 + kq];
+        acc13_0 = fma(vec4<f32>(a13.x), wk0_0, acc13_0); acc13_1 = fma(vec4<f32>(a13.x), wk0_1, acc13_1); acc13_2 = fma(vec4<f32>(a13.x), wk0_2, acc13_2); acc13_3 = fma(vec4<f32>(a13.x), wk0_3, acc13_3);
+        acc13_0 = fma(vec4<f32>(a13.y), wk1_0, acc13_0); acc13_1 = fma(vec4<f32>(a13.y), wk1_1, acc13_1); acc13_2 = fma(vec4<f32>(a13.y), wk1_2, acc13_2); acc13_3 = fma(vec4<f32>(a13.y), wk1_3, acc13_3);
+        acc13_0 = fma(vec4<f32>(a13.z), wk2_0, acc13_0); acc13_1 = fma(vec4<f32>(a13.z), wk2_1, acc13_1); acc13_2 = fma(vec4<f32>(a13.z), wk2_2, acc13_2); acc13_3 = fma(vec4<f32>(a13.z), wk2_3, acc13_3);
+        acc13_0 = fma(vec4<f32>(a13.w), wk3_0, acc13_0); acc13_1 = fma(vec4<f32>(a13.w), wk3_1, acc13_1); acc13_2 = fma(vec4<f32>(a13.w), wk3_2, acc13_2); acc13_3 = fma(vec4<f32>(a13.w), wk3_3, acc13_3);
+        let a14 = x4[xq14 + kq];
+        acc14_0 = fma(vec4<f32>(a14.x), wk0_0, acc14_0); acc14_1 = fma(vec4<f32>(a14.x), wk0_1, acc14_1); acc14_2 = fma(vec4<f32>(a14.x), wk0_2, acc14_2); acc14_3 = fma(vec4<f32>(a14.x), wk0_3, acc14_3);
+        acc14_0 = fma(vec4<f32>(a14.y), wk1_0, acc14_0); acc14_1 = fma(vec4<f32>(a14.y), wk1_1, acc14_1); acc14_2 = fma(vec4<f32>(a14.y), wk1_2, acc14_2); acc14_3 = fma(vec4<f32>(a14.y), wk1_3, acc14_3);
+        acc14_0 = fma(vec4<f32>(a14.z), wk2_0, acc14_0); acc14_1 = fma(vec4<f32>(a14.z), wk2_1, acc14_1); acc14_2 = fma(vec4<f32>(a14.z), wk2_2, acc14_2); acc14_3 = fma(vec4<f32>(a14.z), wk2_3, acc14_3);
+        acc14_0 = fma(vec4<f32>(a14.w), wk3_0, acc14_0); acc14_1 = fma(vec4<f32>(a14.w), wk3_1, acc14_1); acc14_2 = fma(vec4<f32>(a14.w), wk3_2, acc14_2); acc14_3 = fma(vec4<f32>(a14.w), wk3_3, acc14_3);
+        let a15 = x4[xq15 + kq];
+        acc15_0 = fma(vec4<f32>(a15.x), wk0_0, acc15_0); acc15_1 = fma(vec4<f32>(a15.x), wk0_1, acc15_1); acc15_2 = fma(vec4<f32>(a15.x), wk0_2, acc15_2); acc15_3 = fma(vec4<f32>(a15.x), wk0_3, acc15_3);
+        acc15_0 = fma(vec4<f32>(a15.y), wk1_0, acc15_0); acc15_1 = fma(vec4<f32>(a15.y), wk1_1, acc15_1); acc15_2 = fma(vec4<f32>(a15.y), wk1_2, acc15_2); acc15_3 = fma(vec4<f32>(a15.y), wk1_3, acc15_3);
+        acc15_0 = fma(vec4<f32>(a15.z), wk2_0, acc15_0); acc15_1 = fma(vec4<f32>(a15.z), wk2_1, acc15_1); acc15_2 = fma(vec4<f32>(a15.z), wk2_2, acc15_2); acc15_3 = fma(vec4<f32>(a15.z), wk2_3, acc15_3);
+        acc15_0 = fma(vec4<f32>(a15.w), wk3_0, acc15_0); acc15_1 = fma(vec4<f32>(a15.w), wk3_1, acc15_1); acc15_2 = fma(vec4<f32>(a15.w), wk3_2, acc15_2); acc15_3 = fma(vec4<f32>(a15.w), wk3_3, acc15_3);
+    }
+    store4(row0 + 0u, col0 + 0u, acc0_0); store4(row0 + 0u, col0 + 4u, acc0_1); store4(row0 + 0u, col0 + 8u, acc0_2); store4(row0 + 0u, col0 + 12u, acc0_3);
+    store4(row0 + 1u, col0 + 0u, acc1_0); store4(row0 + 1u, col0 + 4u, acc1_1); store4(row0 + 1u, col0 + 8u, acc1_2); store4(row0 + 1u, col0 + 12u, acc1_3);
+    store4(row0 + 2u, col0 + 0u, acc2_0); store4(row0 + 2u, col0 + 4u, acc2_1); store4(row0 + 2u, col0 + 8u, acc2_2); store4(row0 + 2u, col0 + 12u, acc2_3);
+    store4(row0 + 3u, col0 + 0u, acc3_0); store4(row0 + 3u, col0 + 4u, acc3_1); store4(row0 + 3u, col0 + 8u, acc3_2); store4(row0 + 3u, col0 + 12u, acc3_3);
+    store4(row0 + 4u, col0 + 0u, acc4_0); store4(row0 + 4u, col0 + 4u, acc4_1); store4(row0 + 4u, col0 + 8u, acc4_2); store4(row0 + 4u, col0 + 12u, acc4_3);
+    store4(row0 + 5u, col0 + 0u, acc5_0); store4(row0 + 5u, col0 + 4u, acc5_1); store4(row0 + 5u, col0 + 8u, acc5_2); store4(row0 + 5u, col0 + 12u, acc5_3);
+    store4(row0 + 6u, col0 + 0u, acc6_0); store4(row0 + 6u, col0 + 4u, acc6_1); store4(row0 + 6u, col0 + 8u, acc6_2); store4(row0 + 6u, col0 + 12u, acc6_3);
+    store4(row0 + 7u, col0 + 0u, acc7_0); store4(row0 + 7u, col0 + 4u, acc7_1); store4(row0 + 7u, col0 + 8u, acc7_2); store4(row0 + 7u, col0 + 12u, acc7_3);
+    store4(row0 + 8u, col0 + 0u, acc8_0); store4(row0 + 8u, col0 + 4u, acc8_1); store4(row0 + 8u, col0 + 8u, acc8_2); store4(row0 + 8u, col0 + 12u, acc8_3);
+    store4(row0 + 9u, col0 + 0u, acc9_0); store4(row0 + 9u, col0 + 4u, acc9_1); store4(row0 + 9u, col0 + 8u, acc9_2); store4(row0 + 9u, col0 + 12u, acc9_3);
+    store4(row0 + 10u, col0 + 0u, acc10_0); store4(row0 + 10u, col0 + 4u, acc10_1); store4(row0 + 10u, col0 + 8u, acc10_2); store4(row0 + 10u, col0 + 12u, acc10_3);
+    store4(row0 + 11u, col0 + 0u, acc11_0); store4(row0 + 11u, col0 + 4u, acc11_1); store4(row0 + 11u, col0 + 8u, acc11_2); store4(row0 + 11u, col0 + 12u, acc11_3);
+    store4(row0 + 12u, col0 + 0u, acc12_0); store4(row0 + 12u, col0 + 4u, acc12_1); store4(row0 + 12u, col0 + 8u, acc12_2); store4(row0 + 12u, col0 + 12u, acc12_3);
+    store4(row0 + 13u, col0 + 0u, acc13_0); store4(row0 + 13u, col0 + 4u, acc13_1); store4(row0 + 13u, col0 + 8u, acc13_2); store4(row0 + 13u, col0 + 12u, acc13_3);
+    store4(row0 + 14u, col0 + 0u, acc14_0); store4(row0 + 14u, col0 + 4u, acc14_1); store4(row0 + 14u, col0 + 8u, acc14_2); store4(row0 + 14u, col0 + 12u, acc14_3);
+    store4(row0 + 15u, col0 + 0u, acc15_0); store4(row0 + 15u, col0 + 4u, acc15_1); store4(row0 + 15u, col0 + 8u, acc15_2); store4(row0 + 15u, col0 + 12u, acc15_3);
+}
+
+// Few-rows variant (1 rows per workgroup): every lane owns 4 adjacent output columns, so x is
+// read at uniform addresses and each lane streams its own 4 rows of W. linear_rl would spend
+// (128 - m) / 128 of its work on rows past the end when m is small (the camera head has m = S).
+@compute @workgroup_size(L)
+fn linear_cl1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let col0 = (wid.x * L + lid.x) * 4u;
+    let row0 = wid.y * 1u;
+    let km1 = p.k - 1u;
+    let mm1 = p.m - 1u;
+    let nm1 = p.n - 1u;
+    let xb0 = p.shift_x + min(row0 + 0u, mm1) * p.ldx;
+    let wb0 = p.shift_w + min(col0 + 0u, nm1) * p.ldw;
+    let wb1 = p.shift_w + min(col0 + 1u, nm1) * p.ldw;
+    let wb2 = p.shift_w + min(col0 + 2u, nm1) * p.ldw;
+    let wb3 = p.shift_w + min(col0 + 3u, nm1) * p.ldw;
+    var acc0 = vec4<f32>(0.0);
+    for (var k = 0u; k < p.k; k += 4u) {
+        let k1 = min(k + 1u, km1);
+        let k2 = min(k + 2u, km1);
+        let k3 = min(k + 3u, km1);
+        let kw0 = k * p.skw;
+        let kw1 = k1 * p.skw;
+        let kw2 = k2 * p.skw;
+        let kw3 = k3 * p.skw;
+        let mask = select(vec4<f32>(0.0), vec4<f32>(1.0), vec4<u32>(k, k + 1u, k + 2u, k + 3u) < vec4<u32>(p.k));
+        let wk0 = vec4<f32>(wload(wb0 + kw0), wload(wb1 + kw0), wload(wb2 + kw0), wload(wb3 + kw0));
+        let wk1 = vec4<f32>(wload(wb0 + kw1), wload(wb1 + kw1), wload(wb2 + kw1), wload(wb3 + kw1));
+        let wk2 = vec4<f32>(wload(wb0 + kw2), wload(wb1 + kw2), wload(wb2 + kw2), wload(wb3 + kw2));
+        let wk3 = vec4<f32>(wload(wb0 + kw3), wload(wb1 + kw3), wload(wb2 + kw3), wload(wb3 + kw3));
+        let a0 = vec4<f32>(x[xb0 + k], x[xb0 + k1], x[xb0 + k2], x[xb0 + k3]) * mask;
+        acc0 = fma(vec4<f32>(a0.x), wk0, acc0); acc0 = fma(vec4<f32>(a0.y), wk1, acc0); acc0 = fma(vec4<f32>(a0.z), wk2, acc0); acc0 = fma(vec4<f32>(a0.w), wk3, acc0);
+    }
+    store4(row0 + 0u, col0, acc0);
+}
+
+// Few-rows variant (2 rows per workgroup): every lane owns 4 adjacent output columns, so x is
+// read at uniform addresses and each lane streams its own 4 rows of W. linear_rl would spend
+// (128 - m) / 128 of its work on rows past the end when m is small (the camera head has m = S).
+@compute @workgroup_size(L)
+fn linear_cl2(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let col0 = (wid.x * L + lid.x) * 4u;
+    let row0 = wid.y * 2u;
+    let km1 = p.k - 1u;
+    let mm1 = p.m - 1u;
+    let nm1 = p.n - 1u;
+    let xb0 = p.shift_x + min(row0 + 0u, mm1) * p.ldx;
+    let xb1 = p.shift_x + min(row0 + 1u, mm1) * p.ldx;
+    let wb0 = p.shift_w + min(col0 + 0u, nm1) * p.ldw;
+    let wb1 = p.shift_w + min(col0 + 1u, nm1) * p.ldw;
+    let wb2 = p.shift_w + min(col0 + 2u, nm1) * p.ldw;
+    let wb3 = p.shift_w + min(col0 + 3u, nm1) * p.ldw;
+    var acc0 = vec4<f32>(0.0);
+    var acc1 = vec4<f32>(0.0);
+    for (var k = 0u; k < p.k; k += 4u) {
+        let k1 = min(k + 1u, km1);
+        let k2 = min(k + 2u, km1);
+        let k3 = min(k + 3u, km1);
+        let kw0 = k * p.skw;
+        let kw1 = k1 * p.skw;
+        let kw2 = k2 * p.skw;
+        let kw3 = k3 * p.skw;
+        let mask = select(vec4<f32>(0.0), vec4<f32>(1.0), vec4<u32>(k, k + 1u, k + 2u, k + 3u) < vec4<u32>(p.k));
+        let wk0 = vec4<f32>(wload(wb0 + kw0), wload(wb1 + kw0), wload(wb2 + kw0), wload(wb3 + kw0));
+        let wk1 = vec4<f32>(wload(wb0 + kw1), wload(wb1 + kw1), wload(wb2 + kw1), wload(wb3 + kw1));
+        let wk2 = vec4<f32>(wload(wb0 + kw2), wload(wb1 + kw2), wload(wb2 + kw2), wload(wb3 + kw2));
+        let wk3 = vec4<f32>(wload(wb0 + kw3), wload(wb1 + kw3), wload(wb2 + kw3), wload(wb3 + kw3));
+        let a0 = vec4<f32>(x[xb0 + k], x[xb0 + k1], x[xb0 + k2], x[xb0 + k3]) * mask;
+        acc0 = fma(vec4<f32>(a0.x), wk0, acc0); acc0 = fma(vec4<f32>(a0.y), wk1, acc0); acc0 = fma(vec4<f32>(a0.z), wk2, acc0); acc0 = fma(vec4<f32>(a0.w), wk3, acc0);
+        let a1 = vec4<f32>(x[xb1 + k], x[xb1 + k1], x[xb1 + k2], x[xb1 + k3]) * mask;
+        acc1 = fma(vec4<f32>(a1.x), wk0, acc1); acc1 = fma(vec4<f32>(a1.y), wk1, acc1); acc1 = fma(vec4<f32>(a1.z), wk2, acc1); acc1 = fma(vec4<f32>(a1.w), wk3, acc1);
+    }
+    store4(row0 + 0u, col0, acc0);
+    store4(row0 + 1u, col0, acc1);
+}
+
+// Few-rows variant (4 rows per workgroup): every lane owns 4 adjacent output columns, so x is
+// read at uniform addresses and each lane streams its own 4 rows of W. linear_rl would spend
+// (128 - m) / 128 of its work on rows past the end when m is small (the camera head has m = S).
+@compute @workgroup_size(L)
+fn linear_cl4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let col0 = (wid.x * L + lid.x) * 4u;
+    let row0 = wid.y * 4u;
+    let km1 = p.k - 1u;
+    let mm1 = p.m - 1u;
+    let nm1 = p.n - 1u;
+    let xb0 = p.shift_x + min(row0 + 0u, mm1) * p.ldx;
+    let xb1 = p.shift_x + min(row0 + 1u, mm1) * p.ldx;
+    let xb2 = p.shift_x + min(row0 + 2u, mm1) * p.ldx;
+    let xb3 = p.shift_x + min(row0 + 3u, mm1) * p.ldx;
+    let wb0 = p.shift_w + min(col0 + 0u, nm1) * p.ldw;
+    let wb1 = p.shift_w + min(col0 + 1u, nm1) * p.ldw;
+    let wb2 = p.shift_w + min(col0 + 2u, nm1) * p.ldw;
+    let wb3 = p.shift_w + min(col0 + 3u, nm1) * p.ldw;
+    var acc0 = vec4<f32>(0.0);
+    var acc1 = vec4<f32>(0.0);
+    var acc2 = vec4<f32>(0.0);
+    var acc3 = vec4<f32>(0.0);
+    for (var k = 0u; k < p.k; k += 4u) {
+        let k1 = min(k + 1u, km1);
+        let k2 = min(k + 2u, km1);
+        let k3 = min(k + 3u, km1);
+        let kw0 = k * p.skw;
+        let kw1 = k1 * p.skw;
+        let kw2 = k2 * p.skw;
+        let kw3 = k3 * p.skw;
+        let mask = select(vec4<f32>(0.0), vec4<f32>(1.0), vec4<u32>(k, k + 1u, k + 2u, k + 3u) < vec4<u32>(p.k));
+        let wk0 = vec4<f32>(wload(wb0 + kw0), wload(wb1 + kw0), wload(wb2 + kw0), wload(wb3 + kw0));
+        let wk1 = vec4<f32>(wload(wb0 + kw1), wload(wb1 + kw1), wload(wb2 + kw1), wload(wb3 + kw1));
+        let wk2 = vec4<f32>(wload(wb0 + kw2), wload(wb1 + kw2), wload(wb2 + kw2), wload(wb3 + kw2));
+        let wk3 = vec4<f32>(wload(wb0 + kw3), wload(wb1 + kw3), wload(wb2 + kw3), wload(wb3 + kw3));
+        let a0 = vec4<f32>(x[xb0 + k], x[xb0 + k1], x[xb0 + k2], x[xb0 + k3]) * mask;
+        acc0 = fma(vec4<f32>(a0.x), wk0, acc0); acc0 = fma(vec4<f32>(a0.y), wk1, acc0); acc0 = fma(vec4<f32>(a0.z), wk2, acc0); acc0 = fma(vec4<f32>(a0.w), wk3, acc0);
+        let a1 = vec4<f32>(x[xb1 + k], x[xb1 + k1], x[xb1 + k2], x[xb1 + k3]) * mask;
+        acc1 = fma(vec4<f32>(a1.x), wk0, acc1); acc1 = fma(vec4<f32>(a1.y), wk1, acc1); acc1 = fma(vec4<f32>(a1.z), wk2, acc1); acc1 = fma(vec4<f32>(a1.w), wk3, acc1);
+        let a2 = vec4<f32>(x[xb2 + k], x[xb2 + k1], x[xb2 + k2], x[xb2 + k3]) * mask;
+        acc2 = fma(vec4<f32>(a2.x), wk0, acc2); acc2 = fma(vec4<f32>(a2.y), wk1, acc2); acc2 = fma(vec4<f32>(a2.z), wk2, acc2); acc2 = fma(vec4<f32>(a2.w), wk3, acc2);
+        let a3 = vec4<f32>(x[xb3 + k], x[xb3 + k1], x[xb3 + k2], x[xb3 + k3]) * mask;
+        acc3 = fma(vec4<f32>(a3.x), wk0, acc3); acc3 = fma(vec4<f32>(a3.y), wk1, acc3); acc3 = fma(vec4<f32>(a3.z), wk2, acc3); acc3 = fma(vec4<f32>(a3.w), wk3, acc3);
+    }
+    store4(row0 + 0u, col0, acc0);
+    store4(row0 + 1u, col0, acc1);
+    store4(row0 + 2u, col0, acc2);
+    store4(row0 + 3u, col0, acc3);
+}
+
+// Few-rows variant (8 rows per workgroup): every lane owns 4 adjacent output columns, so x is
+// read at uniform addresses and each lane streams its own 4 rows of W. linear_rl would spend
+// (128 - m) / 128 of its work on rows past the end when m is small (the camera head has m = S).
+@compute @workgroup_size(L)
+fn linear_cl8(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let col0 = (wid.x * L + lid.x) * 4u;
+    let row0 = wid.y * 8u;
+    let km1 = p.k - 1u;
+    let mm1 = p.m - 1u;
+    let nm1 = p.n - 1u;
+    let xb0 = p.shift_x + min(row0 + 0u, mm1) * p.ldx;
+    let xb1 = p.shift_x + min(row0 + 1u, mm1) * p.ldx;
+    let xb2 = p.shift_x + min(row0 + 2u, mm1) * p.ldx;
+    let xb3 = p.shift_x + min(row0 + 3u, mm1) * p.ldx;
+    let xb4 = p.shift_x + min(row0 + 4u, mm1) * p.ldx;
+    let xb5 = p.shift_x + min(row0 + 5u, mm1) * p.ldx;
+    let xb6 = p.shift_x + min(row0 + 6u, mm1) * p.ldx;
+    let xb7 = p.shift_x + min(row0 + 7u, mm1) * p.ldx;
+    let wb0 = p.shift_w + min(col0 + 0u, nm1) * p.ldw;
+    let wb1 = p.shift_w + min(col0 + 1u, nm1) * p.ldw;
+    let wb2 = p.shift_w + min(col0 + 2u, nm1) * p.ldw;
+    let wb3 = p.shift_w + min(col0 + 3u, nm1) * p.ldw;
+    var acc0 = vec4<f32>(0.0);
+    var acc1 = vec4<f32>(0.0);
+    var acc2 = vec4<f32>(0.0);
+    var acc3 = vec4<f32>(0.0);
+    var acc4 = vec4<f32>(0.0);
+    var acc5 = vec4<f32>(0.0);
+    var acc6 = vec4<f32>(0.0);
+    var acc7 = vec4<f32>(0.0);
+    for (var k = 0u; k < p.k; k += 4u) {
+        let k1 = min(k + 1u, km1);
+        let k2 = min(k + 2u, km1);
+        let k3 = min(k + 3u, km1);
+        let kw0 = k * p.skw;
+        let kw1 = k1 * p.skw;
+        let kw2 = k2 * p.skw;
+        let kw3 = k3 * p.skw;
+        let mask = select(vec4<f32>(0.0), vec4<f32>(1.0), vec4<u32>(k, k + 1u, k + 2u, k + 3u) < vec4<u32>(p.k));
+        let wk0 = vec4<f32>(wload(wb0 + kw0), wload(wb1 + kw0), wload(wb2 + kw0), wload(wb3 + kw0));
+        let wk1 = vec4<f32>(wload(wb0 + kw1), wload(wb1 + kw1), wload(wb2 + kw1), wload(wb3 + kw1));
+        let wk2 = vec4<f32>(wload(wb0 + kw2), wload(wb1 + kw2), wload(wb2 + kw2), wload(wb3 + kw2));
+        let wk3 = vec4<f32>(wload(wb0 + kw3), wload(wb1 + kw3), wload(wb2 + kw3), wload(wb3 + kw3));
+        let a0 = vec4<f32>(x[xb0 + k], x[xb0 + k1], x[xb0 + k2], x[xb0 + k3]) * mask;
+        acc0 = fma(vec4<f32>(a0.x), wk0, acc0); acc0 = fma(vec4<f32>(a0.y), wk1, acc0); acc0 = fma(vec4<f32>(a0.z), wk2, acc0); acc0 = fma(vec4<f32>(a0.w), wk3, acc0);
+        let a1 = vec4<f32>(x[xb1 + k], x[xb1 + k1], x[xb1 + k2], x[xb1 + k3]) * mask;
+        acc1 = fma(vec4<f32>(a1.x), wk0, acc1); acc1 = fma(vec4<f32>(a1.y), wk1, acc1); acc1 = fma(vec4<f32>(a1.z), wk2, acc1); acc1 = fma(vec4<f32>(a1.w), wk3, acc1);
+        let a2 = vec4<f32>(x[xb2 + k], x[xb2 + k1], x[xb2 + k2], x[xb2 + k3]) * mask;
+        acc2 = fma(vec4<f32>(a2.x), wk0, acc2); acc2 = fma(vec4<f32>(a2.y), wk1, acc2); acc2 = fma(vec4<f32>(a2.z), wk2, acc2); acc2 = fma(vec4<f32>(a2.w), wk3, acc2);
+        let a3 = vec4<f32>(x[xb3 + k], x[xb3 + k1], x[xb3 + k2], x[xb3 + k3]) * mask;
+        acc3 = fma(vec4<f32>(a3.x), wk0, acc3); acc3 = fma(vec4<f32>(a3.y), wk1, acc3); acc3 = fma(vec4<f32>(a3.z), wk2, acc3); acc3 = fma(vec4<f32>(a3.w), wk3, acc3);
+        let a4 = vec4<f32>(x[xb4 + k], x[xb4 + k1], x[xb4 + k2], x[xb4 + k3]) * mask;
+        acc4 = fma(vec4<f32>(a4.x), wk0, acc4); acc4 = fma(vec4<f32>(a4.y), wk1, acc4); acc4 = fma(vec4<f32>(a4.z), wk2, acc4); acc4 = fma(vec4<f32>(a4.w), wk3, acc4);
+        let a5 = vec4<f32>(x[xb5 + k], x[xb5 + k1], x[xb5 + k2], x[xb5 + k3]) * mask;
+        acc5 = fma(vec4<f32>(a5.x), wk0, acc5); acc5 = fma(vec4<f32>(a5.y), wk1, acc5); acc5 = fma(vec4<f32>(a5.z), wk2, acc5); acc5 = fma(vec4<f32>(a5.w), wk3, acc5);
+        let a6 = vec4<f32>(x[xb6 + k], x[xb6 + k1], x[xb6 + k2], x[xb6 + k3]) * mask;
+        acc6 = fma(vec4<f32>(a6.x), wk0, acc6); acc6 = fma(vec4<f32>(a6.y), wk1, acc6); acc6 = fma(vec4<f32>(a6.z), wk2, acc6); acc6 = fma(vec4<f32>(a6.w), wk3, acc6);
+        let a7 = vec4<f32>(x[xb7 + k], x[xb7 + k1], x[xb7 + k2], x[xb7 + k3]) * mask;
+        acc7 = fma(vec4<f32>(a7.x), wk0, acc7); acc7 = fma(vec4<f32>(a7.y), wk1, acc7); acc7 = fma(vec4<f32>(a7.z), wk2, acc7); acc7 = fma(vec4<f32>(a7.w), wk3, acc7);
+    }
+    store4(row0 + 0u, col0, acc0);
+    store4(row0 + 1u, col0, acc1);
+    store4(row0 + 2u, col0, acc2);
+    store4(row0 + 3u, col0, acc3);
+    store4(row0 + 4u, col0, acc4);
+    store4(row0 + 5u, col0, acc5);
+    store4(row0 + 6u, col0, acc6);
+    store4(row0 + 7u, col0, acc7);
 }
 
 var<workgroup> tile_x: array<f32, SLAB>;

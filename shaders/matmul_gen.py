@@ -40,6 +40,8 @@ struct Params {
 }
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
+// The same binding seen as vec4s, for linear_rl4 (rows of x 16-byte aligned, k % 4 == 0).
+@group(0) @binding(0) var<storage, read> x4: array<vec4<f32>>;
 @group(0) @binding(1) var<storage, read> w: array<u32>;
 @group(0) @binding(2) var<storage, read> bias: array<f32>;
 @group(0) @binding(3) var<storage, read> res: array<f32>;
@@ -135,16 +137,97 @@ w("""    for (var k = 0u; k < p.k; k += 4u) {
         let kw2 = k2 * p.skw;
         let kw3 = k3 * p.skw;
         let mask = select(vec4<f32>(0.0), vec4<f32>(1.0), vec4<u32>(k, k + 1u, k + 2u, k + 3u) < vec4<u32>(p.k));""")
-for b in range(B):
-    cols = ", ".join(f"vec4<f32>(wload(wb{c} + kw0), wload(wb{c} + kw1), wload(wb{c} + kw2), wload(wb{c} + kw3))" for c in range(4*b, 4*b+4))
-    w(f"        let w{b} = mat4x4<f32>({cols});")
+# W as vec4s across 4 adjacent columns at one k (wk{j}_{b}: k + j, columns 4b..4b+3), so the
+# body is plain broadcast-FMAs (for linear_cl8 this ran 1.8x faster than `a * mat4x4`; the same
+# for linear_rl within noise).
+for j in range(4):
+    for b in range(B):
+        cols = ", ".join(f"wload(wb{c} + kw{j})" for c in range(4*b, 4*b+4))
+        w(f"        let wk{j}_{b} = vec4<f32>({cols});")
 for r in range(R):
     w(f"        let a{r} = vec4<f32>(x[xb{r} + k], x[xb{r} + k1], x[xb{r} + k2], x[xb{r} + k3]) * mask;")
-    w("        " + " ".join(f"acc{r}_{b} += a{r} * w{b};" for b in range(B)))
+    for j, comp in enumerate("xyzw"):
+        w("        " + " ".join(f"acc{r}_{b} = fma(vec4<f32>(a{r}.{comp}), wk{j}_{b}, acc{r}_{b});" for b in range(B)))
 w("    }")
 for r in range(R):
     w("    " + " ".join(f"store4(row0 + {r}u, col0 + {4*b}u, acc{r}_{b});" for b in range(B)))
 w("}")
+
+# linear_rl4: linear_rl when every row of x starts 16-byte aligned and k % 4 == 0: each lane
+# reads its 4 k-values of a row as one vec4 (one gather instead of four) and needs no mask.
+w("""
+@compute @workgroup_size(L)
+fn linear_rl4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let col0 = wid.x * 16u;
+    let row0 = (wid.y * L + lid.x) * 16u;
+    let mm1 = p.m - 1u;
+    let nm1 = p.n - 1u;
+    let ldx4 = p.ldx / 4u;
+    let sx4 = p.shift_x / 4u;""")
+for r in range(R):
+    w(f"    let xq{r} = sx4 + min(row0 + {r}u, mm1) * ldx4;")
+for c in range(C):
+    w(f"    let wb{c} = p.shift_w + min(col0 + {c}u, nm1) * p.ldw;")
+for r in range(R):
+    w("    " + " ".join(f"var acc{r}_{b} = vec4<f32>(0.0);" for b in range(B)))
+w("""    for (var k = 0u; k < p.k; k += 4u) {
+        let kq = k / 4u;
+        let kw0 = k * p.skw;
+        let kw1 = kw0 + p.skw;
+        let kw2 = kw1 + p.skw;
+        let kw3 = kw2 + p.skw;""")
+for j in range(4):
+    for b in range(B):
+        cols = ", ".join(f"wload(wb{c} + kw{j})" for c in range(4*b, 4*b+4))
+        w(f"        let wk{j}_{b} = vec4<f32>({cols});")
+for r in range(R):
+    w(f"        let a{r} = x4[xq{r} + kq];")
+    for j, comp in enumerate("xyzw"):
+        w("        " + " ".join(f"acc{r}_{b} = fma(vec4<f32>(a{r}.{comp}), wk{j}_{b}, acc{r}_{b});" for b in range(B)))
+w("    }")
+for r in range(R):
+    w("    " + " ".join(f"store4(row0 + {r}u, col0 + {4*b}u, acc{r}_{b});" for b in range(B)))
+w("}")
+# linear_cl{R}: the few-rows form (camera head, small frames). Lanes own 4 adjacent output
+# columns each, the workgroup owns R rows; x loads are uniform, W loads per lane.
+for RR in (1, 2, 4, 8):
+    w(f"""
+// Few-rows variant ({RR} rows per workgroup): every lane owns 4 adjacent output columns, so x is
+// read at uniform addresses and each lane streams its own 4 rows of W. linear_rl would spend
+// (128 - m) / 128 of its work on rows past the end when m is small (the camera head has m = S).
+@compute @workgroup_size(L)
+fn linear_cl{RR}(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {{
+    let col0 = (wid.x * L + lid.x) * 4u;
+    let row0 = wid.y * {RR}u;
+    let km1 = p.k - 1u;
+    let mm1 = p.m - 1u;
+    let nm1 = p.n - 1u;""")
+    for r in range(RR):
+        w(f"    let xb{r} = p.shift_x + min(row0 + {r}u, mm1) * p.ldx;")
+    for c in range(4):
+        w(f"    let wb{c} = p.shift_w + min(col0 + {c}u, nm1) * p.ldw;")
+    for r in range(RR):
+        w(f"    var acc{r} = vec4<f32>(0.0);")
+    w("""    for (var k = 0u; k < p.k; k += 4u) {
+        let k1 = min(k + 1u, km1);
+        let k2 = min(k + 2u, km1);
+        let k3 = min(k + 3u, km1);
+        let kw0 = k * p.skw;
+        let kw1 = k1 * p.skw;
+        let kw2 = k2 * p.skw;
+        let kw3 = k3 * p.skw;
+        let mask = select(vec4<f32>(0.0), vec4<f32>(1.0), vec4<u32>(k, k + 1u, k + 2u, k + 3u) < vec4<u32>(p.k));""")
+    for j in range(4):
+        cols = ", ".join(f"wload(wb{c} + kw{j})" for c in range(4))
+        w(f"        let wk{j} = vec4<f32>({cols});")
+    for r in range(RR):
+        w(f"        let a{r} = vec4<f32>(x[xb{r} + k], x[xb{r} + k1], x[xb{r} + k2], x[xb{r} + k3]) * mask;")
+        w("        " + " ".join(f"acc{r} = fma(vec4<f32>(a{r}.{comp}), wk{j}, acc{r});" for j, comp in enumerate("xyzw")))
+    w("    }")
+    for r in range(RR):
+        w(f"    store4(row0 + {r}u, col0, acc{r});")
+    w("}")
+
 w("""
 var<workgroup> tile_x: array<f32, SLAB>;
 var<workgroup> tile_w: array<f32, SLAB>;

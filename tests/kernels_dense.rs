@@ -258,7 +258,9 @@ fn linear_odd_shapes(class: AdapterClass) {
     let Some(g) = gpu_class(class) else { return };
     assert_eq!(g.class, class);
     let mut seed = 100;
-    for m in [1, 7, 53, 129] {
+    // m = 1..53 take the few-rows kernels on CPU adapters (1, 2, 4 and 8 rows per workgroup,
+    // with ragged last blocks), 129 the rows-per-lane one.
+    for m in [1, 3, 7, 11, 53, 129] {
         for k in [1, 3, 67, 384] {
             for n in [1, 5, 97] {
                 seed += 10;
@@ -290,6 +292,7 @@ fn linear_f16_weights() {
             (1, 3, 5, 1),
             (53, 67, 97, 2),
             (7, 384, 1, 3),
+            (11, 67, 97, 5),
             (129, 1, 5, 4),
         ] {
             check_linear(&g, m, k, n, seed, true);
@@ -498,5 +501,38 @@ fn kernels_are_deterministic() {
         let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(&n1), bits(&n2), "{class:?} linear+layer_norm");
         assert_eq!(bits(&a1), bits(&a2), "{class:?} attention");
+    }
+}
+
+/// x as a view at an offset: rows that start off a 16-byte boundary take the scalar-load
+/// kernel, aligned ones the vec4 one (CPU adapters); both must match the reference.
+#[test]
+fn linear_on_views_at_any_offset() {
+    let Some(g) = gpu_class(AdapterClass::Cpu) else {
+        return;
+    };
+    let (m, k, n) = (130, 68, 37);
+    for skip in [1, 2, 4, 5] {
+        let rows = skip + m;
+        let xd = common::rand_vec(rows * k, 60 + skip as u64);
+        let wd = common::rand_vec(n * k, 61);
+        // A flat view narrowed by `skip` elements: rows start at `skip` mod 4.
+        let flat = g.upload(&xd, &[rows * k]).unwrap();
+        let view = flat.narrow0(skip, m * k).unwrap().reshape(&[m, k]).unwrap();
+        let w = g.upload_weight(&wd, &[n, k]).unwrap();
+        let got = g
+            .download(&g.linear(&view, &w, None, Epilogue::None).unwrap())
+            .unwrap();
+        let xc = CpuTensor::new(xd[skip..skip + m * k].to_vec(), &[m, k]).unwrap();
+        let wc = CpuTensor::new(wd.clone(), &[n, k]).unwrap();
+        let want = Cpu.linear(&xc, &wc, None, Epilogue::None).unwrap();
+        let (atol, rtol) = linear_tol(k);
+        common::assert_close(
+            &format!("linear view +{skip}"),
+            &got,
+            &want.data,
+            atol,
+            rtol,
+        );
     }
 }

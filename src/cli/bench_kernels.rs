@@ -74,6 +74,12 @@ pub fn run() -> anyhow::Result<()> {
         "linear  Y = X·Wᵀ + b, f32 weights ({:?} variant)",
         gpu.class
     );
+    // Few rows: the camera head (m = frames) and small inputs.
+    let few: Vec<(usize, usize, usize)> = [1usize, 4, 11, 32, 53, 64, 100, 128]
+        .iter()
+        .map(|&m| (m, 1024, 4096))
+        .collect();
+    bench_linear(&gpu, "f32 few rows", &few)?;
     bench_linear(&gpu, "f32", &shapes)?;
     if gpu.set_weights_f16(true) {
         println!("linear, f16 weights");

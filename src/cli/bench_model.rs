@@ -2,8 +2,10 @@
 //! seeded random weights at 518×392.
 //!
 //! Environment: `DAVGGT_BENCH_FRAMES` (comma list, default `1`; e.g. `1,4`),
+//! `DAVGGT_BENCH_SIZE=HxW` (default `392x518`),
 //! `DAVGGT_BENCH_F16=1` (f16 weights on the GPU), `DAVGGT_BENCH_CPU=1` (the CPU reference
-//! backend instead of the GPU).
+//! backend instead of the GPU), `DAVGGT_PROFILE=1` (a per-kernel time table after each stage;
+//! every launch then waits for the previous one, so stage times grow a little).
 
 use std::time::Instant;
 
@@ -26,6 +28,8 @@ struct Hooks<'a> {
     sync: &'a dyn Fn() -> Result<()>,
     reset_peak: &'a dyn Fn(),
     peak: &'a dyn Fn() -> Option<u64>,
+    /// The per-kernel table since the last call (DAVGGT_PROFILE=1), then reset.
+    profile: &'a dyn Fn() -> Option<String>,
 }
 
 pub fn run() -> Result<()> {
@@ -41,6 +45,7 @@ pub fn run() -> Result<()> {
             sync: &|| Ok(()),
             reset_peak: &|| {},
             peak: &|| None,
+            profile: &|| None,
         };
         return bench(&Cpu, &h, &frames);
     }
@@ -51,12 +56,33 @@ pub fn run() -> Result<()> {
     let g2 = gpu.clone();
     let g3 = gpu.clone();
     let g4 = gpu.clone();
+    let g5 = gpu.clone();
     let h = Hooks {
         sync: &move || Ok(g2.sync()?),
         reset_peak: &move || g3.alloc.reset_peaks(),
         peak: &move || Some(g4.memory().peak_live_bytes),
+        profile: &move || {
+            let p = g5.profile()?;
+            g5.reset_profile();
+            Some(p.report())
+        },
     };
     bench(&gpu, &h, &frames)
+}
+
+/// `DAVGGT_BENCH_SIZE=HxW` (default 392x518, the size); multiples of 14.
+fn size() -> Result<(usize, usize)> {
+    let v = std::env::var("DAVGGT_BENCH_SIZE").unwrap_or_else(|_| "392x518".into());
+    let bad = || anyhow::anyhow!("DAVGGT_BENCH_SIZE={v}: expected HxW, multiples of 14");
+    let (a, b) = v.split_once('x').ok_or_else(bad)?;
+    let (h, w): (usize, usize) = (
+        a.trim().parse().map_err(|_| bad())?,
+        b.trim().parse().map_err(|_| bad())?,
+    );
+    if h == 0 || w == 0 || h % 14 != 0 || w % 14 != 0 {
+        return Err(bad());
+    }
+    Ok((h, w))
 }
 
 fn bench<B: Backend>(b: &B, hk: &Hooks<'_>, frames: &[usize]) -> Result<()> {
@@ -71,12 +97,13 @@ fn bench<B: Backend>(b: &B, hk: &Hooks<'_>, frames: &[usize]) -> Result<()> {
         (hk.peak)().map_or("n/a".into(), |p| format!("{:.2} GB", p as f64 / 1e9))
     );
     // Warm-up on a small input so shader compilation is not timed.
-    let (h, w) = (392usize, 518usize);
+    let (h, w) = size()?;
     {
         let x = b.upload(&vec![0.5; 3 * 28 * 42], &[1, 3, 28, 42])?;
         let t = Instant::now();
         let _ = model.forward(b, &x)?;
         (hk.sync)()?;
+        let _ = (hk.profile)();
         println!(
             "warm-up (1 frame 28×42, compiles kernels): {:.1} s",
             t.elapsed().as_secs_f64()
@@ -99,6 +126,9 @@ fn bench<B: Backend>(b: &B, hk: &Hooks<'_>, frames: &[usize]) -> Result<()> {
                 let secs = t.elapsed().as_secs_f64();
                 // Printed as it happens: a full-size stage takes minutes on lavapipe.
                 eprintln!("  [{s} frame(s)] {name}: {secs:.2} s");
+                if let Some(table) = (hk.profile)() {
+                    eprintln!("{table}");
+                }
                 rows.push((name, secs, fl, (hk.peak)()));
                 Ok(())
             };

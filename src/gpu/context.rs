@@ -287,6 +287,15 @@ impl Gpu {
         self.features.contains(wgpu::Features::SHADER_F16)
     }
 
+    /// Per-kernel wall time since the last reset, when `DAVGGT_PROFILE=1` was set at start-up.
+    pub fn profile(&self) -> Option<super::recorder::Profile> {
+        self.recorder.profile()
+    }
+
+    pub fn reset_profile(&self) {
+        self.recorder.reset_profile()
+    }
+
     /// Submits everything recorded so far (kernel launches are batched into one encoder).
     pub fn flush(&self) {
         self.recorder.flush(&self.device, &self.queue);

@@ -5,6 +5,7 @@ mod context;
 pub mod kernels;
 mod pipeline;
 mod recorder;
+pub use recorder::{Profile, ProfileRow};
 mod tensor;
 
 pub use alloc::{BufferKind, GpuBuffer, MemoryStats, size_class};

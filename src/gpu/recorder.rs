@@ -21,6 +21,65 @@ pub(crate) struct Recorder {
     pending: Mutex<Pending>,
     alloc: Arc<Allocator>,
     slot: u64,
+    /// `DAVGGT_PROFILE=1`: every launch is submitted and waited for on its own, and its wall
+    /// time is added to its kernel's row. Slow (no batching), but it says where time goes on
+    /// adapters without timestamp queries inside passes (lavapipe).
+    profile: Option<Mutex<Profile>>,
+}
+
+/// Per-kernel launch counts and wall seconds, in first-launch order.
+#[derive(Default, Clone, Debug)]
+pub struct Profile {
+    pub rows: Vec<ProfileRow>,
+}
+
+#[derive(Clone, Debug)]
+pub struct ProfileRow {
+    pub kernel: String,
+    pub launches: u64,
+    pub workgroups: u64,
+    pub seconds: f64,
+}
+
+impl Profile {
+    fn add(&mut self, kernel: &str, workgroups: u64, seconds: f64) {
+        match self.rows.iter_mut().find(|r| r.kernel == kernel) {
+            Some(r) => {
+                r.launches += 1;
+                r.workgroups += workgroups;
+                r.seconds += seconds;
+            }
+            None => self.rows.push(ProfileRow {
+                kernel: kernel.to_string(),
+                launches: 1,
+                workgroups,
+                seconds,
+            }),
+        }
+    }
+
+    /// A table sorted by time, largest first.
+    pub fn report(&self) -> String {
+        let total: f64 = self.rows.iter().map(|r| r.seconds).sum();
+        let mut rows = self.rows.clone();
+        rows.sort_by(|a, b| b.seconds.total_cmp(&a.seconds));
+        let mut s = format!(
+            "{:<28} {:>9} {:>12} {:>10} {:>6}\n",
+            "kernel", "launches", "workgroups", "seconds", "share"
+        );
+        for r in rows {
+            s += &format!(
+                "{:<28} {:>9} {:>12} {:>10.3} {:>5.1}%\n",
+                r.kernel,
+                r.launches,
+                r.workgroups,
+                r.seconds,
+                100.0 * r.seconds / total.max(1e-12)
+            );
+        }
+        s += &format!("{:<28} {:>9} {:>12} {:>10.3}\n", "total", "", "", total);
+        s
+    }
 }
 
 impl Recorder {
@@ -35,6 +94,37 @@ impl Recorder {
             }),
             alloc,
             slot,
+            profile: std::env::var("DAVGGT_PROFILE")
+                .is_ok_and(|v| v == "1")
+                .then(|| Mutex::new(Profile::default())),
+        }
+    }
+
+    pub fn profile(&self) -> Option<Profile> {
+        self.profile.as_ref().map(|p| p.lock().unwrap().clone())
+    }
+
+    pub fn reset_profile(&self) {
+        if let Some(p) = &self.profile {
+            *p.lock().unwrap() = Profile::default();
+        }
+    }
+
+    fn profile_step(
+        &self,
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+        p: &mut Pending,
+        label: &str,
+        groups: u64,
+    ) {
+        if let Some(prof) = &self.profile {
+            let t = std::time::Instant::now();
+            Self::submit(p, queue);
+            let _ = device.poll(wgpu::PollType::wait_indefinitely());
+            prof.lock()
+                .unwrap()
+                .add(label, groups, t.elapsed().as_secs_f64());
         }
     }
 
@@ -112,6 +202,8 @@ impl Recorder {
             pass.dispatch_workgroups(workgroups[0], workgroups[1], workgroups[2]);
         }
         p.launches += 1;
+        let groups = workgroups.iter().map(|&g| g as u64).product();
+        self.profile_step(device, queue, &mut p, label, groups);
         Ok(())
     }
 
@@ -138,6 +230,7 @@ impl Recorder {
         });
         enc.copy_buffer_to_buffer(src, src_off, dst, dst_off, bytes);
         p.launches += 1;
+        self.profile_step(device, queue, &mut p, "copy_buffer", 0);
     }
 
     fn submit(p: &mut Pending, queue: &wgpu::Queue) {

@@ -24,6 +24,13 @@ const LINEAR_RL: Kernel = Kernel {
     storage: STORAGE,
     has_params: true,
 };
+const LINEAR_RL4: Kernel = Kernel {
+    name: "matmul.linear_rl4",
+    source: SRC,
+    entry: "linear_rl4",
+    storage: STORAGE,
+    has_params: true,
+};
 const LINEAR_TILED: Kernel = Kernel {
     name: "matmul.linear_tiled",
     source: SRC,
@@ -31,6 +38,54 @@ const LINEAR_TILED: Kernel = Kernel {
     storage: STORAGE,
     has_params: true,
 };
+
+const fn cl_kernel(name: &'static str, entry: &'static str) -> Kernel {
+    Kernel {
+        name,
+        source: SRC,
+        entry,
+        storage: STORAGE,
+        has_params: true,
+    }
+}
+/// linear_cl{R}: the few-rows variants on CPU adapters, R rows per workgroup.
+const LINEAR_CL: [(usize, Kernel); 4] = [
+    (1, cl_kernel("matmul.linear_cl1", "linear_cl1")),
+    (2, cl_kernel("matmul.linear_cl2", "linear_cl2")),
+    (4, cl_kernel("matmul.linear_cl4", "linear_cl4")),
+    (8, cl_kernel("matmul.linear_cl8", "linear_cl8")),
+];
+/// Up to this many rows the few-rows kernels win on lavapipe (1024→4096: 2.1 GFLOP/s at m = 1
+/// against 0.1 for linear_rl, 7.3 against 3.9 at m = 32, even at m = 64).
+const CL_MAX_ROWS: usize = 48;
+/// Lanes per linear_cl workgroup (4 output columns each).
+const CL_LANES: usize = 8;
+
+/// The few-rows kernel for `m` rows, if `m` is small enough that linear_rl would idle.
+fn few_rows_kernel(m: usize) -> Option<&'static (usize, Kernel)> {
+    if m > CL_MAX_ROWS {
+        return None;
+    }
+    LINEAR_CL
+        .iter()
+        .rev()
+        .find(|(r, _)| *r <= m)
+        .or(LINEAR_CL.first())
+}
+
+/// linear_rl reads x as vec4s (linear_rl4: 15–20% faster on lavapipe) when every row of x
+/// starts on a 16-byte boundary and k is a multiple of 4.
+fn rl_vec4(kernel: &'static Kernel, k: usize, ldx: usize, shift_x: u32) -> &'static Kernel {
+    if std::ptr::eq(kernel, &LINEAR_RL)
+        && k.is_multiple_of(4)
+        && ldx.is_multiple_of(4)
+        && shift_x.is_multiple_of(4)
+    {
+        &LINEAR_RL4
+    } else {
+        kernel
+    }
+}
 
 /// linear_rl: 16 rows per lane, 16 columns per workgroup, `RL_LANES` lanes (one llvmpipe SIMD
 /// op covers 8 lanes).
@@ -105,7 +160,7 @@ pub(crate) fn launch_strided_rl(gpu: &Gpu, s: &Strided<'_>) -> Result<()> {
         1,
     ];
     gpu.launch(
-        &LINEAR_RL,
+        rl_vec4(&LINEAR_RL, s.k, s.ldx, s.x.elem_shift),
         &[("W_F16", 0.0), ("L", RL_LANES as f64)],
         &[s.x, s.w, s.x, s.x, s.x, s.out],
         bytemuck::bytes_of(&p),
@@ -188,26 +243,39 @@ pub fn linear(
     let w_f16 = w.dtype() == DType::F16;
     let flags = b.is_some() as u32 | ((gamma.is_some() as u32) << 1);
 
-    let (kernel, rows_per_wg, cols_per_wg, constants): (&Kernel, usize, usize, Vec<(&str, f64)>) =
-        match gpu.class {
-            AdapterClass::Cpu => (
-                &LINEAR_RL,
-                RL_ROWS * RL_LANES,
-                RL_COLS,
-                vec![("W_F16", w_f16 as u32 as f64), ("L", RL_LANES as f64)],
-            ),
-            AdapterClass::Gpu => (
-                &LINEAR_TILED,
-                4 * TILE_TY,
-                4 * TILE_TX,
-                vec![
-                    ("W_F16", w_f16 as u32 as f64),
-                    ("TX", TILE_TX as f64),
-                    ("TY", TILE_TY as f64),
-                    ("BK", TILE_BK as f64),
-                ],
-            ),
-        };
+    let (kernel, rows_per_wg, cols_per_wg, constants): (
+        &'static Kernel,
+        usize,
+        usize,
+        Vec<(&str, f64)>,
+    ) = match gpu.class {
+        AdapterClass::Cpu if few_rows_kernel(m).is_some() => {
+            let (r, kern) = few_rows_kernel(m).unwrap();
+            (
+                kern,
+                *r,
+                4 * CL_LANES,
+                vec![("W_F16", w_f16 as u32 as f64), ("L", CL_LANES as f64)],
+            )
+        }
+        AdapterClass::Cpu => (
+            &LINEAR_RL,
+            RL_ROWS * RL_LANES,
+            RL_COLS,
+            vec![("W_F16", w_f16 as u32 as f64), ("L", RL_LANES as f64)],
+        ),
+        AdapterClass::Gpu => (
+            &LINEAR_TILED,
+            4 * TILE_TY,
+            4 * TILE_TX,
+            vec![
+                ("W_F16", w_f16 as u32 as f64),
+                ("TX", TILE_TX as f64),
+                ("TY", TILE_TY as f64),
+                ("BK", TILE_BK as f64),
+            ],
+        ),
+    };
     let max_wg = gpu.limits.max_workgroups_per_dim as usize;
     // Column slices keep W's binding under the limit; row slices keep x, out and residual there.
     let cols_per_slice = (maxw / k).min(max_wg * cols_per_wg).max(1);
@@ -253,7 +321,7 @@ pub fn linear(
                 1,
             ];
             gpu.launch(
-                kernel,
+                rl_vec4(kernel, k, k, bx.elem_shift),
                 &constants,
                 &[&bx, &bw, &bb, &br, &bg, &bo],
                 bytemuck::bytes_of(&p),
