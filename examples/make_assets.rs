@@ -1,6 +1,7 @@
 //! Renders the sample photos in `assets/sample/` (a small textured scene seen from an arc of
 //! viewpoints), so the README's commands have inputs without shipping third-party images.
-//! Run: `cargo run --example make_assets`.
+//! Run: `cargo run --example make_assets`. `-- N DIR` renders N views of the same arc into DIR
+//! instead (distinct frames for scaling benchmarks).
 
 use glam::DVec3;
 
@@ -116,10 +117,16 @@ fn main() {
         },
     ];
     let (w, h) = (224u32, 168u32);
-    let out = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/sample");
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let n: usize = args
+        .first()
+        .map_or(8, |v| v.parse().expect("N: a number of views"));
+    let out = match args.get(1) {
+        Some(d) => std::path::PathBuf::from(d),
+        None => std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/sample"),
+    };
     std::fs::create_dir_all(&out).unwrap();
     let target = DVec3::new(0.0, 0.5, 2.0);
-    let n = 8;
     for i in 0..n {
         let a = -0.6 + 1.2 * i as f64 / (n - 1) as f64;
         let eye = target + DVec3::new(a.sin() * 3.5, 1.2 + 0.2 * (i % 2) as f64, -a.cos() * 3.5);

@@ -71,3 +71,48 @@ fn binding_over_the_limit_is_refused() {
     assert!(t.bind(&gpu).is_err());
     assert!(t.bind_elems(&gpu, 0, 1000).is_ok());
 }
+
+/// A memory budget: allocations past it fail with an error that names the budget, idle pooled
+/// buffers are freed before giving up, and freeing a tensor makes room again.
+#[test]
+fn memory_budget_is_enforced_with_a_clear_error() {
+    let Some(gpu) = common::gpu_with(davggt::GpuOptions {
+        memory_budget: Some(1 << 20),
+        ..Default::default()
+    }) else {
+        return;
+    };
+    assert_eq!(gpu.alloc.budget(), Some(1 << 20));
+    let quarter = vec![0.5f32; (1 << 18) / 4]; // 256 KiB
+    let a = Tensor::from_f32(&gpu, &quarter, &[quarter.len()]).unwrap();
+    let b = Tensor::from_f32(&gpu, &quarter, &[quarter.len()]).unwrap();
+    let c = Tensor::from_f32(&gpu, &quarter, &[quarter.len()]).unwrap();
+    let half = vec![0.5f32; (1 << 19) / 4]; // 512 KiB: 768 KiB are live
+    let err = Tensor::from_f32(&gpu, &half, &[half.len()]).unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        msg.contains("out of GPU memory") && msg.contains("1048576"),
+        "{msg}"
+    );
+    drop(a);
+    drop(b);
+    // 256 KiB live and 512 KiB pooled: the pool is freed so the new 512 KiB class fits.
+    let d = Tensor::from_f32(&gpu, &half, &[half.len()]).unwrap();
+    assert!(gpu.memory().device_bytes <= 1 << 20);
+    // Readback staging is host memory on discrete GPUs: outside the budget.
+    assert_eq!(d.to_vec(&gpu).unwrap()[7], 0.5);
+    drop(c);
+    gpu.alloc.set_budget(None);
+    assert!(Tensor::from_f32(&gpu, &vec![0.0; 1 << 19], &[1 << 19]).is_ok());
+}
+
+#[test]
+fn byte_sizes_parse() {
+    use davggt::gpu::parse_bytes;
+    assert_eq!(parse_bytes("8000000000"), Ok(8_000_000_000));
+    assert_eq!(parse_bytes("6GiB"), Ok(6 << 30));
+    assert_eq!(parse_bytes("1.5 gib"), Ok(3 << 29));
+    assert_eq!(parse_bytes("512M"), Ok(512_000_000));
+    assert!(parse_bytes("six").is_err());
+    assert!(parse_bytes("6 parsecs").is_err());
+}

@@ -43,6 +43,10 @@ pub struct Args {
     /// Keep weights in f16 on the GPU (where supported), computing in f32.
     #[arg(long)]
     f16_weights: bool,
+    /// Cap davggt's GPU memory (e.g. `6GiB`; default $DAVGGT_GPU_MEMORY, else none): past it
+    /// the run stops with a clear error, as a device of that size would.
+    #[arg(long, value_name = "SIZE")]
+    gpu_memory: Option<String>,
     /// Frames per DINO / DPT batch.
     #[arg(long, default_value_t = 8)]
     frames_chunk: usize,
@@ -75,7 +79,7 @@ pub fn run(a: Args) -> Result<()> {
     if a.cpu {
         go(&Cpu, &a, &cfg, &weights, &images, None)
     } else {
-        let gpu = open_gpu(a.f16_weights)?;
+        let gpu = open_gpu(a.f16_weights, a.gpu_memory.as_deref())?;
         let limit = gpu.limits.max_buffer_size;
         go(&gpu, &a, &cfg, &weights, &images, Some(limit))
     }
@@ -105,8 +109,15 @@ pub(crate) fn load_weights(
 }
 
 /// The headless GPU, with f16 weight storage when asked and supported.
-pub(crate) fn open_gpu(f16_weights: bool) -> Result<Gpu> {
-    let gpu = Gpu::new_headless(GpuOptions::default())?;
+pub(crate) fn open_gpu(f16_weights: bool, gpu_memory: Option<&str>) -> Result<Gpu> {
+    let memory_budget = gpu_memory
+        .map(davggt::gpu::parse_bytes)
+        .transpose()
+        .map_err(|e| anyhow::anyhow!("--gpu-memory: {e}"))?;
+    let gpu = Gpu::new_headless(GpuOptions {
+        memory_budget,
+        ..Default::default()
+    })?;
     if f16_weights && !gpu.set_weights_f16(true) {
         eprintln!("note: this device has no f16 support; weights stay f32");
     }

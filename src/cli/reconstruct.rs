@@ -82,6 +82,10 @@ pub struct Args {
     /// Keep weights in f16 on the GPU (where supported), computing in f32.
     #[arg(long)]
     f16_weights: bool,
+    /// Cap davggt's GPU memory (e.g. `6GiB`; default $DAVGGT_GPU_MEMORY, else none): past it
+    /// the run stops with a clear error, as a device of that size would.
+    #[arg(long, value_name = "SIZE")]
+    gpu_memory: Option<String>,
     /// Print the summary as JSON.
     #[arg(long)]
     json: bool,
@@ -180,7 +184,7 @@ pub fn run(a: Args) -> Result<()> {
     let (recon, mut summary) = if a.cpu {
         go(Cpu, &a, &cfg, &weights, frames.clone(), None)?
     } else {
-        let gpu = open_gpu(a.f16_weights)?;
+        let gpu = open_gpu(a.f16_weights, a.gpu_memory.as_deref())?;
         let limit = gpu.limits.max_buffer_size;
         go(gpu, &a, &cfg, &weights, frames.clone(), Some(limit))?
     };

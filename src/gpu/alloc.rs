@@ -62,6 +62,9 @@ pub struct Allocator {
     live_buffers: AtomicU64,
     allocations: AtomicU64,
     reuses: AtomicU64,
+    /// Device bytes allowed (0: no budget). Emulates a smaller device, or keeps davggt inside
+    /// the share of memory an embedding application grants it.
+    budget: AtomicU64,
 }
 
 /// A buffer on loan from the allocator; it goes back to the pool when dropped.
@@ -103,7 +106,21 @@ impl Allocator {
             live_buffers: AtomicU64::new(0),
             allocations: AtomicU64::new(0),
             reuses: AtomicU64::new(0),
+            budget: AtomicU64::new(0),
         }
+    }
+
+    /// Caps the bytes this allocator may hold on the device (`None`: no cap), checked when a
+    /// storage buffer is allocated. A request that
+    /// would cross it first frees pooled buffers, then fails with [`GpuError::OutOfMemory`].
+    ///
+    /// [`GpuError::OutOfMemory`]: super::GpuError::OutOfMemory
+    pub fn set_budget(&self, bytes: Option<u64>) {
+        self.budget.store(bytes.unwrap_or(0), Ordering::Relaxed);
+    }
+
+    pub fn budget(&self) -> Option<u64> {
+        Some(self.budget.load(Ordering::Relaxed)).filter(|&b| b > 0)
     }
 
     /// Takes a buffer of at least `bytes` from the pool, or allocates one.
@@ -137,6 +154,22 @@ impl Allocator {
                 b
             }
             None => {
+                // Storage is what lives in device memory; staging and parameter buffers are
+                // host-side or tiny.
+                if let Some(budget) = self.budget().filter(|_| kind == BufferKind::Storage) {
+                    if self.device_bytes.load(Ordering::Relaxed) + class > budget {
+                        self.trim();
+                    }
+                    let live = self.live.load(Ordering::Relaxed);
+                    if live + class > budget {
+                        return Err(super::GpuError::OutOfMemory {
+                            what: what.to_string(),
+                            bytes: class,
+                            live,
+                            budget,
+                        });
+                    }
+                }
                 self.allocations.fetch_add(1, Ordering::Relaxed);
                 let d = self.device_bytes.fetch_add(class, Ordering::Relaxed) + class;
                 self.peak_device.fetch_max(d, Ordering::Relaxed);

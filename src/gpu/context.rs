@@ -32,6 +32,17 @@ pub enum GpuError {
         bytes: u64,
         limit: u64,
     },
+    #[error(
+        "out of GPU memory: {what} needs {bytes} more bytes with {live} in use, over the \
+         {budget}-byte budget (--gpu-memory / DAVGGT_GPU_MEMORY); a chunked run \
+         (--partition da with a smaller --chunk-size) bounds memory by the chunk"
+    )]
+    OutOfMemory {
+        what: String,
+        bytes: u64,
+        live: u64,
+        budget: u64,
+    },
     #[error("shape error in {op}: {msg}")]
     Shape { op: &'static str, msg: String },
     #[error("GPU validation error: {0}")]
@@ -63,6 +74,39 @@ pub struct GpuOptions {
     pub max_binding_override: Option<u64>,
     /// Force a kernel class instead of the one implied by the adapter type.
     pub force_class: Option<AdapterClass>,
+    /// Cap davggt's device memory (bytes); falls back to `DAVGGT_GPU_MEMORY` (e.g. `6GiB`).
+    /// Allocations past it fail with a clear error instead of the driver's.
+    pub memory_budget: Option<u64>,
+}
+
+/// Parses a byte size: a plain number, or one with a suffix K/M/G/T (powers of 1000) or
+/// KiB/MiB/GiB/TiB (powers of 1024), case-insensitive; fractions allowed (`1.5GiB`).
+pub fn parse_bytes(s: &str) -> std::result::Result<u64, String> {
+    let t = s.trim();
+    let split = t
+        .find(|c: char| !(c.is_ascii_digit() || c == '.'))
+        .unwrap_or(t.len());
+    let (num, unit) = t.split_at(split);
+    let value: f64 = num
+        .parse()
+        .map_err(|_| format!("{s:?} is not a size (e.g. 6GiB, 512MiB, 8000000000)"))?;
+    let mult = match unit.trim().to_ascii_lowercase().as_str() {
+        "" | "b" => 1.0,
+        "k" | "kb" => 1e3,
+        "m" | "mb" => 1e6,
+        "g" | "gb" => 1e9,
+        "t" | "tb" => 1e12,
+        "kib" => 1024.0,
+        "mib" => 1024.0 * 1024.0,
+        "gib" => 1024.0 * 1024.0 * 1024.0,
+        "tib" => 1024.0 * 1024.0 * 1024.0 * 1024.0,
+        u => {
+            return Err(format!(
+                "{s:?}: unknown unit {u:?} (K, M, G, T, KiB, MiB, GiB, TiB)"
+            ));
+        }
+    };
+    Ok((value * mult).round() as u64)
 }
 
 /// The limits the kernels plan around.
@@ -188,6 +232,17 @@ impl Gpu {
         if let Some(c) = options.force_class {
             gpu.class = c;
         }
+        let budget = match options.memory_budget {
+            Some(b) => Some(b),
+            None => match std::env::var("DAVGGT_GPU_MEMORY") {
+                Ok(v) if !v.trim().is_empty() => Some(
+                    parse_bytes(&v)
+                        .map_err(|e| GpuError::Validation(format!("DAVGGT_GPU_MEMORY: {e}")))?,
+                ),
+                _ => None,
+            },
+        };
+        gpu.alloc.set_budget(budget);
         Ok(gpu)
     }
 

@@ -10,7 +10,7 @@ mod tensor;
 
 pub use alloc::{BufferKind, GpuBuffer, MemoryStats, size_class};
 pub use context::{
-    AdapterClass, Gpu, GpuError, GpuOptions, KernelLimits, Result, optional_features,
+    AdapterClass, Gpu, GpuError, GpuOptions, KernelLimits, Result, optional_features, parse_bytes,
 };
 pub use pipeline::{Access, Kernel};
 pub use tensor::{Binding, DType, Tensor};
