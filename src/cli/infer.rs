@@ -81,7 +81,11 @@ pub fn run(a: Args) -> Result<()> {
     } else {
         let gpu = open_gpu(a.f16_weights, a.gpu_memory.as_deref())?;
         let limit = gpu.limits.max_buffer_size;
-        go(&gpu, &a, &cfg, &weights, &images, Some(limit))
+        let r = go(&gpu, &a, &cfg, &weights, &images, Some(limit));
+        if let Some(p) = gpu.profile() {
+            eprintln!("{}", p.report());
+        }
+        r
     }
 }
 

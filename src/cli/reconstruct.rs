@@ -186,7 +186,12 @@ pub fn run(a: Args) -> Result<()> {
     } else {
         let gpu = open_gpu(a.f16_weights, a.gpu_memory.as_deref())?;
         let limit = gpu.limits.max_buffer_size;
-        go(gpu, &a, &cfg, &weights, frames.clone(), Some(limit))?
+        let profiled = gpu.clone();
+        let r = go(gpu, &a, &cfg, &weights, frames.clone(), Some(limit))?;
+        if let Some(p) = profiled.profile() {
+            eprintln!("{}", p.report());
+        }
+        r
     };
     drop(weights);
     summary.seconds.insert("preprocess".into(), t_pre);
