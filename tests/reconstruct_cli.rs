@@ -388,3 +388,40 @@ fn src_out_of_range(paths: &[PathBuf]) -> bool {
     .unwrap();
     src.load(src.len()).is_err()
 }
+
+/// `--gpu-memory` stands in for a smaller device: the single pass (93.7 MB peak here) stops
+/// with the budget named and writes nothing; chunks of 2 (81.3 MB) fit the same budget.
+#[test]
+fn gpu_memory_budget_stops_one_pass_but_not_chunks() {
+    if common::gpu().is_none() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("none");
+    let budget = ["--gpu-memory", "87MB"];
+    let Some(o) = tiny_run(
+        &samples(),
+        &out,
+        &[&budget[..], &["--partition", "none"]].concat(),
+    ) else {
+        return;
+    };
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("out of GPU memory") && err.contains("87000000"),
+        "{err}"
+    );
+    assert!(!out.exists(), "a failed run left {}", out.display());
+
+    let out = tmp.path().join("da");
+    let o = tiny_run(
+        &samples(),
+        &out,
+        &[&budget[..], &["--chunk-size", "2", "--json"]].concat(),
+    )
+    .unwrap();
+    let s: Value = serde_json::from_str(&ok(&o)).unwrap();
+    assert!(s["peak_gpu_bytes"].as_u64().unwrap() <= 87_000_000, "{s}");
+    assert!(out.join("cameras.json").exists());
+}

@@ -223,14 +223,14 @@ impl Allocator {
             .store(self.device_bytes.load(Ordering::Relaxed), Ordering::Relaxed);
     }
 
-    /// Frees every pooled (unused) buffer back to the driver.
+    /// Frees every pooled (unused) buffer back to the driver. The handles are dropped, not
+    /// destroyed: launches recorded but not yet submitted may still read a buffer whose tensor
+    /// is gone, and wgpu keeps it alive until that work is done.
     pub fn trim(&self) {
         let mut pool = self.pool.lock().unwrap();
         for ((_, class), bufs) in pool.drain() {
-            for b in bufs {
-                self.device_bytes.fetch_sub(class, Ordering::Relaxed);
-                b.destroy();
-            }
+            self.device_bytes
+                .fetch_sub(class * bufs.len() as u64, Ordering::Relaxed);
         }
     }
 }
