@@ -422,6 +422,10 @@ fn gpu_memory_budget_stops_one_pass_but_not_chunks() {
     )
     .unwrap();
     let s: Value = serde_json::from_str(&ok(&o)).unwrap();
-    assert!(s["peak_gpu_bytes"].as_u64().unwrap() <= 87_000_000, "{s}");
+    let (peak, live) = (
+        s["peak_gpu_bytes"].as_u64().unwrap(),
+        s["peak_live_gpu_bytes"].as_u64().unwrap(),
+    );
+    assert!(peak <= 87_000_000 && live > 0 && live <= peak, "{s}");
     assert!(out.join("cameras.json").exists());
 }

@@ -92,6 +92,11 @@ pub trait ChunkModel {
     fn peak_gpu_bytes(&self) -> Option<u64> {
         None
     }
+    /// Peak bytes held by live tensors since the last reset (without the idle pool): what the
+    /// run needs on a device of that size, since a budget frees the pool first.
+    fn peak_live_gpu_bytes(&self) -> Option<u64> {
+        None
+    }
     fn reset_peak_gpu_bytes(&mut self) {}
     /// Returns pooled device buffers to the driver between stages (the authors' `empty_cache`),
     /// so what one stage pooled does not count against the next.

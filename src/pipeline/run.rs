@@ -132,6 +132,7 @@ fn with_extra_anchors(chunks: &[Vec<usize>], anchors: &[usize]) -> Vec<Vec<usize
 struct Clock<'a> {
     seconds: BTreeMap<String, f64>,
     peaks: BTreeMap<String, u64>,
+    live_peak: Option<u64>,
     progress: &'a mut dyn FnMut(&Event),
 }
 
@@ -146,6 +147,9 @@ impl Clock<'_> {
         if let Some(b) = model.peak_gpu_bytes() {
             let e = self.peaks.entry(stage.name().to_string()).or_default();
             *e = (*e).max(b);
+        }
+        if let Some(b) = model.peak_live_gpu_bytes() {
+            self.live_peak = Some(self.live_peak.unwrap_or(0).max(b));
         }
     }
     fn advance(&mut self, stage: Stage, done: u64) {
@@ -186,6 +190,7 @@ pub fn reconstruct(
     let mut clock = Clock {
         seconds: BTreeMap::new(),
         peaks: BTreeMap::new(),
+        live_peak: None,
         progress,
     };
     let mut notes = Vec::new();
@@ -375,6 +380,7 @@ pub fn reconstruct(
         seconds: clock.seconds,
         total_seconds: t_all.elapsed().as_secs_f64(),
         peak_gpu_bytes: clock.peaks.values().copied().max(),
+        peak_live_gpu_bytes: clock.live_peak,
         stage_peak_gpu_bytes: clock.peaks,
         token_cache: cache.stats(),
         alignment: recon.alignment.clone(),

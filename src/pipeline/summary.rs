@@ -31,6 +31,9 @@ pub struct Summary {
     pub total_seconds: f64,
     /// Device high-water mark over the whole run (weights included), when the model counts it.
     pub peak_gpu_bytes: Option<u64>,
+    /// The high-water mark of live tensors (weights included, idle pooled buffers not): the
+    /// least a `--gpu-memory` budget must allow.
+    pub peak_live_gpu_bytes: Option<u64>,
     /// The high-water mark of each stage.
     pub stage_peak_gpu_bytes: BTreeMap<String, u64>,
     pub token_cache: CacheStats,
@@ -65,7 +68,11 @@ impl Summary {
         }
         s += &format!("  {:<16} {:>9.3} s\n", "total", self.total_seconds);
         if let Some(b) = self.peak_gpu_bytes {
-            s += &format!("peak GPU memory: {:.1} MiB\n", b as f64 / (1 << 20) as f64);
+            s += &format!("peak GPU memory: {:.1} MiB", b as f64 / (1 << 20) as f64);
+            if let Some(l) = self.peak_live_gpu_bytes {
+                s += &format!(" ({:.1} MiB in live tensors)", l as f64 / (1 << 20) as f64);
+            }
+            s += "\n";
         }
         if self.token_cache.frames_spilled > 0 {
             s += &format!(

@@ -59,6 +59,9 @@ impl FrameSource for MemoryFrames {
 /// Device memory accounting where the backend has it.
 pub trait MemoryProbe {
     fn peak_bytes(&self) -> Option<u64>;
+    fn peak_live_bytes(&self) -> Option<u64> {
+        None
+    }
     fn reset_peak(&self);
     fn trim(&self) {}
     /// The N×N similarity, on the device where there is one.
@@ -70,6 +73,9 @@ pub trait MemoryProbe {
 impl MemoryProbe for Gpu {
     fn peak_bytes(&self) -> Option<u64> {
         Some(self.memory().peak_device_bytes)
+    }
+    fn peak_live_bytes(&self) -> Option<u64> {
+        Some(self.memory().peak_live_bytes)
     }
     fn reset_peak(&self) {
         self.alloc.reset_peaks();
@@ -183,6 +189,10 @@ impl<B: Backend + MemoryProbe> ChunkModel for VggtChunkModel<B> {
 
     fn peak_gpu_bytes(&self) -> Option<u64> {
         self.backend.peak_bytes()
+    }
+
+    fn peak_live_gpu_bytes(&self) -> Option<u64> {
+        self.backend.peak_live_bytes()
     }
 
     fn reset_peak_gpu_bytes(&mut self) {
