@@ -3,7 +3,8 @@
 import os
 # Rows per lane and columns per workgroup of linear_rl (MM_R / MM_C to try others; the launcher's
 # RL_ROWS / RL_COLS must match). Measured on lavapipe, 2 cores, GFLOP/s at m = 1041 / 4164:
-# 16x16 15.7 / 17.2, 16x8 14.9 / 16.5, 32x8 15.1 / 17.4, 8x16 12.2 / 12.8, 32x4 10.2 / 12.2.
+# 16x16 15.7 / 17.2, 16x8 14.9 / 16.5, 32x8 15.1 / 17.4, 8x16 12.2 / 12.5, 32x4 10.2 / 11.9
+# (1024->3072 at m = 1041, 1024->4096 at m = 4164).
 R, C = int(os.environ.get('MM_R', 16)), int(os.environ.get('MM_C', 16))
 B = C // 4
 o = []
