@@ -127,13 +127,49 @@ fn linear_rl(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id
     // Rows and columns past the edge read the last valid one (results are discarded); k past
     // the end reads the last k and is zeroed through the mask.
 """)
-for r in range(R):
-    w(f"    let xb{r} = p.shift_x + min(row0 + {r}u, mm1) * p.ldx;")
-for c in range(C):
-    w(f"    let wb{c} = p.shift_w + min(col0 + {c}u, nm1) * p.ldw;")
-for r in range(R):
-    w("    " + " ".join(f"var acc{r}_{b} = vec4<f32>(0.0);" for b in range(B)))
-w("""    for (var k = 0u; k < p.k; k += 4u) {
+def rl_body(vec_x):
+    """The linear_rl loop body; vec_x: x rows 16-byte aligned and k % 4 == 0 (linear_rl4)."""
+    for r in range(R):
+        if vec_x:
+            w(f"    let xq{r} = sx4 + min(row0 + {r}u, mm1) * ldx4;")
+        else:
+            w(f"    let xb{r} = p.shift_x + min(row0 + {r}u, mm1) * p.ldx;")
+    for c in range(C):
+        w(f"    let wb{c} = p.shift_w + min(col0 + {c}u, nm1) * p.ldw;")
+    for r in range(R):
+        w("    " + " ".join(f"var acc{r}_{b} = vec4<f32>(0.0);" for b in range(B)))
+    if vec_x:
+        w("""    for (var k = 0u; k < p.k; k += 4u) {
+        let kq = k / 4u;
+        let kw0 = k * p.skw;
+        let kw1 = kw0 + p.skw;
+        let kw2 = kw1 + p.skw;
+        let kw3 = kw2 + p.skw;""")
+    else:
+        w(K_CLAMPED)
+    # W as vec4s across 4 adjacent columns at one k (wk{j}_{b}: k + j, columns 4b..4b+3), so the
+    # body is plain broadcast-FMAs (for linear_cl8 this ran 1.8x faster than `a * mat4x4`; the
+    # same for linear_rl within noise).
+    for j in range(4):
+        for b in range(B):
+            cols = ", ".join(f"wload(wb{c} + kw{j})" for c in range(4*b, 4*b+4))
+            w(f"        let wk{j}_{b} = vec4<f32>({cols});")
+    for r in range(R):
+        if vec_x:
+            w(f"        let a{r} = x4[xq{r} + kq];")
+        else:
+            w(f"        let a{r} = vec4<f32>(x[xb{r} + k], x[xb{r} + k1], x[xb{r} + k2], x[xb{r} + k3]) * mask;")
+        for j, comp in enumerate("xyzw"):
+            w("        " + " ".join(f"acc{r}_{b} = fma(vec4<f32>(a{r}.{comp}), wk{j}_{b}, acc{r}_{b});" for b in range(B)))
+    w("    }")
+    for r in range(R):
+        w("    " + " ".join(f"store4(row0 + {r}u, col0 + {4*b}u, acc{r}_{b});" for b in range(B)))
+    w("}")
+
+
+# The k loop head of the kernels that read x as scalars: k past the end reads the last k and is
+# zeroed through the mask.
+K_CLAMPED = """    for (var k = 0u; k < p.k; k += 4u) {
         let k1 = min(k + 1u, km1);
         let k2 = min(k + 2u, km1);
         let k3 = min(k + 3u, km1);
@@ -141,22 +177,9 @@ w("""    for (var k = 0u; k < p.k; k += 4u) {
         let kw1 = k1 * p.skw;
         let kw2 = k2 * p.skw;
         let kw3 = k3 * p.skw;
-        let mask = select(vec4<f32>(0.0), vec4<f32>(1.0), vec4<u32>(k, k + 1u, k + 2u, k + 3u) < vec4<u32>(p.k));""")
-# W as vec4s across 4 adjacent columns at one k (wk{j}_{b}: k + j, columns 4b..4b+3), so the
-# body is plain broadcast-FMAs (for linear_cl8 this ran 1.8x faster than `a * mat4x4`; the same
-# for linear_rl within noise).
-for j in range(4):
-    for b in range(B):
-        cols = ", ".join(f"wload(wb{c} + kw{j})" for c in range(4*b, 4*b+4))
-        w(f"        let wk{j}_{b} = vec4<f32>({cols});")
-for r in range(R):
-    w(f"        let a{r} = vec4<f32>(x[xb{r} + k], x[xb{r} + k1], x[xb{r} + k2], x[xb{r} + k3]) * mask;")
-    for j, comp in enumerate("xyzw"):
-        w("        " + " ".join(f"acc{r}_{b} = fma(vec4<f32>(a{r}.{comp}), wk{j}_{b}, acc{r}_{b});" for b in range(B)))
-w("    }")
-for r in range(R):
-    w("    " + " ".join(f"store4(row0 + {r}u, col0 + {4*b}u, acc{r}_{b});" for b in range(B)))
-w("}")
+        let mask = select(vec4<f32>(0.0), vec4<f32>(1.0), vec4<u32>(k, k + 1u, k + 2u, k + 3u) < vec4<u32>(p.k));"""
+
+rl_body(False)
 
 # linear_rl4: linear_rl when every row of x starts 16-byte aligned and k % 4 == 0: each lane
 # reads its 4 k-values of a row as one vec4 (one gather instead of four) and needs no mask.
@@ -169,30 +192,7 @@ fn linear_rl4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_i
     let nm1 = p.n - 1u;
     let ldx4 = p.ldx / 4u;
     let sx4 = p.shift_x / 4u;""")
-for r in range(R):
-    w(f"    let xq{r} = sx4 + min(row0 + {r}u, mm1) * ldx4;")
-for c in range(C):
-    w(f"    let wb{c} = p.shift_w + min(col0 + {c}u, nm1) * p.ldw;")
-for r in range(R):
-    w("    " + " ".join(f"var acc{r}_{b} = vec4<f32>(0.0);" for b in range(B)))
-w("""    for (var k = 0u; k < p.k; k += 4u) {
-        let kq = k / 4u;
-        let kw0 = k * p.skw;
-        let kw1 = kw0 + p.skw;
-        let kw2 = kw1 + p.skw;
-        let kw3 = kw2 + p.skw;""")
-for j in range(4):
-    for b in range(B):
-        cols = ", ".join(f"wload(wb{c} + kw{j})" for c in range(4*b, 4*b+4))
-        w(f"        let wk{j}_{b} = vec4<f32>({cols});")
-for r in range(R):
-    w(f"        let a{r} = x4[xq{r} + kq];")
-    for j, comp in enumerate("xyzw"):
-        w("        " + " ".join(f"acc{r}_{b} = fma(vec4<f32>(a{r}.{comp}), wk{j}_{b}, acc{r}_{b});" for b in range(B)))
-w("    }")
-for r in range(R):
-    w("    " + " ".join(f"store4(row0 + {r}u, col0 + {4*b}u, acc{r}_{b});" for b in range(B)))
-w("}")
+rl_body(True)
 # linear_cl{R}: the few-rows form (camera head, small frames). Lanes own 4 adjacent output
 # columns each, the workgroup owns R rows; x loads are uniform, W loads per lane.
 for RR in (1, 2, 4, 8):
@@ -213,15 +213,7 @@ fn linear_cl{RR}(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocatio
         w(f"    let wb{c} = p.shift_w + min(col0 + {c}u, nm1) * p.ldw;")
     for r in range(RR):
         w(f"    var acc{r} = vec4<f32>(0.0);")
-    w("""    for (var k = 0u; k < p.k; k += 4u) {
-        let k1 = min(k + 1u, km1);
-        let k2 = min(k + 2u, km1);
-        let k3 = min(k + 3u, km1);
-        let kw0 = k * p.skw;
-        let kw1 = k1 * p.skw;
-        let kw2 = k2 * p.skw;
-        let kw3 = k3 * p.skw;
-        let mask = select(vec4<f32>(0.0), vec4<f32>(1.0), vec4<u32>(k, k + 1u, k + 2u, k + 3u) < vec4<u32>(p.k));""")
+    w(K_CLAMPED)
     for j in range(4):
         cols = ", ".join(f"wload(wb{c} + kw{j})" for c in range(4))
         w(f"        let wk{j} = vec4<f32>({cols});")

@@ -98,6 +98,7 @@ fn bench<B: Backend>(b: &B, hk: &Hooks<'_>, frames: &[usize]) -> Result<()> {
     );
     // Warm-up on a small input so shader compilation is not timed.
     let (h, w) = size()?;
+    let official_size = (h, w) == (392, 518);
     {
         let x = b.upload(&vec![0.5; 3 * 28 * 42], &[1, 3, 28, 42])?;
         let t = Instant::now();
@@ -176,8 +177,10 @@ fn bench<B: Backend>(b: &B, hk: &Hooks<'_>, frames: &[usize]) -> Result<()> {
         let mut total = 0.0;
         for (name, secs, fl, peak) in &rows {
             total += secs;
+            // The official times are for 518×392 only.
             let official = OFFICIAL_CPU_PER_FRAME
                 .iter()
+                .filter(|_| official_size)
                 .find(|(n, _)| n == name)
                 .map(|(_, t)| t * s as f64);
             println!(
@@ -190,13 +193,17 @@ fn bench<B: Backend>(b: &B, hk: &Hooks<'_>, frames: &[usize]) -> Result<()> {
                 official.map_or("-".into(), |o| format!("{:.2}× ({o:.1} s)", secs / o)),
             );
         }
-        let official_total = if s == 1 { 11.8 } else { 49.0 * s as f64 / 4.0 };
-        println!(
-            "  {:<12} {:>9.3}   (official CPU {official_total:.1} s: ratio {:.2}×)",
-            "total",
-            total,
-            total / official_total
-        );
+        if official_size {
+            let official_total = if s == 1 { 11.8 } else { 49.0 * s as f64 / 4.0 };
+            println!(
+                "  {:<12} {:>9.3}   (official CPU {official_total:.1} s: ratio {:.2}×)",
+                "total",
+                total,
+                total / official_total
+            );
+        } else {
+            println!("  {:<12} {:>9.3}", "total", total);
+        }
     }
     Ok(())
 }

@@ -248,23 +248,20 @@ pub fn linear(
         usize,
         usize,
         Vec<(&str, f64)>,
-    ) = match gpu.class {
-        AdapterClass::Cpu if few_rows_kernel(m).is_some() => {
-            let (r, kern) = few_rows_kernel(m).unwrap();
-            (
-                kern,
-                *r,
-                4 * CL_LANES,
-                vec![("W_F16", w_f16 as u32 as f64), ("L", CL_LANES as f64)],
-            )
-        }
-        AdapterClass::Cpu => (
+    ) = match (gpu.class, few_rows_kernel(m)) {
+        (AdapterClass::Cpu, Some((r, kern))) => (
+            kern,
+            *r,
+            4 * CL_LANES,
+            vec![("W_F16", w_f16 as u32 as f64), ("L", CL_LANES as f64)],
+        ),
+        (AdapterClass::Cpu, None) => (
             &LINEAR_RL,
             RL_ROWS * RL_LANES,
             RL_COLS,
             vec![("W_F16", w_f16 as u32 as f64), ("L", RL_LANES as f64)],
         ),
-        AdapterClass::Gpu => (
+        (AdapterClass::Gpu, _) => (
             &LINEAR_TILED,
             4 * TILE_TY,
             4 * TILE_TX,
