@@ -143,6 +143,12 @@ fn permutation_of_frames_1_and_2_permutes_outputs_cpu() {
 }
 
 #[test]
+fn permutation_of_frames_1_and_2_permutes_outputs_host() {
+    let Some(t) = tiny() else { return };
+    check_permutation(&common::host(), &t, "host");
+}
+
+#[test]
 fn permutation_of_frames_1_and_2_permutes_outputs_gpu() {
     let Some(t) = tiny() else { return };
     let Some(g) = common::gpu() else { return };
@@ -210,6 +216,12 @@ fn check_odd_sizes<B: Backend>(b: &B, t: &Tiny, label: &str, cpu_ref: bool) {
 fn odd_sizes_and_frame_batching_cpu() {
     let Some(t) = tiny() else { return };
     check_odd_sizes(&Cpu, &t, "cpu", false);
+}
+
+#[test]
+fn odd_sizes_and_frame_batching_host_matches_cpu() {
+    let Some(t) = tiny() else { return };
+    check_odd_sizes(&common::host(), &t, "host", true);
 }
 
 #[test]

@@ -7,13 +7,20 @@ use crate::ops::{Backend, Epilogue, QkNorm, Rope, Unary};
 
 /// Uploads one named weight (optionally reshaped, e.g. 1×1 conv weights used as Linear).
 pub fn load<B: Backend>(b: &B, w: &Weights, name: &str) -> Result<B::T> {
-    let (data, shape) = w.get(name)?;
-    Ok(b.upload_weight(&data, &shape)?)
+    let shape = w.spec(name)?.shape.clone();
+    load_as(b, w, name, &shape)
 }
 
+/// As [`load`], viewed with another shape of the same size. A checkpoint's bytes go to the
+/// backend as they are mapped (a host backend uses them in place).
 pub fn load_as<B: Backend>(b: &B, w: &Weights, name: &str, shape: &[usize]) -> Result<B::T> {
-    let (data, _) = w.get(name)?;
-    Ok(b.upload_weight(&data, shape)?)
+    match w.mapped(name)? {
+        Some(m) => Ok(b.upload_mapped_weight(&m, shape)?),
+        None => {
+            let (data, _) = w.get(name)?;
+            Ok(b.upload_weight(&data, shape)?)
+        }
+    }
 }
 
 pub struct Linear<B: Backend> {

@@ -5,6 +5,7 @@
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use anyhow::{Context, Result, bail};
 use memmap2::Mmap;
@@ -294,7 +295,7 @@ pub struct Entry {
 /// A memory-mapped safetensors checkpoint.
 pub struct WeightFile {
     pub path: PathBuf,
-    mmap: Mmap,
+    mmap: Arc<Mmap>,
     data_start: usize,
     pub entries: BTreeMap<String, Entry>,
 }
@@ -359,7 +360,7 @@ impl WeightFile {
         }
         Ok(WeightFile {
             path: path.to_path_buf(),
-            mmap,
+            mmap: Arc::new(mmap),
             data_start,
             entries,
         })
@@ -367,6 +368,36 @@ impl WeightFile {
 
     pub fn header_bytes(&self) -> usize {
         self.data_start
+    }
+
+    /// One tensor's bytes in place, with their storage type.
+    pub fn mapped(&self, name: &str) -> Result<crate::ops::MappedWeight<'_>> {
+        use crate::ops::WeightDType;
+        let e = self
+            .entries
+            .get(name)
+            .with_context(|| format!("{} has no tensor {name}", self.path.display()))?;
+        let dtype = match e.dtype.as_str() {
+            "F32" => WeightDType::F32,
+            "F16" => WeightDType::F16,
+            "BF16" => WeightDType::Bf16,
+            other => bail!("tensor {name}: dtype {other} is not supported (F32, F16, BF16)"),
+        };
+        let n: usize = e.shape.iter().product();
+        if e.end - e.start != n * dtype.bytes() {
+            bail!(
+                "tensor {name}: {} bytes for shape {:?} in {}",
+                e.end - e.start,
+                e.shape,
+                e.dtype
+            );
+        }
+        Ok(crate::ops::MappedWeight {
+            map: &self.mmap,
+            start: e.start,
+            end: e.end,
+            dtype,
+        })
     }
 
     /// One tensor converted to f32.
@@ -539,6 +570,15 @@ impl Weights {
         self.specs
             .get(name)
             .with_context(|| format!("the model asked for {name}, which the configuration lacks"))
+    }
+
+    /// A tensor's bytes in the mapped checkpoint (`None` for random weights).
+    pub fn mapped(&self, name: &str) -> Result<Option<crate::ops::MappedWeight<'_>>> {
+        self.spec(name)?;
+        match &self.source {
+            Source::File(f) => Ok(Some(f.mapped(name)?)),
+            Source::Random { .. } => Ok(None),
+        }
     }
 
     /// A tensor as f32 with its shape.

@@ -1,6 +1,7 @@
-//! The operations VGGT is made of, behind one trait with two implementations: [`cpu::Cpu`]
+//! The operations VGGT is made of, behind one trait with three implementations: [`cpu::Cpu`]
 //! (plain host loops, the numerical reference every kernel and every model stage is checked
-//! against) and [`crate::gpu::Gpu`] (the WGSL kernels). The model code in `model/` is written once,
+//! against), [`host::Host`] (the native CPU backend: threaded, SIMD GEMMs, blocked attention,
+//! weights used in place) and [`crate::gpu::Gpu`] (the WGSL kernels). The model code in `model/` is written once,
 //! generic over [`Backend`].
 //!
 //! Layout conventions: row-major; "tokens" are `[batch, len, channels]`; images and feature maps
@@ -9,6 +10,9 @@
 
 pub mod cpu;
 mod gpu;
+pub mod host;
+
+use std::sync::Arc;
 
 pub type Result<T> = std::result::Result<T, crate::gpu::GpuError>;
 
@@ -66,6 +70,60 @@ pub struct Rope {
     pub base: f32,
 }
 
+/// How a checkpoint tensor is stored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WeightDType {
+    F32,
+    F16,
+    Bf16,
+}
+
+impl WeightDType {
+    pub fn bytes(self) -> usize {
+        match self {
+            WeightDType::F32 => 4,
+            WeightDType::F16 | WeightDType::Bf16 => 2,
+        }
+    }
+}
+
+/// A tensor's little-endian bytes inside a memory-mapped checkpoint, so a backend that computes
+/// from host memory can use them in place instead of copying.
+pub struct MappedWeight<'a> {
+    pub map: &'a Arc<memmap2::Mmap>,
+    /// Byte range inside `map` (its length is `numel · dtype.bytes()`, checked by the reader).
+    pub start: usize,
+    pub end: usize,
+    pub dtype: WeightDType,
+}
+
+impl MappedWeight<'_> {
+    pub fn bytes(&self) -> &[u8] {
+        &self.map[self.start..self.end]
+    }
+    pub fn numel(&self) -> usize {
+        (self.end - self.start) / self.dtype.bytes()
+    }
+    /// The values widened to f32.
+    pub fn to_f32(&self) -> Vec<f32> {
+        let b = self.bytes();
+        match self.dtype {
+            WeightDType::F32 => b
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect(),
+            WeightDType::F16 => b
+                .chunks_exact(2)
+                .map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32())
+                .collect(),
+            WeightDType::Bf16 => b
+                .chunks_exact(2)
+                .map(|c| half::bf16::from_le_bytes([c[0], c[1]]).to_f32())
+                .collect(),
+        }
+    }
+}
+
 /// Everything the VGGT forward pass needs. Every method validates shapes and returns a clear
 /// error; none panics on bad input.
 pub trait Backend {
@@ -77,6 +135,11 @@ pub trait Backend {
     /// asked for), computing in f32 regardless.
     fn upload_weight(&self, data: &[f32], shape: &[usize]) -> Result<Self::T> {
         self.upload(data, shape)
+    }
+    /// Upload a weight from a memory-mapped checkpoint; a host backend may use the bytes in
+    /// place. The default widens to f32 and calls [`Backend::upload_weight`].
+    fn upload_mapped_weight(&self, w: &MappedWeight<'_>, shape: &[usize]) -> Result<Self::T> {
+        self.upload_weight(&w.to_f32(), shape)
     }
     fn download(&self, t: &Self::T) -> Result<Vec<f32>>;
     fn shape(&self, t: &Self::T) -> Vec<usize>;

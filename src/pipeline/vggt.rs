@@ -12,6 +12,7 @@ use crate::Gpu;
 use crate::model::Vggt;
 use crate::ops::Backend;
 use crate::ops::cpu::Cpu;
+use crate::ops::host::Host;
 use crate::partition::{Descriptors, Similarity};
 
 /// Where frame images come from: `[3, H, W]` RGB in [0, 1], already preprocessed to the model
@@ -94,6 +95,20 @@ impl MemoryProbe for Cpu {
         None
     }
     fn reset_peak(&self) {}
+}
+
+/// Host memory is not device memory: the GPU figures stay empty, and the pool is trimmed
+/// between chunks so idle buffers do not pile up in RSS.
+impl MemoryProbe for Host {
+    fn peak_bytes(&self) -> Option<u64> {
+        None
+    }
+    fn reset_peak(&self) {
+        Host::reset_peak(self);
+    }
+    fn trim(&self) {
+        Host::trim(self);
+    }
 }
 
 pub struct VggtChunkModel<B: Backend> {

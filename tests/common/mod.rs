@@ -35,6 +35,15 @@ pub fn fixtures(sub: &str) -> Option<PathBuf> {
 }
 
 /// A headless GPU (lavapipe on CI). Missing: a loud skip, or a failure under `CI=true`.
+/// The native CPU backend on two threads (a pool of more threads than tasks is also tested).
+pub fn host() -> davggt::ops::host::Host {
+    davggt::ops::host::Host::new(davggt::ops::host::HostOptions {
+        threads: Some(2),
+        ..Default::default()
+    })
+    .unwrap()
+}
+
 pub fn gpu() -> Option<Gpu> {
     gpu_with(GpuOptions::default())
 }

@@ -1,0 +1,882 @@
+//! The native CPU backend: [`Backend`] over host memory, made fast. Every op runs on the
+//! backend's own thread pool (`threads`, default all cores); dense products go through the
+//! `gemm` crate's SIMD micro-kernels with the Linear epilogues fused per output block;
+//! attention is blocked online softmax; convolutions are GEMMs on packed patches; buffers come
+//! from a pool; checkpoint weights are used in place from the memory map (f16 / bf16 ones
+//! widened a block at a time).
+//!
+//! [`super::cpu::Cpu`] stays the plain-loop reference: every fast path here is tested against
+//! it on odd shapes.
+
+pub mod attention;
+pub mod conv;
+pub mod gemm;
+pub mod pool;
+pub mod simd;
+mod tensor;
+
+use std::sync::Arc;
+
+use rayon::prelude::*;
+
+use super::cpu::apply_unary;
+use super::{Backend, Binary, Epilogue, MappedWeight, QkNorm, Result, Rope, Unary, WeightDType};
+use crate::gpu::GpuError;
+pub use pool::HostMemoryStats;
+use pool::{BufferPool, PoolBuf};
+pub use tensor::HostTensor;
+use tensor::{HalfBits, Store};
+
+/// Options of the native CPU backend.
+#[derive(Debug, Clone, Default)]
+pub struct HostOptions {
+    /// Worker threads; `None` = every core.
+    pub threads: Option<usize>,
+    /// Keep f32 weights as f16 in memory (halves their footprint; computing stays f32).
+    pub weights_f16: bool,
+    /// Most idle bytes the buffer pool keeps (default 1 GiB).
+    pub pool_bytes: Option<u64>,
+    /// Add up wall time per op (see [`Host::profile_report`]).
+    pub profile: bool,
+}
+
+/// Wall time and calls per op.
+type ProfileTable = std::sync::Mutex<std::collections::BTreeMap<&'static str, (f64, u64)>>;
+
+/// The native CPU backend. Cloning shares the thread pool and the buffer pool.
+#[derive(Clone)]
+pub struct Host {
+    threads: usize,
+    workers: Arc<rayon::ThreadPool>,
+    bufs: Arc<BufferPool>,
+    weights_f16: bool,
+    profile: Option<Arc<ProfileTable>>,
+}
+
+impl std::fmt::Debug for Host {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Host({} threads)", self.threads)
+    }
+}
+
+fn shape_err(op: &'static str, msg: String) -> GpuError {
+    GpuError::Shape { op, msg }
+}
+
+fn rows_cols(shape: &[usize]) -> (usize, usize) {
+    let c = *shape.last().unwrap_or(&1);
+    let r = shape.iter().product::<usize>().checked_div(c).unwrap_or(0);
+    (r, c)
+}
+
+/// Elements per parallel task of a memory-bound loop.
+const GRAIN: usize = 1 << 15;
+
+impl Host {
+    pub fn new(opts: HostOptions) -> std::result::Result<Host, GpuError> {
+        let threads = opts
+            .threads
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+            .max(1);
+        let workers = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .thread_name(|i| format!("davggt-cpu-{i}"))
+            .build()
+            .map_err(|e| GpuError::Validation(format!("starting {threads} CPU threads: {e}")))?;
+        Ok(Host {
+            threads,
+            workers: Arc::new(workers),
+            bufs: BufferPool::new(opts.pool_bytes.unwrap_or(1 << 30)),
+            weights_f16: opts.weights_f16,
+            profile: opts.profile.then(|| Arc::new(ProfileTable::default())),
+        })
+    }
+
+    /// The per-op table since the last call (when profiling), then reset.
+    pub fn profile_report(&self) -> Option<String> {
+        let p = self.profile.as_ref()?;
+        let table = std::mem::take(&mut *p.lock().unwrap());
+        let total: f64 = table.values().map(|v| v.0).sum();
+        let mut rows: Vec<_> = table.into_iter().collect();
+        rows.sort_by(|a, b| b.1.0.total_cmp(&a.1.0));
+        let mut s = format!(
+            "  {:<18} {:>9} {:>7} {:>8}\n",
+            "op", "seconds", "share", "calls"
+        );
+        for (name, (secs, calls)) in rows {
+            s += &format!(
+                "  {name:<18} {secs:>9.3} {:>6.1}% {calls:>8}\n",
+                100.0 * secs / total.max(1e-12)
+            );
+        }
+        Some(s)
+    }
+
+    /// Times `f` under `op` when profiling.
+    fn timed<R>(&self, op: &'static str, f: impl FnOnce() -> R) -> R {
+        let Some(p) = &self.profile else {
+            return f();
+        };
+        let t = std::time::Instant::now();
+        let r = f();
+        let dt = t.elapsed().as_secs_f64();
+        let mut table = p.lock().unwrap();
+        let e = table.entry(op).or_insert((0.0, 0));
+        e.0 += dt;
+        e.1 += 1;
+        r
+    }
+
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+
+    pub fn memory(&self) -> HostMemoryStats {
+        self.bufs.stats()
+    }
+
+    pub fn reset_peak(&self) {
+        self.bufs.reset_peak();
+    }
+
+    /// Frees the idle pooled buffers.
+    pub fn trim(&self) {
+        self.bufs.trim();
+    }
+
+    fn run<R: Send>(&self, f: impl FnOnce() -> R + Send) -> R {
+        self.workers.install(f)
+    }
+
+    fn out(&self, len: usize) -> PoolBuf {
+        self.bufs.take(len)
+    }
+
+    fn tensor(&self, buf: PoolBuf, shape: &[usize]) -> HostTensor {
+        HostTensor::from_buf(buf, shape)
+    }
+
+    /// `f` over `x`'s values into a new tensor of the same shape, in parallel chunks.
+    fn map(&self, x: &HostTensor, f: impl Fn(&[f32], &mut [f32]) + Sync) -> HostTensor {
+        let xv = x.values();
+        let mut out = self.out(xv.len());
+        self.run(|| {
+            out.data
+                .par_chunks_mut(GRAIN)
+                .zip(xv.par_chunks(GRAIN))
+                .for_each(|(o, i)| f(i, o))
+        });
+        self.tensor(out, &x.shape)
+    }
+
+    fn check_numel(op: &'static str, n: usize, shape: &[usize]) -> Result<()> {
+        if n != shape.iter().product::<usize>() {
+            return Err(shape_err(op, format!("{n} elements for shape {shape:?}")));
+        }
+        Ok(())
+    }
+
+    /// Whether a weight of this shape is a matrix the GEMMs read (kept in 16 bits when stored
+    /// so), rather than a vector or a token table other ops read as f32.
+    fn is_matrix(shape: &[usize]) -> bool {
+        shape.len() >= 2 && shape[0] > 1 && shape.iter().product::<usize>() >= 4096
+    }
+}
+
+impl Backend for Host {
+    type T = HostTensor;
+
+    fn name(&self) -> String {
+        format!("cpu ({} threads, {})", self.threads, simd::isa())
+    }
+
+    fn upload(&self, data: &[f32], shape: &[usize]) -> Result<HostTensor> {
+        Self::check_numel("upload", data.len(), shape)?;
+        let mut b = self.out(data.len());
+        b.data.copy_from_slice(data);
+        Ok(self.tensor(b, shape))
+    }
+
+    fn upload_weight(&self, data: &[f32], shape: &[usize]) -> Result<HostTensor> {
+        Self::check_numel("upload_weight", data.len(), shape)?;
+        if self.weights_f16 && Self::is_matrix(shape) {
+            let bits = data
+                .iter()
+                .map(|&v| half::f16::from_f32(v).to_bits())
+                .collect();
+            return Ok(HostTensor {
+                store: Arc::new(Store::Half {
+                    bits: HalfBits::Owned(bits),
+                    bf16: false,
+                }),
+                shape: shape.to_vec(),
+            });
+        }
+        Ok(self.tensor(self.bufs.adopt(data.to_vec()), shape))
+    }
+
+    fn upload_mapped_weight(&self, w: &MappedWeight<'_>, shape: &[usize]) -> Result<HostTensor> {
+        Self::check_numel("upload_weight", w.numel(), shape)?;
+        let aligned = w.start.is_multiple_of(w.dtype.bytes()) && cfg!(target_endian = "little");
+        let store = match w.dtype {
+            WeightDType::F32 if aligned && !self.weights_f16 => Store::MappedF32 {
+                map: w.map.clone(),
+                start: w.start,
+                len: w.numel(),
+            },
+            WeightDType::F16 | WeightDType::Bf16 if aligned && Self::is_matrix(shape) => {
+                Store::Half {
+                    bits: HalfBits::Mapped {
+                        map: w.map.clone(),
+                        start: w.start,
+                        len: w.numel(),
+                    },
+                    bf16: w.dtype == WeightDType::Bf16,
+                }
+            }
+            _ => return self.upload_weight(&w.to_f32(), shape),
+        };
+        Ok(HostTensor {
+            store: Arc::new(store),
+            shape: shape.to_vec(),
+        })
+    }
+
+    fn download(&self, x: &HostTensor) -> Result<Vec<f32>> {
+        Ok(x.values().into_owned())
+    }
+
+    fn shape(&self, x: &HostTensor) -> Vec<usize> {
+        x.shape.clone()
+    }
+
+    fn reshape(&self, x: &HostTensor, shape: &[usize]) -> Result<HostTensor> {
+        if shape.iter().product::<usize>() != x.numel() {
+            return Err(shape_err("reshape", format!("{:?} -> {shape:?}", x.shape)));
+        }
+        Ok(HostTensor {
+            store: x.store.clone(),
+            shape: shape.to_vec(),
+        })
+    }
+
+    fn linear(
+        &self,
+        x: &HostTensor,
+        w: &HostTensor,
+        b: Option<&HostTensor>,
+        epilogue: Epilogue<'_, HostTensor>,
+    ) -> Result<HostTensor> {
+        self.timed("linear", || {
+            let (m, k) = rows_cols(&x.shape);
+            if w.shape.len() != 2 || w.shape[1] != k {
+                return Err(shape_err(
+                    "linear",
+                    format!("x {:?} with weight {:?}", x.shape, w.shape),
+                ));
+            }
+            let n = w.shape[0];
+            if let Some(b) = b
+                && b.numel() != n
+            {
+                return Err(shape_err(
+                    "linear",
+                    format!("bias {:?} for {n} outputs", b.shape),
+                ));
+            }
+            let xv = x.values();
+            let bv = b.map(|b| b.values());
+            let (res, gam) = match epilogue {
+                Epilogue::Residual { residual, gamma } => {
+                    if residual.numel() != m * n {
+                        return Err(shape_err(
+                            "linear",
+                            format!("residual {:?} for [{m}, {n}]", residual.shape),
+                        ));
+                    }
+                    if let Some(g) = gamma
+                        && g.numel() != n
+                    {
+                        return Err(shape_err("linear", format!("gamma {:?} for {n}", g.shape)));
+                    }
+                    (Some(residual.values()), gamma.map(|g| g.values()))
+                }
+                _ => (None, None),
+            };
+            let epi = match (&epilogue, &res) {
+                (Epilogue::None, _) => gemm::Epi::None,
+                (Epilogue::Gelu, _) => gemm::Epi::Gelu,
+                (Epilogue::Residual { .. }, Some(r)) => gemm::Epi::Residual {
+                    residual: r,
+                    gamma: gam.as_deref(),
+                },
+                (Epilogue::Residual { .. }, None) => unreachable!("residual read above"),
+            };
+            let mut out = self.out(m * n);
+            self.run(|| {
+                gemm::linear(
+                    &xv,
+                    m,
+                    k,
+                    w,
+                    n,
+                    bv.as_deref(),
+                    epi,
+                    &mut out.data,
+                    self.threads,
+                )
+            });
+            let mut shape = x.shape.clone();
+            *shape.last_mut().unwrap() = n;
+            Ok(self.tensor(out, &shape))
+        })
+    }
+
+    fn layer_norm(
+        &self,
+        x: &HostTensor,
+        w: Option<&HostTensor>,
+        b: Option<&HostTensor>,
+        eps: f32,
+    ) -> Result<HostTensor> {
+        self.timed("layer_norm", || {
+            let (r, c) = rows_cols(&x.shape);
+            for p in [w, b].into_iter().flatten() {
+                if p.numel() != c {
+                    return Err(shape_err(
+                        "layer_norm",
+                        format!("param {:?} for width {c}", p.shape),
+                    ));
+                }
+            }
+            let xv = x.values();
+            let (wv, bv) = (w.map(|w| w.values()), b.map(|b| b.values()));
+            let mut out = self.out(r * c);
+            if let Some(rows) = GRAIN.checked_div(c) {
+                let rows_per_task = rows.max(1);
+                self.run(|| {
+                    out.data
+                        .par_chunks_mut(rows_per_task * c)
+                        .zip(xv.par_chunks(rows_per_task * c))
+                        .for_each(|(o, i)| {
+                            for (orow, irow) in o.chunks_exact_mut(c).zip(i.chunks_exact(c)) {
+                                simd::layer_norm_row(irow, wv.as_deref(), bv.as_deref(), eps, orow);
+                            }
+                        })
+                });
+            }
+            Ok(self.tensor(out, &x.shape))
+        })
+    }
+
+    fn unary(&self, x: &HostTensor, op: Unary) -> Result<HostTensor> {
+        self.timed("unary", || {
+            Ok(match op {
+                Unary::Gelu => self.map(x, |i, o| {
+                    o.copy_from_slice(i);
+                    simd::gelu_slice(o);
+                }),
+                _ => self.map(x, |i, o| {
+                    for (o, &v) in o.iter_mut().zip(i) {
+                        *o = apply_unary(v, op);
+                    }
+                }),
+            })
+        })
+    }
+
+    fn binary(&self, a: &HostTensor, b: &HostTensor, op: Binary) -> Result<HostTensor> {
+        self.timed("binary", || {
+            if a.shape != b.shape {
+                return Err(shape_err(
+                    "binary",
+                    format!("{:?} vs {:?}", a.shape, b.shape),
+                ));
+            }
+            let (av, bv) = (a.values(), b.values());
+            let mut out = self.out(av.len());
+            self.run(|| {
+                out.data
+                    .par_chunks_mut(GRAIN)
+                    .zip(av.par_chunks(GRAIN).zip(bv.par_chunks(GRAIN)))
+                    .for_each(|(o, (x, y))| {
+                        for ((o, &x), &y) in o.iter_mut().zip(x).zip(y) {
+                            *o = match op {
+                                Binary::Add => x + y,
+                                Binary::Sub => x - y,
+                                Binary::Mul => x * y,
+                            };
+                        }
+                    })
+            });
+            Ok(self.tensor(out, &a.shape))
+        })
+    }
+
+    fn add_broadcast(&self, x: &HostTensor, e: &HostTensor) -> Result<HostTensor> {
+        self.timed("add_broadcast", || {
+            let n = e.numel();
+            if n == 0 || !x.numel().is_multiple_of(n) {
+                return Err(shape_err(
+                    "add_broadcast",
+                    format!("{:?} + {:?}", x.shape, e.shape),
+                ));
+            }
+            let (xv, ev) = (x.values(), e.values());
+            let mut out = self.out(xv.len());
+            self.run(|| {
+                out.data
+                    .par_chunks_mut(n)
+                    .zip(xv.par_chunks(n))
+                    .for_each(|(o, i)| {
+                        for ((o, &v), &a) in o.iter_mut().zip(i).zip(ev.iter()) {
+                            *o = v + a;
+                        }
+                    })
+            });
+            Ok(self.tensor(out, &x.shape))
+        })
+    }
+
+    fn affine(&self, x: &HostTensor, a: f32, b: f32) -> Result<HostTensor> {
+        self.timed("affine", || {
+            Ok(self.map(x, |i, o| {
+                for (o, &v) in o.iter_mut().zip(i) {
+                    *o = a * v + b;
+                }
+            }))
+        })
+    }
+
+    fn attention(
+        &self,
+        qkv: &HostTensor,
+        heads: usize,
+        qk_norm: Option<QkNorm<'_, HostTensor>>,
+        rope: Option<&Rope>,
+    ) -> Result<HostTensor> {
+        self.timed("attention", || {
+            if qkv.shape.len() != 3 || heads == 0 || !qkv.shape[2].is_multiple_of(3 * heads) {
+                return Err(shape_err(
+                    "attention",
+                    format!("qkv {:?} with {heads} heads", qkv.shape),
+                ));
+            }
+            let (bsz, l, c3) = (qkv.shape[0], qkv.shape[1], qkv.shape[2]);
+            let c = c3 / 3;
+            let d = c / heads;
+            if let Some(r) = rope
+                && (r.positions.is_empty() || !d.is_multiple_of(4))
+            {
+                return Err(shape_err("attention", format!("rope with head_dim {d}")));
+            }
+            let norm_vals = match &qk_norm {
+                Some(n) => {
+                    let v = [n.q_weight, n.q_bias, n.k_weight, n.k_bias].map(|t| t.values());
+                    if v.iter().any(|t| t.len() != d) {
+                        return Err(shape_err(
+                            "attention",
+                            format!("qk-norm parameters for head_dim {d}"),
+                        ));
+                    }
+                    Some((v, n.eps))
+                }
+                None => None,
+            };
+            let norm = norm_vals.as_ref().map(|(v, eps)| attention::QkNormRef {
+                q_weight: &v[0],
+                q_bias: &v[1],
+                k_weight: &v[2],
+                k_bias: &v[3],
+                eps: *eps,
+            });
+            let qv = qkv.values();
+            let mut out = self.out(bsz * l * c);
+            if l > 0 && d > 0 {
+                self.run(|| {
+                    attention::attention(
+                        &qv,
+                        bsz,
+                        l,
+                        heads,
+                        d,
+                        norm.as_ref(),
+                        rope,
+                        &mut out.data,
+                        &self.bufs,
+                    )
+                });
+            }
+            Ok(self.tensor(out, &[bsz, l, c]))
+        })
+    }
+
+    fn conv2d(
+        &self,
+        x: &HostTensor,
+        w: &HostTensor,
+        b: Option<&HostTensor>,
+        stride: usize,
+        padding: usize,
+    ) -> Result<HostTensor> {
+        let op = if w.shape.len() == 4 && w.shape[2] == 1 && w.shape[3] == 1 {
+            "conv2d 1x1"
+        } else {
+            "conv2d"
+        };
+        self.timed(op, || {
+            if x.shape.len() != 4 || w.shape.len() != 4 || w.shape[1] != x.shape[1] || stride == 0 {
+                return Err(shape_err(
+                    "conv2d",
+                    format!("x {:?} w {:?} stride {stride}", x.shape, w.shape),
+                ));
+            }
+            let s = conv::ConvShape {
+                n: x.shape[0],
+                ci: x.shape[1],
+                h: x.shape[2],
+                w: x.shape[3],
+                co: w.shape[0],
+                kh: w.shape[2],
+                kw: w.shape[3],
+                stride,
+                padding,
+            };
+            if s.h + 2 * padding < s.kh || s.w + 2 * padding < s.kw {
+                return Err(shape_err(
+                    "conv2d",
+                    format!(
+                        "kernel {}x{} larger than padded input {}x{}",
+                        s.kh, s.kw, s.h, s.w
+                    ),
+                ));
+            }
+            if let Some(b) = b
+                && b.numel() != s.co
+            {
+                return Err(shape_err(
+                    "conv2d",
+                    format!("bias {:?} for {} outputs", b.shape, s.co),
+                ));
+            }
+            let (ho, wo) = s.out_hw();
+            let (xv, wv, bv) = (x.values(), w.values(), b.map(|b| b.values()));
+            let mut out = self.out(s.n * s.co * ho * wo);
+            self.run(|| conv::conv2d(&xv, &wv, bv.as_deref(), s, &mut out.data));
+            Ok(self.tensor(out, &[s.n, s.co, ho, wo]))
+        })
+    }
+
+    fn conv_transpose2d(
+        &self,
+        x: &HostTensor,
+        w: &HostTensor,
+        b: Option<&HostTensor>,
+    ) -> Result<HostTensor> {
+        self.timed("conv_transpose2d", || {
+            if x.shape.len() != 4
+                || w.shape.len() != 4
+                || w.shape[0] != x.shape[1]
+                || w.shape[2] != w.shape[3]
+            {
+                return Err(shape_err(
+                    "conv_transpose2d",
+                    format!("x {:?} w {:?}", x.shape, w.shape),
+                ));
+            }
+            let (n, ci, h, wd) = (x.shape[0], x.shape[1], x.shape[2], x.shape[3]);
+            let (co, k) = (w.shape[1], w.shape[2]);
+            if let Some(b) = b
+                && b.numel() != co
+            {
+                return Err(shape_err(
+                    "conv_transpose2d",
+                    format!("bias {:?} for {co} outputs", b.shape),
+                ));
+            }
+            let (xv, wv, bv) = (x.values(), w.values(), b.map(|b| b.values()));
+            let mut out = self.out(n * co * h * k * wd * k);
+            self.run(|| {
+                conv::conv_transpose2d(&xv, &wv, bv.as_deref(), n, ci, h, wd, co, k, &mut out.data)
+            });
+            Ok(self.tensor(out, &[n, co, h * k, wd * k]))
+        })
+    }
+
+    fn resize_bilinear(&self, x: &HostTensor, ho: usize, wo: usize) -> Result<HostTensor> {
+        self.timed("resize_bilinear", || {
+            if x.shape.len() != 4 || ho == 0 || wo == 0 || x.shape[2] == 0 || x.shape[3] == 0 {
+                return Err(shape_err(
+                    "resize_bilinear",
+                    format!("{:?} -> {ho}x{wo}", x.shape),
+                ));
+            }
+            let (n, c, h, w) = (x.shape[0], x.shape[1], x.shape[2], x.shape[3]);
+            // Source taps per output coordinate, as the reference computes them (align_corners).
+            let taps = |out: usize, inp: usize| -> Vec<(usize, usize, f32)> {
+                (0..out)
+                    .map(|o| {
+                        let s = if out > 1 {
+                            o as f32 * (inp as f32 - 1.0) / (out as f32 - 1.0)
+                        } else {
+                            0.0
+                        };
+                        let i0 = (s.floor() as usize).min(inp - 1);
+                        let i1 = (i0 + 1).min(inp - 1);
+                        (i0, i1, s - i0 as f32)
+                    })
+                    .collect()
+            };
+            let (ty, tx) = (taps(ho, h), taps(wo, w));
+            let xv = x.values();
+            let mut out = self.out(n * c * ho * wo);
+            self.run(|| {
+                out.data
+                    .par_chunks_mut(ho * wo)
+                    .enumerate()
+                    .for_each(|(p, dst)| {
+                        let plane = &xv[p * h * w..(p + 1) * h * w];
+                        for (oy, &(y0, y1, fy)) in ty.iter().enumerate() {
+                            let (r0, r1) =
+                                (&plane[y0 * w..(y0 + 1) * w], &plane[y1 * w..(y1 + 1) * w]);
+                            let drow = &mut dst[oy * wo..(oy + 1) * wo];
+                            for (d, &(x0, x1, fx)) in drow.iter_mut().zip(&tx) {
+                                let top = r0[x0] * (1.0 - fx) + r0[x1] * fx;
+                                let bot = r1[x0] * (1.0 - fx) + r1[x1] * fx;
+                                *d = top * (1.0 - fy) + bot * fy;
+                            }
+                        }
+                    })
+            });
+            Ok(self.tensor(out, &[n, c, ho, wo]))
+        })
+    }
+
+    fn transpose12(&self, x: &HostTensor) -> Result<HostTensor> {
+        self.timed("transpose12", || {
+            if x.shape.len() != 3 {
+                return Err(shape_err("transpose12", format!("{:?}", x.shape)));
+            }
+            let (a, b, c) = (x.shape[0], x.shape[1], x.shape[2]);
+            let xv = x.values();
+            let mut out = self.out(a * b * c);
+            const T: usize = 32;
+            if b * c > 0 {
+                // Output rows (i, k) in tiles of 32 channels: each tile reads 32 contiguous
+                // channels of every token and writes 32 contiguous output rows.
+                self.run(|| {
+                    out.data
+                        .par_chunks_mut(c * b)
+                        .enumerate()
+                        .for_each(|(i, entry)| {
+                            let src = &xv[i * b * c..(i + 1) * b * c];
+                            entry
+                                .par_chunks_mut(T * b)
+                                .enumerate()
+                                .for_each(|(t, dst)| {
+                                    let k0 = t * T;
+                                    let kn = T.min(c - k0);
+                                    for j in 0..b {
+                                        let s = &src[j * c + k0..j * c + k0 + kn];
+                                        for (kk, &v) in s.iter().enumerate() {
+                                            dst[kk * b + j] = v;
+                                        }
+                                    }
+                                })
+                        })
+                });
+            }
+            Ok(self.tensor(out, &[a, c, b]))
+        })
+    }
+
+    fn narrow1(&self, x: &HostTensor, start: usize, len: usize) -> Result<HostTensor> {
+        self.timed("narrow1", || {
+            if x.shape.len() < 2 || start + len > x.shape[1] {
+                return Err(shape_err(
+                    "narrow1",
+                    format!("{:?}[:, {start}..{}]", x.shape, start + len),
+                ));
+            }
+            let (a, b) = (x.shape[0], x.shape[1]);
+            let inner: usize = x.shape[2..].iter().product();
+            let xv = x.values();
+            let mut out = self.out(a * len * inner);
+            if len * inner > 0 {
+                for (i, o) in out.data.chunks_exact_mut(len * inner).enumerate() {
+                    o.copy_from_slice(&xv[(i * b + start) * inner..(i * b + start + len) * inner]);
+                }
+            }
+            let mut shape = x.shape.clone();
+            shape[1] = len;
+            Ok(self.tensor(out, &shape))
+        })
+    }
+
+    fn cat1(&self, parts: &[&HostTensor]) -> Result<HostTensor> {
+        self.timed("cat1", || {
+            let first = parts
+                .first()
+                .ok_or_else(|| shape_err("cat1", "no parts".into()))?;
+            if first.shape.len() < 2 {
+                return Err(shape_err("cat1", format!("{:?}", first.shape)));
+            }
+            let a = first.shape[0];
+            let inner: usize = first.shape[2..].iter().product();
+            for p in parts {
+                if p.shape.len() != first.shape.len()
+                    || p.shape[0] != a
+                    || p.shape[2..] != first.shape[2..]
+                {
+                    return Err(shape_err(
+                        "cat1",
+                        format!("{:?} with {:?}", first.shape, p.shape),
+                    ));
+                }
+            }
+            let total: usize = parts.iter().map(|p| p.shape[1]).sum();
+            let vals: Vec<_> = parts.iter().map(|p| p.values()).collect();
+            let mut out = self.out(a * total * inner);
+            let mut at = 0;
+            for i in 0..a {
+                for (p, v) in parts.iter().zip(&vals) {
+                    let n = p.shape[1] * inner;
+                    out.data[at..at + n].copy_from_slice(&v[i * n..(i + 1) * n]);
+                    at += n;
+                }
+            }
+            let mut shape = first.shape.clone();
+            shape[1] = total;
+            Ok(self.tensor(out, &shape))
+        })
+    }
+
+    fn cat_last(&self, parts: &[&HostTensor]) -> Result<HostTensor> {
+        self.timed("cat_last", || {
+            let first = parts
+                .first()
+                .ok_or_else(|| shape_err("cat_last", "no parts".into()))?;
+            let (r, _) = rows_cols(&first.shape);
+            for p in parts {
+                if p.shape.len() != first.shape.len()
+                    || p.shape[..p.shape.len() - 1] != first.shape[..first.shape.len() - 1]
+                {
+                    return Err(shape_err(
+                        "cat_last",
+                        format!("{:?} with {:?}", first.shape, p.shape),
+                    ));
+                }
+            }
+            let total: usize = parts.iter().map(|p| *p.shape.last().unwrap()).sum();
+            let vals: Vec<_> = parts.iter().map(|p| p.values()).collect();
+            let mut out = self.out(r * total);
+            let mut at = 0;
+            for i in 0..r {
+                for (p, v) in parts.iter().zip(&vals) {
+                    let c = *p.shape.last().unwrap();
+                    out.data[at..at + c].copy_from_slice(&v[i * c..(i + 1) * c]);
+                    at += c;
+                }
+            }
+            let mut shape = first.shape.clone();
+            *shape.last_mut().unwrap() = total;
+            Ok(self.tensor(out, &shape))
+        })
+    }
+
+    fn narrow_last(&self, x: &HostTensor, start: usize, len: usize) -> Result<HostTensor> {
+        self.timed("narrow_last", || {
+            let (r, c) = rows_cols(&x.shape);
+            if start + len > c {
+                return Err(shape_err(
+                    "narrow_last",
+                    format!("{:?}[.., {start}..{}]", x.shape, start + len),
+                ));
+            }
+            let xv = x.values();
+            let mut out = self.out(r * len);
+            if len > 0 {
+                for (i, o) in out.data.chunks_exact_mut(len).enumerate() {
+                    o.copy_from_slice(&xv[i * c + start..i * c + start + len]);
+                }
+            }
+            let mut shape = x.shape.clone();
+            *shape.last_mut().unwrap() = len;
+            Ok(self.tensor(out, &shape))
+        })
+    }
+
+    fn mean1(&self, x: &HostTensor) -> Result<HostTensor> {
+        if x.shape.len() != 3 || x.shape[1] == 0 {
+            return Err(shape_err("mean1", format!("{:?}", x.shape)));
+        }
+        let (a, b, c) = (x.shape[0], x.shape[1], x.shape[2]);
+        let xv = x.values();
+        let mut out = self.out(a * c);
+        let mut acc = vec![0f64; c];
+        for i in 0..a {
+            acc.fill(0.0);
+            for j in 0..b {
+                for (s, &v) in acc
+                    .iter_mut()
+                    .zip(&xv[(i * b + j) * c..(i * b + j + 1) * c])
+                {
+                    *s += v as f64;
+                }
+            }
+            for (o, s) in out.data[i * c..(i + 1) * c].iter_mut().zip(&acc) {
+                *o = (s / b as f64) as f32;
+            }
+        }
+        Ok(self.tensor(out, &[a, c]))
+    }
+
+    fn l2_normalize(&self, x: &HostTensor) -> Result<HostTensor> {
+        let (r, c) = rows_cols(&x.shape);
+        let xv = x.values();
+        let mut out = self.out(r * c);
+        for i in 0..r {
+            let row = &xv[i * c..(i + 1) * c];
+            let n = row
+                .iter()
+                .map(|&v| (v as f64).powi(2))
+                .sum::<f64>()
+                .sqrt()
+                .max(1e-12);
+            for (o, &v) in out.data[i * c..(i + 1) * c].iter_mut().zip(row) {
+                *o = (v as f64 / n) as f32;
+            }
+        }
+        Ok(self.tensor(out, &x.shape))
+    }
+
+    fn gram(&self, x: &HostTensor) -> Result<HostTensor> {
+        if x.shape.len() != 2 {
+            return Err(shape_err("gram", format!("{:?}", x.shape)));
+        }
+        let (n, d) = (x.shape[0], x.shape[1]);
+        let xv = x.values();
+        let mut out = self.out(n * n);
+        // SAFETY: x is n×d; out is n×n; the product reads x transposed as the right operand.
+        unsafe {
+            gemm::sgemm(
+                n,
+                n,
+                d,
+                out.data.as_mut_ptr(),
+                n,
+                false,
+                xv.as_ptr(),
+                d,
+                1,
+                xv.as_ptr(),
+                1,
+                d,
+            )
+        };
+        Ok(self.tensor(out, &[n, n]))
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,157 @@
+//! Host buffers recycled by exact length. A forward pass allocates the same few shapes over and
+//! over (every block of a stack has the same activations); handing freed buffers back instead of
+//! returning them to the allocator removes the page faults that made the plain backend spend a
+//! third of its time in the kernel.
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+
+#[derive(Debug, Default, Clone, Copy)]
+pub struct HostMemoryStats {
+    /// Bytes of live tensors (weights in host memory included; mapped weights excluded).
+    pub live_bytes: u64,
+    pub peak_live_bytes: u64,
+    /// Bytes held idle for reuse.
+    pub pooled_bytes: u64,
+    pub reuses: u64,
+    pub fresh: u64,
+}
+
+#[derive(Default)]
+struct State {
+    free: HashMap<usize, Vec<Vec<f32>>>,
+    stats: HostMemoryStats,
+}
+
+pub struct BufferPool {
+    state: Mutex<State>,
+    /// Most idle bytes kept; past it freed buffers go back to the allocator.
+    cap_bytes: u64,
+}
+
+impl BufferPool {
+    pub fn new(cap_bytes: u64) -> Arc<BufferPool> {
+        Arc::new(BufferPool {
+            state: Mutex::new(State::default()),
+            cap_bytes,
+        })
+    }
+
+    /// A buffer of exactly `len` floats with unspecified (but initialised) contents.
+    pub fn take(self: &Arc<Self>, len: usize) -> PoolBuf {
+        let bytes = (len * 4) as u64;
+        let reused = {
+            let mut s = self.state.lock().unwrap();
+            let v = s.free.get_mut(&len).and_then(|l| l.pop());
+            s.stats.live_bytes += bytes;
+            s.stats.peak_live_bytes = s.stats.peak_live_bytes.max(s.stats.live_bytes);
+            if v.is_some() {
+                s.stats.pooled_bytes -= bytes;
+                s.stats.reuses += 1;
+            } else {
+                s.stats.fresh += 1;
+            }
+            v
+        };
+        PoolBuf {
+            // A fresh zeroed buffer comes from calloc: the zero pages cost nothing until written.
+            data: reused.unwrap_or_else(|| vec![0f32; len]),
+            pool: Some(self.clone()),
+        }
+    }
+
+    /// A buffer of `len` zeros.
+    pub fn take_zeroed(self: &Arc<Self>, len: usize) -> PoolBuf {
+        let mut b = self.take(len);
+        b.data.fill(0.0);
+        b
+    }
+
+    /// Counts a tensor that is not pooled (weights) as live until it is dropped.
+    pub fn adopt(self: &Arc<Self>, data: Vec<f32>) -> PoolBuf {
+        let mut s = self.state.lock().unwrap();
+        s.stats.live_bytes += (data.len() * 4) as u64;
+        s.stats.peak_live_bytes = s.stats.peak_live_bytes.max(s.stats.live_bytes);
+        drop(s);
+        PoolBuf {
+            data,
+            pool: Some(self.clone()),
+        }
+    }
+
+    fn give_back(&self, data: Vec<f32>) {
+        let bytes = (data.len() * 4) as u64;
+        let mut s = self.state.lock().unwrap();
+        s.stats.live_bytes -= bytes;
+        if s.stats.pooled_bytes + bytes <= self.cap_bytes && !data.is_empty() {
+            s.stats.pooled_bytes += bytes;
+            s.free.entry(data.len()).or_default().push(data);
+        }
+    }
+
+    pub fn stats(&self) -> HostMemoryStats {
+        self.state.lock().unwrap().stats
+    }
+
+    pub fn reset_peak(&self) {
+        let mut s = self.state.lock().unwrap();
+        s.stats.peak_live_bytes = s.stats.live_bytes;
+    }
+
+    /// Frees every idle buffer.
+    pub fn trim(&self) {
+        let mut s = self.state.lock().unwrap();
+        s.free.clear();
+        s.stats.pooled_bytes = 0;
+    }
+}
+
+/// A buffer that returns to its pool when dropped.
+pub struct PoolBuf {
+    pub data: Vec<f32>,
+    pool: Option<Arc<BufferPool>>,
+}
+
+impl PoolBuf {
+    /// A buffer outside any pool.
+    pub fn unpooled(data: Vec<f32>) -> PoolBuf {
+        PoolBuf { data, pool: None }
+    }
+}
+
+impl Drop for PoolBuf {
+    fn drop(&mut self) {
+        if let Some(p) = self.pool.take() {
+            p.give_back(std::mem::take(&mut self.data));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn buffers_are_reused_by_length_and_counted() {
+        let p = BufferPool::new(1 << 20);
+        let a = p.take(100);
+        let ptr = a.data.as_ptr();
+        assert_eq!(p.stats().live_bytes, 400);
+        drop(a);
+        assert_eq!(p.stats().live_bytes, 0);
+        assert_eq!(p.stats().pooled_bytes, 400);
+        let b = p.take(100);
+        assert_eq!(b.data.as_ptr(), ptr);
+        assert_eq!(p.stats().reuses, 1);
+        let c = p.take(101);
+        assert_ne!(c.data.as_ptr(), ptr);
+        assert_eq!(p.stats().peak_live_bytes, 804);
+        drop((b, c));
+        p.trim();
+        assert_eq!(p.stats().pooled_bytes, 0);
+        // Past the cap, freed buffers are not kept.
+        let small = BufferPool::new(100);
+        drop(small.take(1000));
+        assert_eq!(small.stats().pooled_bytes, 0);
+    }
+}
