@@ -122,6 +122,45 @@ fn tiny_fixture_cpu_every_output_and_intermediate() {
     check_all(&Cpu, &fx, "cpu");
 }
 
+/// The native CPU backend reads the fixture's f16 checkpoint in place (widened per block).
+#[test]
+fn tiny_fixture_host_every_output_and_intermediate() {
+    let Some(fx) = fixture() else { return };
+    let h = common::host();
+    let m = Vggt::load(&h, &fx.cfg, &fx.dir.join("weights.safetensors")).unwrap();
+    assert_eq!(
+        m.aggregator.frame_blocks[0].qkv.weight.storage_kind(),
+        "f16 (mapped)"
+    );
+    drop(m);
+    check_all(&h, &fx, "host");
+}
+
+/// The same checkpoint rewritten as f32 (exactly the f16 values): used in place from the map.
+#[test]
+fn tiny_fixture_host_f32_checkpoint_in_place() {
+    let Some(fx) = fixture() else { return };
+    let (tensors, _) = tensorfile::read(&fx.dir.join("weights.safetensors")).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    // Named as in the fixture so `check_all` loads it from `fx.dir`.
+    let path = dir.path().join("weights.safetensors");
+    let list: Vec<(String, Vec<usize>, Vec<f32>)> = tensors
+        .into_iter()
+        .map(|(k, t)| (k, t.shape, t.data))
+        .collect();
+    tensorfile::write(&path, &list, &Default::default()).unwrap();
+    let mut fx = fx;
+    let h = common::host();
+    let m = Vggt::load(&h, &fx.cfg, &path).unwrap();
+    assert_eq!(
+        m.aggregator.frame_blocks[0].qkv.weight.storage_kind(),
+        "f32 (mapped)"
+    );
+    drop(m);
+    fx.dir = dir.path().to_path_buf();
+    check_all(&h, &fx, "host-f32");
+}
+
 #[test]
 fn tiny_fixture_gpu_every_output_and_intermediate() {
     let Some(fx) = fixture() else { return };
@@ -137,7 +176,7 @@ fn infer_cli_dump_matches_the_fixture() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("dump.safetensors");
     let status = std::process::Command::new(env!("CARGO_BIN_EXE_davggt"))
-        .args(["infer", "--cpu", "--weights"])
+        .args(["infer", "--device", "cpu", "--weights"])
         .arg(fx.dir.join("weights.safetensors"))
         .arg("--config")
         .arg(fx.dir.join("config.json"))

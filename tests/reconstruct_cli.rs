@@ -90,7 +90,15 @@ fn results_dir_complete_ordered_and_reproducible() {
     let tmp = tempfile::tempdir().unwrap();
     let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
     // 8 frames in chunks of 2: K = 4 chunks, three of them aligned to chunk 0.
-    let args = ["--cpu", "--chunk-size", "2", "--seed", "7", "--json"];
+    let args = [
+        "--device",
+        "cpu",
+        "--chunk-size",
+        "2",
+        "--seed",
+        "7",
+        "--json",
+    ];
     let Some(out) = tiny_run(&samples(), &a, &args) else {
         return;
     };
@@ -163,7 +171,7 @@ fn partition_none_is_one_pass() {
     let Some(o) = tiny_run(
         &samples(),
         &out,
-        &["--cpu", "--partition", "none", "--json"],
+        &["--device", "cpu", "--partition", "none", "--json"],
     ) else {
         return;
     };
@@ -184,7 +192,7 @@ fn partition_none_is_one_pass() {
 fn fewer_frames_than_two_chunks_fall_back_with_a_note() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("r");
-    let Some(o) = tiny_run(&samples(), &out, &["--cpu", "--chunk-size", "5"]) else {
+    let Some(o) = tiny_run(&samples(), &out, &["--device", "cpu", "--chunk-size", "5"]) else {
         return;
     };
     let stdout = ok(&o);
@@ -208,7 +216,7 @@ fn existing_output_dir_is_refused_without_overwrite() {
     let out = tmp.path().join("r");
     std::fs::create_dir(&out).unwrap();
     std::fs::write(out.join("keep.txt"), b"mine").unwrap();
-    let Some(o) = tiny_run(&samples(), &out, &["--cpu", "--chunk-size", "4"]) else {
+    let Some(o) = tiny_run(&samples(), &out, &["--device", "cpu", "--chunk-size", "4"]) else {
         return;
     };
     assert!(!o.status.success());
@@ -226,7 +234,7 @@ fn existing_output_dir_is_refused_without_overwrite() {
     ok(&tiny_run(
         &samples(),
         &out,
-        &["--cpu", "--chunk-size", "4", "--overwrite"],
+        &["--device", "cpu", "--chunk-size", "4", "--overwrite"],
     )
     .unwrap());
     assert!(!out.join("keep.txt").exists());
@@ -296,7 +304,11 @@ fn gpu_run_reports_peak_bytes() {
     }
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("r");
-    let Some(o) = tiny_run(&samples(), &out, &["--chunk-size", "3", "--json"]) else {
+    let Some(o) = tiny_run(
+        &samples(),
+        &out,
+        &["--device", "gpu", "--chunk-size", "3", "--json"],
+    ) else {
         return;
     };
     let s: Value = serde_json::from_str(&ok(&o)).unwrap();
@@ -398,7 +410,7 @@ fn gpu_memory_budget_stops_one_pass_but_not_chunks() {
     }
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("none");
-    let budget = ["--gpu-memory", "87MB"];
+    let budget = ["--device", "gpu", "--gpu-memory", "87MB"];
     let Some(o) = tiny_run(
         &samples(),
         &out,

@@ -3,6 +3,8 @@ pub struct Args {
     /// What to benchmark.
     #[arg(value_enum)]
     what: What,
+    #[command(flatten)]
+    device: super::device::DeviceArgs,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -17,8 +19,8 @@ enum What {
 
 pub fn run(a: Args) -> anyhow::Result<()> {
     match a.what {
-        What::Kernels => super::bench_kernels::run(),
-        What::Model => super::bench_model::run(),
+        What::Kernels => super::bench_kernels::run(&a.device),
+        What::Model => super::bench_model::run(&a.device),
         What::Partition => super::bench_partition::run(),
     }
 }

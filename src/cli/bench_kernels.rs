@@ -1,5 +1,6 @@
 //! `davggt bench kernels`: GFLOP/s of the dense kernels at VGGT shapes on the default adapter,
-//! next to the CPU's own sgemm (matrixmultiply), plus upload/download GB/s.
+//! next to the CPU's own sgemm (matrixmultiply), plus upload/download GB/s. With
+//! `--device cpu` (or `auto` on a machine without a GPU), the native CPU backend's ops instead.
 //! `DAVGGT_BENCH_QUICK=1` skips the largest attention (10,410 tokens: minutes on lavapipe).
 
 use std::time::Instant;
@@ -8,7 +9,7 @@ use davggt::gpu::kernels::attention::{Route, attention_via, route};
 use davggt::gpu::{AdapterClass, Gpu, GpuOptions, Tensor};
 use davggt::ops::{Backend, Epilogue};
 
-fn rand(n: usize, seed: u64) -> Vec<f32> {
+pub fn rand(n: usize, seed: u64) -> Vec<f32> {
     let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
     (0..n)
         .map(|_| {
@@ -58,7 +59,10 @@ fn bench_linear(gpu: &Gpu, label: &str, shapes: &[(usize, usize, usize)]) -> any
     Ok(())
 }
 
-pub fn run() -> anyhow::Result<()> {
+pub fn run(device: &super::device::DeviceArgs) -> anyhow::Result<()> {
+    if device.kind() == super::device::DeviceKind::Cpu {
+        return super::bench_host::run(&device.host()?);
+    }
     let quick = std::env::var("DAVGGT_BENCH_QUICK").is_ok_and(|v| !v.is_empty() && v != "0");
     let gpu = Gpu::new_headless(GpuOptions::default())?;
     println!(

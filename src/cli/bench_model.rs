@@ -1,10 +1,11 @@
-//! `davggt bench model`: seconds, GFLOP/s and peak GPU bytes per VGGT stage, VGGT-1B with
-//! seeded random weights at 518×392.
+//! `davggt bench model [--device auto|gpu|cpu] [--threads N] [--f16-weights]`: seconds,
+//! GFLOP/s and peak bytes per VGGT stage (GPU: live device bytes; CPU: live tensor bytes, and
+//! the process's peak RSS per frame count), VGGT-1B with seeded random weights at 518×392.
 //!
 //! Environment: `DAVGGT_BENCH_FRAMES` (comma list, default `1`; e.g. `1,4`),
 //! `DAVGGT_BENCH_SIZE=HxW` (default `392x518`),
-//! `DAVGGT_BENCH_F16=1` (f16 weights on the GPU), `DAVGGT_BENCH_CPU=1` (the CPU reference
-//! backend instead of the GPU), `DAVGGT_PROFILE=1` (a per-kernel time table after each stage;
+//! `DAVGGT_BENCH_F16=1` (same as `--f16-weights`), `DAVGGT_BENCH_REFERENCE=1` (the plain-loop
+//! reference backend), `DAVGGT_PROFILE=1` (GPU: a per-kernel time table after each stage;
 //! every launch then waits for the previous one, so stage times grow a little).
 
 use std::time::Instant;
@@ -13,10 +14,11 @@ use anyhow::Result;
 use davggt::model::{Config, Taps, Vggt, flops};
 use davggt::ops::Backend;
 use davggt::ops::cpu::Cpu;
-use davggt::{Gpu, GpuOptions};
+
+use super::device::{Device, DeviceArgs};
 
 /// The official PyTorch model on this machine's CPU (2 threads, f32), seconds per frame at
-/// 518×392 (issue 3): encoder, alternating blocks, each DPT head.
+/// 518×392: encoder, alternating blocks, each DPT head.
 const OFFICIAL_CPU_PER_FRAME: [(&str, f64); 4] = [
     ("encoder", 2.8),
     ("aggregator", 6.1),
@@ -32,7 +34,24 @@ struct Hooks<'a> {
     profile: &'a dyn Fn() -> Option<String>,
 }
 
-pub fn run() -> Result<()> {
+/// The official model's whole forward on the same CPU at 518×392, by frame count (8 frames: an
+/// upper bound).
+const OFFICIAL_CPU_TOTAL: [(usize, f64); 3] = [(1, 11.8), (4, 49.3), (8, 143.0)];
+
+/// The process's peak resident set (Linux `VmHWM`), in bytes.
+pub fn peak_rss_bytes() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+/// Restarts the peak-RSS counter at the current RSS (Linux; a no-op elsewhere).
+pub fn reset_peak_rss() {
+    let _ = std::fs::write("/proc/self/clear_refs", "5");
+}
+
+pub fn run(device: &DeviceArgs) -> Result<()> {
     let frames: Vec<usize> = std::env::var("DAVGGT_BENCH_FRAMES")
         .unwrap_or_else(|_| "1".into())
         .split(',')
@@ -40,7 +59,7 @@ pub fn run() -> Result<()> {
         .collect::<std::result::Result<_, _>>()
         .map_err(|e| anyhow::anyhow!("DAVGGT_BENCH_FRAMES: {e}"))?;
     let flag = |k: &str| std::env::var(k).is_ok_and(|v| v == "1");
-    if flag("DAVGGT_BENCH_CPU") {
+    if flag("DAVGGT_BENCH_REFERENCE") {
         let h = Hooks {
             sync: &|| Ok(()),
             reset_peak: &|| {},
@@ -49,10 +68,21 @@ pub fn run() -> Result<()> {
         };
         return bench(&Cpu, &h, &frames);
     }
-    let gpu = Gpu::new_headless(GpuOptions::default())?;
-    if flag("DAVGGT_BENCH_F16") && !gpu.set_weights_f16(true) {
-        println!("note: no f16 support on this device; weights stay f32");
-    }
+    let mut device = device.clone();
+    device.f16_weights |= flag("DAVGGT_BENCH_F16");
+    let gpu = match device.open()? {
+        Device::Gpu(g) => g,
+        Device::Cpu(host) => {
+            let (h2, h3, h4) = (host.clone(), host.clone(), host.clone());
+            let h = Hooks {
+                sync: &|| Ok(()),
+                reset_peak: &move || h2.reset_peak(),
+                peak: &move || Some(h3.memory().peak_live_bytes),
+                profile: &move || h4.profile_report(),
+            };
+            return bench(&host, &h, &frames);
+        }
+    };
     let g2 = gpu.clone();
     let g3 = gpu.clone();
     let g4 = gpu.clone();
@@ -115,7 +145,9 @@ fn bench<B: Backend>(b: &B, hk: &Hooks<'_>, frames: &[usize]) -> Result<()> {
             .map(|i| ((i * 2654435761) % 1000) as f32 / 1000.0)
             .collect();
         let x = b.upload(&data, &[s, 3, h, w])?;
+        drop(data);
         (hk.sync)()?;
+        reset_peak_rss();
         let (ph, pw) = (h / 14, w / 14);
         let mut rows: Vec<(&str, f64, f64, Option<u64>)> = Vec::new();
         let mut stage =
@@ -170,6 +202,9 @@ fn bench<B: Backend>(b: &B, hk: &Hooks<'_>, frames: &[usize]) -> Result<()> {
             })?;
         }
         println!("\n{s} frame(s) of {w}×{h} (W×H):");
+        if let Some(rss) = peak_rss_bytes() {
+            println!("  peak RSS over these stages: {rss} bytes");
+        }
         println!(
             "  {:<12} {:>9} {:>10} {:>9} {:>12} {:>14}",
             "stage", "seconds", "GFLOP", "GFLOP/s", "peak bytes", "vs official CPU"
@@ -193,8 +228,16 @@ fn bench<B: Backend>(b: &B, hk: &Hooks<'_>, frames: &[usize]) -> Result<()> {
                 official.map_or("-".into(), |o| format!("{:.2}× ({o:.1} s)", secs / o)),
             );
         }
-        if official_size {
-            let official_total = if s == 1 { 11.8 } else { 49.0 * s as f64 / 4.0 };
+        let official_total = OFFICIAL_CPU_TOTAL
+            .iter()
+            .find(|(n, _)| *n == s && official_size)
+            .map(|(_, t)| *t);
+        println!(
+            "  frames/s: {:.3} (sum of stage times {:.3} s)",
+            s as f64 / total,
+            total
+        );
+        if let Some(official_total) = official_total {
             println!(
                 "  {:<12} {:>9.3}   (official CPU {official_total:.1} s: ratio {:.2}×)",
                 "total",

@@ -9,8 +9,8 @@ use davggt::io::tensorfile;
 use davggt::model::vggt::descriptors;
 use davggt::model::{Config, Vggt, Weights};
 use davggt::ops::Backend;
-use davggt::ops::cpu::Cpu;
-use davggt::{Gpu, GpuOptions};
+
+use super::device::{Device, DeviceArgs};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -37,16 +37,8 @@ pub struct Args {
     random_weights: bool,
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Run on the CPU reference backend instead of the GPU.
-    #[arg(long)]
-    cpu: bool,
-    /// Keep weights in f16 on the GPU (where supported), computing in f32.
-    #[arg(long)]
-    f16_weights: bool,
-    /// Cap davggt's GPU memory (e.g. `6GiB`; default $DAVGGT_GPU_MEMORY, else none): past it
-    /// the run stops with a clear error, as a device of that size would.
-    #[arg(long, value_name = "SIZE")]
-    gpu_memory: Option<String>,
+    #[command(flatten)]
+    device: DeviceArgs,
     /// Frames per DINO / DPT batch.
     #[arg(long, default_value_t = 8)]
     frames_chunk: usize,
@@ -76,16 +68,22 @@ pub fn run(a: Args) -> Result<()> {
     } else {
         bail!("give --images DIR|FILES… or --input-tensor T.safetensors");
     };
-    if a.cpu {
-        go(&Cpu, &a, &cfg, &weights, &images, None)
-    } else {
-        let gpu = open_gpu(a.f16_weights, a.gpu_memory.as_deref())?;
-        let limit = gpu.limits.max_buffer_size;
-        let r = go(&gpu, &a, &cfg, &weights, &images, Some(limit));
-        if let Some(p) = gpu.profile() {
-            eprintln!("{}", p.report());
+    match a.device.open()? {
+        Device::Cpu(host) => {
+            let r = go(&host, &a, &cfg, &weights, &images, None);
+            if let Some(p) = host.profile_report() {
+                eprintln!("{p}");
+            }
+            r
         }
-        r
+        Device::Gpu(gpu) => {
+            let limit = gpu.limits.max_buffer_size;
+            let r = go(&gpu, &a, &cfg, &weights, &images, Some(limit));
+            if let Some(p) = gpu.profile() {
+                eprintln!("{}", p.report());
+            }
+            r
+        }
     }
 }
 
@@ -110,22 +108,6 @@ pub(crate) fn load_weights(
         (Some(p), false) => Weights::open(p, cfg)?,
         (None, true) => Weights::random(cfg, seed),
     })
-}
-
-/// The headless GPU, with f16 weight storage when asked and supported.
-pub(crate) fn open_gpu(f16_weights: bool, gpu_memory: Option<&str>) -> Result<Gpu> {
-    let memory_budget = gpu_memory
-        .map(davggt::gpu::parse_bytes)
-        .transpose()
-        .map_err(|e| anyhow::anyhow!("--gpu-memory: {e}"))?;
-    let gpu = Gpu::new_headless(GpuOptions {
-        memory_budget,
-        ..Default::default()
-    })?;
-    if f16_weights && !gpu.set_weights_f16(true) {
-        eprintln!("note: this device has no f16 support; weights stay f32");
-    }
-    Ok(gpu)
 }
 
 fn go<B: Backend>(

@@ -1,9 +1,11 @@
 //! One module per subcommand: its clap arguments and its `run`.
 
 pub mod bench;
+pub mod bench_host;
 pub mod bench_kernels;
 pub mod bench_model;
 pub mod bench_partition;
+pub mod device;
 pub mod infer;
 pub mod info;
 pub mod inspect;

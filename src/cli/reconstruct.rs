@@ -15,12 +15,13 @@ use davggt::io::images;
 use davggt::io::preprocess::{PreprocessMode, PreprocessOptions};
 use davggt::model::{Config, Vggt, Weights};
 use davggt::ops::Backend;
-use davggt::ops::cpu::Cpu;
+use davggt::ops::host::Host;
 use davggt::pipeline::sources::PreprocessedFrames;
 use davggt::pipeline::vggt::{MemoryProbe, VggtChunkModel};
 use davggt::pipeline::{self, AlignMode, Bars, Event, PartitionMode, ReconstructOptions, Summary};
 
-use super::infer::{load_config, load_weights, open_gpu};
+use super::device::{Device, DeviceArgs};
+use super::infer::{load_config, load_weights};
 
 /// The environment variable naming the checkpoint when `--weights` is not given.
 pub const WEIGHTS_ENV: &str = "DAVGGT_WEIGHTS";
@@ -76,16 +77,8 @@ pub struct Args {
     /// Model input side (a multiple of 14; 518 officially).
     #[arg(long, default_value_t = 518)]
     size: usize,
-    /// Run on the CPU reference backend instead of the GPU.
-    #[arg(long)]
-    cpu: bool,
-    /// Keep weights in f16 on the GPU (where supported), computing in f32.
-    #[arg(long)]
-    f16_weights: bool,
-    /// Cap davggt's GPU memory (e.g. `6GiB`; default $DAVGGT_GPU_MEMORY, else none): past it
-    /// the run stops with a clear error, as a device of that size would.
-    #[arg(long, value_name = "SIZE")]
-    gpu_memory: Option<String>,
+    #[command(flatten)]
+    device: DeviceArgs,
     /// Print the summary as JSON.
     #[arg(long)]
     json: bool,
@@ -181,17 +174,24 @@ pub fn run(a: Args) -> Result<()> {
     let frames = Arc::new(PreprocessedFrames::load(&paths, &pre)?);
     let t_pre = t0.elapsed().as_secs_f64();
     let weights = load_weights(weights_file.as_deref(), a.random_weights, a.seed, &cfg)?;
-    let (recon, mut summary) = if a.cpu {
-        go(Cpu, &a, &cfg, &weights, frames.clone(), None)?
-    } else {
-        let gpu = open_gpu(a.f16_weights, a.gpu_memory.as_deref())?;
-        let limit = gpu.limits.max_buffer_size;
-        let profiled = gpu.clone();
-        let r = go(gpu, &a, &cfg, &weights, frames.clone(), Some(limit))?;
-        if let Some(p) = profiled.profile() {
-            eprintln!("{}", p.report());
+    let (recon, mut summary) = match a.device.open()? {
+        Device::Cpu(host) => {
+            let profiled = host.clone();
+            let r = go::<Host>(host, &a, &cfg, &weights, frames.clone(), None)?;
+            if let Some(p) = profiled.profile_report() {
+                eprintln!("{p}");
+            }
+            r
         }
-        r
+        Device::Gpu(gpu) => {
+            let limit = gpu.limits.max_buffer_size;
+            let profiled = gpu.clone();
+            let r = go(gpu, &a, &cfg, &weights, frames.clone(), Some(limit))?;
+            if let Some(p) = profiled.profile() {
+                eprintln!("{}", p.report());
+            }
+            r
+        }
     };
     drop(weights);
     summary.seconds.insert("preprocess".into(), t_pre);

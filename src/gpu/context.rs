@@ -154,6 +154,34 @@ pub fn optional_features() -> wgpu::Features {
         | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS
 }
 
+/// Every adapter wgpu can see (all backends), without opening a device. Blocking.
+pub fn list_adapters() -> Vec<wgpu::AdapterInfo> {
+    let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
+        backends: wgpu::Backends::all(),
+        ..wgpu::InstanceDescriptor::new_without_display_handle()
+    });
+    pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()))
+        .into_iter()
+        .map(|a| a.get_info())
+        .collect()
+}
+
+/// Whether an adapter is a software renderer running on the CPU (Mesa's llvmpipe/lavapipe,
+/// SwiftShader, Microsoft's WARP), where the native CPU backend does the same work faster.
+pub fn is_software_adapter(info: &wgpu::AdapterInfo) -> bool {
+    let name = info.name.to_lowercase();
+    info.device_type == wgpu::DeviceType::Cpu
+        || [
+            "llvmpipe",
+            "lavapipe",
+            "swiftshader",
+            "microsoft basic render",
+            "warp",
+        ]
+        .iter()
+        .any(|s| name.contains(s))
+}
+
 /// The smallest limits davggt's kernels are written against.
 const MIN_STORAGE_BINDING: u64 = 16 << 20;
 const MIN_STORAGE_BUFFERS: u32 = 8;

@@ -10,7 +10,8 @@ mod tensor;
 
 pub use alloc::{BufferKind, GpuBuffer, MemoryStats, size_class};
 pub use context::{
-    AdapterClass, Gpu, GpuError, GpuOptions, KernelLimits, Result, optional_features, parse_bytes,
+    AdapterClass, Gpu, GpuError, GpuOptions, KernelLimits, Result, is_software_adapter,
+    list_adapters, optional_features, parse_bytes,
 };
 pub use pipeline::{Access, Kernel};
 pub use tensor::{Binding, DType, Tensor};

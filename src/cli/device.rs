@@ -1,0 +1,141 @@
+//! `--device auto|gpu|cpu` and the options that go with it, shared by every command that runs
+//! the model.
+
+use anyhow::Result;
+use davggt::gpu::{is_software_adapter, list_adapters};
+use davggt::ops::host::{Host, HostOptions};
+use davggt::{Gpu, GpuOptions};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum DeviceKind {
+    /// A real GPU adapter when there is one, else the native CPU backend.
+    Auto,
+    /// The WGSL kernels on any adapter, software renderers (lavapipe) included.
+    Gpu,
+    /// The native CPU backend.
+    Cpu,
+}
+
+#[derive(clap::Args, Clone, Debug)]
+pub struct DeviceArgs {
+    /// Where the model runs. `auto` takes a real GPU adapter when there is one and the native
+    /// CPU backend when the only adapters are software renderers (llvmpipe, SwiftShader, WARP)
+    /// or there is none; `gpu` runs the WGSL kernels on any adapter; `cpu` the CPU backend.
+    #[arg(long, value_enum, default_value_t = DeviceKind::Auto)]
+    pub device: DeviceKind,
+    /// Threads of the CPU backend (default: every core).
+    #[arg(long, value_name = "N")]
+    pub threads: Option<usize>,
+    /// Keep weights in f16 (on the GPU where supported; on the CPU f32 weights are stored as
+    /// f16, f16/bf16 checkpoints are used as they are), computing in f32.
+    #[arg(long)]
+    pub f16_weights: bool,
+    /// Cap davggt's GPU memory (e.g. `6GiB`; default $DAVGGT_GPU_MEMORY, else none): past it
+    /// the run stops with a clear error, as a device of that size would.
+    #[arg(long, value_name = "SIZE")]
+    pub gpu_memory: Option<String>,
+}
+
+/// The backend a command runs on (one per process, so the size difference is no concern).
+#[allow(clippy::large_enum_variant)]
+pub enum Device {
+    Gpu(Gpu),
+    Cpu(Host),
+}
+
+/// What `--device auto` resolves to on this machine, and why.
+pub fn auto_choice() -> (DeviceKind, String) {
+    let wanted = std::env::var("DAVGGT_ADAPTER")
+        .ok()
+        .filter(|s| !s.is_empty())
+        .map(|s| s.to_lowercase());
+    let adapters: Vec<_> = list_adapters()
+        .into_iter()
+        .filter(|i| {
+            wanted.as_ref().is_none_or(|w| {
+                format!("{} ({:?})", i.name, i.backend)
+                    .to_lowercase()
+                    .contains(w)
+            })
+        })
+        .collect();
+    let names = |v: &[&wgpu::AdapterInfo]| {
+        v.iter()
+            .map(|i| format!("{} ({:?})", i.name, i.backend))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let (soft, real): (Vec<_>, Vec<_>) = adapters.iter().partition(|i| is_software_adapter(i));
+    if !real.is_empty() {
+        return (
+            DeviceKind::Gpu,
+            format!("a GPU adapter is present: {}", names(&real)),
+        );
+    }
+    if soft.is_empty() {
+        return (
+            DeviceKind::Cpu,
+            "no GPU adapter found: the native CPU backend".into(),
+        );
+    }
+    (
+        DeviceKind::Cpu,
+        format!(
+            "the only adapters are software renderers on the CPU ({}); the native CPU backend \
+             does the same work faster (--device gpu forces the WGSL kernels on them)",
+            names(&soft)
+        ),
+    )
+}
+
+impl DeviceArgs {
+    /// `auto` resolved.
+    pub fn kind(&self) -> DeviceKind {
+        match self.device {
+            DeviceKind::Auto => auto_choice().0,
+            k => k,
+        }
+    }
+
+    pub fn open(&self) -> Result<Device> {
+        Ok(match self.kind() {
+            DeviceKind::Cpu => {
+                if self.gpu_memory.is_some() {
+                    eprintln!("note: --gpu-memory applies to the GPU; the CPU backend ignores it");
+                }
+                Device::Cpu(self.host()?)
+            }
+            _ => Device::Gpu(self.gpu()?),
+        })
+    }
+
+    pub fn host(&self) -> Result<Host> {
+        if self.threads == Some(0) {
+            anyhow::bail!("--threads must be at least 1");
+        }
+        Ok(Host::new(HostOptions {
+            threads: self.threads,
+            weights_f16: self.f16_weights,
+            pool_bytes: None,
+            profile: std::env::var("DAVGGT_PROFILE").is_ok_and(|v| v == "1"),
+        })?)
+    }
+
+    /// The headless GPU, with f16 weight storage when asked and supported.
+    pub fn gpu(&self) -> Result<Gpu> {
+        let memory_budget = self
+            .gpu_memory
+            .as_deref()
+            .map(davggt::gpu::parse_bytes)
+            .transpose()
+            .map_err(|e| anyhow::anyhow!("--gpu-memory: {e}"))?;
+        let gpu = Gpu::new_headless(GpuOptions {
+            memory_budget,
+            ..Default::default()
+        })?;
+        if self.f16_weights && !gpu.set_weights_f16(true) {
+            eprintln!("note: this device has no f16 support; weights stay f32");
+        }
+        Ok(gpu)
+    }
+}
