@@ -4,6 +4,8 @@
 //!
 //! Environment: `DAVGGT_BENCH_FRAMES` (comma list, default `1`; e.g. `1,4`),
 //! `DAVGGT_BENCH_SIZE=HxW` (default `392x518`),
+//! `DAVGGT_BENCH_REPEAT=N` (each frame count N times: the first run pays the first touch of
+//! fresh buffers, later ones show the steady state of a long reconstruction),
 //! `DAVGGT_BENCH_F16=1` (same as `--f16-weights`), `DAVGGT_BENCH_REFERENCE=1` (the plain-loop
 //! reference backend), `DAVGGT_PROFILE=1` (GPU: a per-kernel time table after each stage;
 //! every launch then waits for the previous one, so stage times grow a little).
@@ -140,7 +142,16 @@ fn bench<B: Backend>(b: &B, hk: &Hooks<'_>, frames: &[usize]) -> Result<()> {
             t.elapsed().as_secs_f64()
         );
     }
-    for &s in frames {
+    let repeat: usize = std::env::var("DAVGGT_BENCH_REPEAT")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1)
+        .max(1);
+    let runs: Vec<(usize, usize)> = frames
+        .iter()
+        .flat_map(|&s| (0..repeat).map(move |r| (s, r)))
+        .collect();
+    for &(s, run) in &runs {
         let data: Vec<f32> = (0..s * 3 * h * w)
             .map(|i| ((i * 2654435761) % 1000) as f32 / 1000.0)
             .collect();
@@ -201,7 +212,14 @@ fn bench<B: Backend>(b: &B, hk: &Hooks<'_>, frames: &[usize]) -> Result<()> {
                 Ok(())
             })?;
         }
-        println!("\n{s} frame(s) of {w}×{h} (W×H):");
+        println!(
+            "\n{s} frame(s) of {w}×{h} (W×H){}:",
+            if repeat > 1 {
+                format!(", run {} of {repeat}", run + 1)
+            } else {
+                String::new()
+            }
+        );
         if let Some(rss) = peak_rss_bytes() {
             println!("  peak RSS over these stages: {rss} bytes");
         }

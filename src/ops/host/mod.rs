@@ -212,7 +212,9 @@ impl Backend for Host {
                 shape: shape.to_vec(),
             });
         }
-        Ok(self.tensor(self.bufs.adopt(data.to_vec()), shape))
+        let mut v = pool::fresh(data.len());
+        v.copy_from_slice(data);
+        Ok(self.tensor(self.bufs.adopt(v), shape))
     }
 
     fn upload_mapped_weight(&self, w: &MappedWeight<'_>, shape: &[usize]) -> Result<HostTensor> {
@@ -424,13 +426,24 @@ impl Backend for Host {
             }
             let (xv, ev) = (x.values(), e.values());
             let mut out = self.out(xv.len());
+            // Chunks of the output independent of `e`'s length (one frame's map can be the
+            // whole tensor); each walks `e` from its own offset, wrapping.
             self.run(|| {
                 out.data
-                    .par_chunks_mut(n)
-                    .zip(xv.par_chunks(n))
-                    .for_each(|(o, i)| {
-                        for ((o, &v), &a) in o.iter_mut().zip(i).zip(ev.iter()) {
-                            *o = v + a;
+                    .par_chunks_mut(GRAIN)
+                    .zip(xv.par_chunks(GRAIN))
+                    .enumerate()
+                    .for_each(|(ci, (o, i))| {
+                        let mut at = (ci * GRAIN) % n;
+                        let mut done = 0;
+                        while done < o.len() {
+                            let len = (n - at).min(o.len() - done);
+                            let (od, id) = (&mut o[done..done + len], &i[done..done + len]);
+                            for ((o, &v), &a) in od.iter_mut().zip(id).zip(&ev[at..at + len]) {
+                                *o = v + a;
+                            }
+                            done += len;
+                            at = 0;
                         }
                     })
             });

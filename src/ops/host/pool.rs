@@ -54,8 +54,7 @@ impl BufferPool {
             v
         };
         PoolBuf {
-            // A fresh zeroed buffer comes from calloc: the zero pages cost nothing until written.
-            data: reused.unwrap_or_else(|| vec![0f32; len]),
+            data: reused.unwrap_or_else(|| fresh(len)),
             pool: Some(self.clone()),
         }
     }
@@ -105,6 +104,33 @@ impl BufferPool {
         s.stats.pooled_bytes = 0;
     }
 }
+
+/// A zeroed buffer. It comes from calloc, so its pages cost nothing until written; large ones
+/// are marked for transparent huge pages first, which turns 512 page faults (each zeroing 4 KiB
+/// in the kernel) into one and spares the GEMMs TLB misses. On the first frame of a run, faults
+/// on fresh buffers were a sixth of the time.
+pub fn fresh(len: usize) -> Vec<f32> {
+    let v = vec![0f32; len];
+    advise_huge_pages(v.as_ptr() as usize, len * 4);
+    v
+}
+
+#[cfg(target_os = "linux")]
+fn advise_huge_pages(addr: usize, bytes: usize) {
+    const HUGE: usize = 2 << 20;
+    let start = addr.next_multiple_of(HUGE);
+    let end = (addr + bytes) / HUGE * HUGE;
+    if end > start {
+        // SAFETY: the range lies inside a live allocation; MADV_HUGEPAGE only changes how the
+        // kernel backs it (an error, e.g. THP disabled, leaves it as it was).
+        unsafe {
+            libc::madvise(start as *mut libc::c_void, end - start, libc::MADV_HUGEPAGE);
+        }
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+fn advise_huge_pages(_addr: usize, _bytes: usize) {}
 
 /// A buffer that returns to its pool when dropped.
 pub struct PoolBuf {

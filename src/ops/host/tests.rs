@@ -396,6 +396,15 @@ fn elementwise_norm_layout_and_reductions() {
         h.download(&h.add_broadcast(&xh, &eh).unwrap()).unwrap(),
         *Cpu.add_broadcast(&xc, &ec).unwrap().data
     );
+    // Many parallel chunks, none a multiple of the broadcast length.
+    let big = rand(7 * 10_001, 57);
+    let small = rand(7, 58);
+    let (bh, bc) = both(&h, &big, &[10_001, 7]);
+    let (sh7, sc7) = both(&h, &small, &[7]);
+    assert_eq!(
+        h.download(&h.add_broadcast(&bh, &sh7).unwrap()).unwrap(),
+        *Cpu.add_broadcast(&bc, &sc7).unwrap().data
+    );
     assert_eq!(
         h.download(&h.affine(&xh, -1.5, 0.25).unwrap()).unwrap(),
         *Cpu.affine(&xc, -1.5, 0.25).unwrap().data
