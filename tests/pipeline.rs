@@ -90,7 +90,8 @@ fn every_frame_once_in_input_order_with_the_anchor_from_chunk_0() {
     let mut m = model(n, 3);
     let (r, s, _) = run(&mut m, &opts(8));
     let k = n / 8;
-    assert_eq!(s.chunks, k);
+    assert_eq!(s.chunk_count, k);
+    assert_eq!(s.chunks, r.chunks);
     assert_eq!(
         m.calls.len(),
         k,
@@ -231,7 +232,7 @@ fn too_few_frames_fall_back_to_one_pass_and_say_so() {
     let mut m = model(11, 6);
     let (r, s, events) = run(&mut m, &opts(8));
     assert!(s.single_pass);
-    assert_eq!(s.chunks, 1);
+    assert_eq!(s.chunk_count, 1);
     assert_eq!(m.calls, vec![(0..11).collect::<Vec<_>>()]);
     assert!(
         s.notes.iter().any(|n| n.contains("one VGGT pass")),
@@ -357,7 +358,9 @@ fn progress_events_and_the_json_summary() {
     assert_eq!(finished, 6);
     let v: serde_json::Value = serde_json::from_str(&s.to_json()).unwrap();
     assert_eq!(v["frames"], 26);
-    assert_eq!(v["chunks"], 4);
+    assert_eq!(v["chunk_count"], 4);
+    assert_eq!(v["chunks"].as_array().unwrap().len(), 4);
+    assert_eq!(v["initial_chunks"].as_array().unwrap().len(), 4);
     assert_eq!(v["partition"], "da");
     assert_eq!(v["align"], "sim3");
     assert!(v["seconds"]["encode"].is_number());
@@ -371,8 +374,8 @@ fn peak_device_bytes_follow_the_chunk_not_n() {
     // N = 2c and N = 8c: chunks of c (+ the anchor) either way.
     let (_, a, _) = run(&mut model(16, 10), &opts(8));
     let (_, b, _) = run(&mut model(64, 10), &opts(8));
-    assert_eq!(a.chunks, 2);
-    assert_eq!(b.chunks, 8);
+    assert_eq!(a.chunk_count, 2);
+    assert_eq!(b.chunk_count, 8);
     assert_eq!(a.peak_gpu_bytes, b.peak_gpu_bytes);
     let none = ReconstructOptions {
         partition: PartitionMode::None,
@@ -562,7 +565,7 @@ fn tiny_vggt_over_three_chunks() {
         ..opts(4)
     };
     let (r, s) = reconstruct(&mut m, &o, &mut |_| {}).unwrap();
-    assert_eq!(s.chunks, 3);
+    assert_eq!(s.chunk_count, 3);
     assert_eq!(r.frames, n);
     let mut seen = vec![0; n];
     for c in &r.chunks {
@@ -610,7 +613,7 @@ fn tiny_vggt_peak_gpu_bytes_do_not_grow_with_n() {
         let (_, s) = reconstruct(&mut m, &o, &mut |_| {}).unwrap();
         eprintln!(
             "tiny VGGT on the GPU, N = {n}, c = {c}: {} chunks {:?}, peak {} bytes {:?}, {:.2} s",
-            s.chunks,
+            s.chunk_count,
             s.chunk_sizes,
             s.peak_gpu_bytes.unwrap(),
             s.stage_peak_gpu_bytes,
@@ -641,7 +644,7 @@ fn every_partition_method_covers_each_frame_once_and_bars_take_the_events() {
         };
         let mut bars = davggt::pipeline::Bars::new(true);
         let (r, s) = reconstruct(&mut m, &o, &mut |e| bars.handle(e)).unwrap();
-        assert_eq!(s.chunks, 4, "{mode:?}");
+        assert_eq!(s.chunk_count, 4, "{mode:?}");
         let mut seen = vec![0; n];
         for c in &r.chunks {
             assert_eq!(c[0], 0);

@@ -97,9 +97,9 @@ fn results_dir_complete_ordered_and_reproducible() {
     let stdout = ok(&out);
     let summary: Value = serde_json::from_str(&stdout).expect("--json prints the summary");
     assert_eq!(summary["frames"], 8);
-    assert_eq!(summary["chunks"], 4);
+    assert_eq!(summary["chunk_count"], 4);
     assert_eq!(summary["single_pass"], false);
-    assert_eq!(json(&a.join("summary.json"))["chunks"], 4);
+    assert_eq!(json(&a.join("summary.json"))["chunk_count"], 4);
     let slots: u64 = summary["chunk_sizes"]
         .as_array()
         .unwrap()
@@ -169,7 +169,7 @@ fn partition_none_is_one_pass() {
     };
     let s: Value = serde_json::from_str(&ok(&o)).unwrap();
     assert_eq!(s["single_pass"], true);
-    assert_eq!(s["chunks"], 1);
+    assert_eq!(s["chunk_count"], 1);
     assert_eq!(s["chunk_sizes"][0], 8);
     assert_eq!(
         json(&out.join("cameras.json"))["frames"]
@@ -199,7 +199,7 @@ fn fewer_frames_than_two_chunks_fall_back_with_a_note() {
     );
     let s = json(&out.join("summary.json"));
     assert_eq!(s["single_pass"], true);
-    assert_eq!(s["chunks"], 1);
+    assert_eq!(s["chunk_count"], 1);
 }
 
 #[test]
@@ -300,7 +300,7 @@ fn gpu_run_reports_peak_bytes() {
         return;
     };
     let s: Value = serde_json::from_str(&ok(&o)).unwrap();
-    assert_eq!(s["chunks"], 2);
+    assert_eq!(s["chunk_count"], 2);
     assert!(s["peak_gpu_bytes"].as_u64().unwrap() > 0, "{s}");
     assert_eq!(
         json(&out.join("cameras.json"))["frames"]

@@ -45,6 +45,9 @@ pub struct Reconstruction {
     pub w: usize,
     /// `[N, 3, 4]` camera-from-world.
     pub extrinsic: Vec<f32>,
+    /// The same cameras before the rounding to f32: the alignment composes in f64, as the
+    /// authors' code does.
+    pub extrinsic_f64: Vec<f64>,
     /// `[N, 3, 3]`.
     pub intrinsic: Vec<f32>,
     /// `[N, H, W]`.
@@ -61,6 +64,8 @@ pub struct Reconstruction {
     pub chunks: Vec<Vec<usize>>,
     pub anchors: Vec<usize>,
     pub alignment: Vec<ChunkAlignment>,
+    /// `[N, N]` descriptor cosine similarity, when the run partitioned.
+    pub similarity: Option<Vec<f32>>,
 }
 
 impl Reconstruction {
@@ -139,6 +144,7 @@ impl Merger {
                 h,
                 w,
                 extrinsic: vec![0.0; n * 12],
+                extrinsic_f64: vec![0.0; n * 12],
                 intrinsic: vec![0.0; n * 9],
                 depth: vec![0.0; n * hw],
                 depth_conf: vec![0.0; n * hw],
@@ -148,6 +154,7 @@ impl Merger {
                 chunks: vec![frames0.to_vec()],
                 anchors: anchors.to_vec(),
                 alignment: Vec::new(),
+                similarity: None,
             },
             filled: vec![false; n],
             reference: ChunkPredictions::default(),
@@ -195,6 +202,14 @@ impl Merger {
         let hw = o.h * o.w;
         let e = pose(extrinsic_from_row_major(&p.extrinsic[j * 12..(j + 1) * 12]));
         o.extrinsic[f * 12..(f + 1) * 12].copy_from_slice(&extrinsic_to_row_major(&e));
+        for (row, out) in o.extrinsic_f64[f * 12..(f + 1) * 12]
+            .chunks_exact_mut(4)
+            .enumerate()
+        {
+            for (col, v) in out.iter_mut().enumerate() {
+                *v = e[(row, col)];
+            }
+        }
         o.intrinsic[f * 9..(f + 1) * 9].copy_from_slice(&p.intrinsic[j * 9..(j + 1) * 9]);
         for (d, s) in o.depth[f * hw..(f + 1) * hw]
             .iter_mut()

@@ -55,6 +55,15 @@ pub struct ReconstructOptions {
     pub rng: RngKind,
     /// Outer passes of both swap searches.
     pub iters: usize,
+    /// Softmax temperature of the soft pose propagation (pseudo camera centres).
+    pub gamma: f64,
+    /// Weight of the pose-proximity term in the re-chunking score U′ = δ − εW.
+    pub epsilon: f64,
+    /// Absolute τ of W = exp(−d/τ); `None` = the median pairwise pseudo-centre distance.
+    pub tau: Option<f64>,
+    /// Re-search every chunk, chunk 0 included, in the pose-aware refinement (chunk 0 is then
+    /// run again when its frames changed) instead of freezing chunk 0 and its results.
+    pub rechunk_all: bool,
     /// The primary anchor (position 0 of every chunk).
     pub anchor: usize,
     /// Anchors in total: the primary plus farthest-point picks on 1 − s, pooled in the Sim(3).
@@ -78,6 +87,10 @@ impl Default for ReconstructOptions {
             seed: 42,
             rng: RngKind::ChaCha,
             iters: 5,
+            gamma: PartitionConfig::default().gamma,
+            epsilon: PartitionConfig::default().epsilon,
+            tau: PartitionConfig::default().tau,
+            rechunk_all: PartitionConfig::default().rechunk_all,
             anchor: 0,
             anchors: 1,
             align: AlignMode::Sim3,
@@ -256,7 +269,11 @@ pub fn reconstruct(
         anchor: opts.anchor,
         k_rule: opts.k_rule,
         rng: opts.rng,
-        ..PartitionConfig::default()
+        rechunk_all: opts.rechunk_all,
+        gamma: opts.gamma,
+        epsilon: opts.epsilon,
+        tau: opts.tau,
+        initial_split: None,
     };
     let mut sim = None;
     let mut plan_chunks: Vec<Vec<usize>>;
@@ -292,6 +309,7 @@ pub fn reconstruct(
         );
     }
     let mut run_chunks = with_extra_anchors(&plan_chunks, &anchors);
+    let initial_chunks = run_chunks.clone();
     clock.peak(model, Stage::Partition);
     clock.finish(Stage::Partition, t);
     // The similarity's blocks are pooled; chunk runs should not carry them.
@@ -299,13 +317,15 @@ pub fn reconstruct(
 
     // 3. The reference chunk.
     let t = clock.start(model, Stage::ReferenceChunk, 1);
-    let p0 =
+    let mut p0 =
         run_one(model, &cache, &run_chunks[0], (h, w)).context("running the reference chunk 0")?;
     model.release_device_memory();
     clock.peak(model, Stage::ReferenceChunk);
     clock.finish(Stage::ReferenceChunk, t);
 
-    // 4. Soft pose propagation from chunk 0's camera centres and refinement of chunks 1..K−1.
+    // 4. Soft pose propagation from chunk 0's camera centres and refinement of chunks 1..K−1
+    //    (or of all chunks with `rechunk_all`).
+    let mut tau = None;
     if let Some((s, plan)) = &sim
         && opts.partition == PartitionMode::Da
     {
@@ -325,10 +345,11 @@ pub fn reconstruct(
             .collect();
         let (refined, report) = partition::refine_with_positions(s, plan, &centres, &cfg)?;
         ensure!(
-            refined.chunks[0] == plan.chunks[0],
+            opts.rechunk_all || refined.chunks[0] == plan.chunks[0],
             "the refinement changed the frozen chunk 0"
         );
         objective = Some(report.objective);
+        tau = report.refine.as_ref().map(|r| r.tau);
         plan_chunks = refined.chunks;
         run_chunks = with_extra_anchors(&plan_chunks, &anchors);
         clock.peak(model, Stage::Refine);
@@ -338,6 +359,13 @@ pub fn reconstruct(
     // 5. Every other chunk, merged into chunk 0's world as it finishes.
     let kk = run_chunks.len();
     let t = clock.start(model, Stage::Chunks, kk as u64);
+    if run_chunks[0] != initial_chunks[0] {
+        // Only with `rechunk_all`: the new chunk 0 is run again and becomes the reference, as the
+        // authors' all-chunk path does. An unchanged chunk 0 would give the same bytes again.
+        p0 = run_one(model, &cache, &run_chunks[0], (h, w))
+            .context("running the re-chunked reference chunk 0")?;
+        model.release_device_memory();
+    }
     clock.advance(Stage::Chunks, 1);
     let mut merge_s = 0.0;
     let tm = Instant::now();
@@ -355,7 +383,8 @@ pub fn reconstruct(
     clock.peak(model, Stage::Chunks);
     clock.finish(Stage::Chunks, t);
     let t = clock.start(model, Stage::Merge, 1);
-    let recon = merger.finish()?;
+    let mut recon = merger.finish()?;
+    recon.similarity = sim.as_ref().map(|(s, _)| s.matrix().to_vec());
     clock.finish(Stage::Merge, t);
     // Alignment ran inside the chunk loop; report it as its own stage and keep Chunks honest.
     *clock.seconds.entry(Stage::Merge.name().into()).or_default() += merge_s;
@@ -367,7 +396,10 @@ pub fn reconstruct(
     let summary = Summary {
         frames: n,
         image_size: [h, w],
-        chunks: kk,
+        chunk_count: kk,
+        initial_chunks,
+        chunks: run_chunks.clone(),
+        tau,
         frame_slots: chunk_sizes.iter().sum(),
         chunk_sizes,
         partition: opts.partition,

@@ -12,7 +12,15 @@ use super::run::PartitionMode;
 pub struct Summary {
     pub frames: usize,
     pub image_size: [usize; 2],
-    pub chunks: usize,
+    /// K, the number of chunks run.
+    pub chunk_count: usize,
+    /// The chunks after the first swap search (input indices, anchors first), before the
+    /// pose-aware refinement.
+    pub initial_chunks: Vec<Vec<usize>>,
+    /// The chunks as run (input indices, anchors first).
+    pub chunks: Vec<Vec<usize>>,
+    /// τ of the refinement's pose weights, when it ran.
+    pub tau: Option<f64>,
     /// Chunk sizes as run, anchors included.
     pub chunk_sizes: Vec<usize>,
     /// VGGT frame slots processed in total (Σ chunk sizes).
@@ -52,7 +60,7 @@ impl Summary {
             self.frames,
             self.image_size[0],
             self.image_size[1],
-            self.chunks,
+            self.chunk_count,
             self.chunk_sizes,
             self.partition.name(),
             match self.align {
