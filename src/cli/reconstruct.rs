@@ -18,7 +18,11 @@ use davggt::ops::Backend;
 use davggt::ops::cpu::Cpu;
 use davggt::pipeline::sources::PreprocessedFrames;
 use davggt::pipeline::vggt::{MemoryProbe, VggtChunkModel};
-use davggt::pipeline::{self, AlignMode, Bars, Event, PartitionMode, ReconstructOptions, Summary};
+use davggt::io::tensorfile::{self, TensorData};
+use davggt::partition::RngKind;
+use davggt::pipeline::{
+    self, AlignMode, Bars, Event, PartitionMode, ReconstructOptions, Summary, TokenDtype,
+};
 
 use super::infer::{load_config, load_weights, open_gpu};
 
@@ -56,20 +60,50 @@ pub struct Args {
     /// Frames per chunk (c); K = ⌊N / c⌋ chunks.
     #[arg(long, default_value_t = 50)]
     chunk_size: usize,
-    /// Seed of the partition, of the point subsampling and of `--random-weights`.
+    /// Seed of the partition, of the point subsampling and of `--random-weights` (the
+    /// authors' default: 42).
     #[arg(long, default_value_t = 42)]
     seed: u64,
-    /// Outer passes of the swap searches.
+    /// Generator of the initial random split. `numpy` is NumPy's legacy MT19937
+    /// `RandomState(seed).permutation`, the authors' split exactly; with `--align authors` it
+    /// reproduces their partition.
+    #[arg(long, value_enum, default_value_t = RngArg::Chacha)]
+    rng: RngArg,
+    /// Outer passes of both swap searches; 0 disables them (the authors' default: 5).
     #[arg(long, default_value_t = 5)]
     iters: usize,
-    /// The primary anchor frame (input index), at position 0 of every chunk.
+    /// Softmax temperature γ of the pose propagation: each frame outside chunk 0 gets the
+    /// softmax(s/γ)-weighted mean of chunk 0's camera centres (the authors' default: 0.001).
+    #[arg(long, default_value_t = 0.001)]
+    gamma: f64,
+    /// Weight ε of the pose proximity in the re-chunking score δ − ε·exp(−d/τ) (the authors'
+    /// default: 0.005).
+    #[arg(long, default_value_t = 0.005)]
+    epsilon: f64,
+    /// Absolute τ of the pose proximity; default (the authors'): the median pairwise distance
+    /// of the pseudo camera centres.
+    #[arg(long)]
+    tau: Option<f64>,
+    /// Which chunks the pose-aware re-chunking searches: `remaining` freezes chunk 0 and reuses
+    /// its results (the authors' scripts: `--rechunk_remaining_only`); `all` re-searches every
+    /// chunk and runs chunk 0 again when its frames changed (their Python default).
+    #[arg(long, value_enum, default_value_t = RechunkArg::Remaining)]
+    rechunk: RechunkArg,
+    /// The primary anchor frame (input index), at position 0 of every chunk. The authors'
+    /// anchor selection (`select_anchors(N, 1, ...)`, any mode) is frame 0, the default.
     #[arg(long, default_value_t = 0)]
     anchor: usize,
     /// Anchors in total (farthest-point picks on dissimilarity), pooled in the Sim(3) fit.
+    /// `--align authors` takes one, as released.
     #[arg(long, default_value_t = 1)]
     anchors: usize,
     #[arg(long, value_enum, default_value_t = AlignArg::Sim3)]
     align: AlignArg,
+    /// Also write the merged `extrinsic` [N, 3, 4] and `intrinsic` [N, 3, 3] (f64, model
+    /// pixels), `depth` and `depth_conf` [N, H, W] and the descriptor `similarity` [N, N] (when
+    /// the run partitioned) to this safetensors file.
+    #[arg(long, value_name = "FILE.safetensors")]
+    dump: Option<PathBuf>,
     /// Preprocessing mode (the official `crop` or `pad`).
     #[arg(long, value_enum, default_value_t = PreprocessMode::Crop)]
     mode: PreprocessMode,
@@ -103,12 +137,30 @@ pub struct Args {
     no_progress: bool,
 }
 
-#[derive(Clone, Copy, clap::ValueEnum)]
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 enum AlignArg {
     /// Confidence-weighted robust Sim(3) on the anchors' depth (rotation, translation, scale).
     Sim3,
-    /// The released code's arithmetic (for reproducing the paper).
+    /// The released DA-VGGT code end to end (for reproducing the paper): T_k = A_r·A_k⁻¹ on
+    /// the left of the camera-from-world matrices, depth × the lower-median anchor-depth ratio,
+    /// translations unscaled, f32 token cache. Add `--rng numpy` for the authors' split.
     Authors,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum RngArg {
+    /// ChaCha8 (`seed_from_u64`).
+    Chacha,
+    /// NumPy's legacy `RandomState` (MT19937), as the authors' code.
+    Numpy,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum RechunkArg {
+    /// Chunks 1..K−1 only; chunk 0 and its results are kept.
+    Remaining,
+    /// Every chunk, chunk 0 included.
+    All,
 }
 
 /// The checkpoint to use, or the advice on where to get it.
@@ -198,6 +250,7 @@ pub fn run(a: Args) -> Result<()> {
 
     let t = Instant::now();
     let rec = to_export(&recon, &frames)?;
+    let dump = a.dump.as_ref().map(|_| dump_tensors(&recon));
     drop(recon);
     let opts = ExportOptions {
         conf_filter: if a.conf_percentile > 0.0 {
@@ -227,6 +280,12 @@ pub fn run(a: Args) -> Result<()> {
             )));
         }
     };
+    if let (Some(path), Some(tensors)) = (&a.dump, dump) {
+        let mut meta = std::collections::BTreeMap::new();
+        meta.insert("generator".into(), "davggt reconstruct".into());
+        tensorfile::write_typed(path, &tensors, &meta)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
     summary
         .seconds
         .insert("export".into(), t.elapsed().as_secs_f64());
@@ -275,6 +334,14 @@ fn go<B: Backend + MemoryProbe>(
         chunk_size: a.chunk_size,
         seed: a.seed,
         iters: a.iters,
+        rng: match a.rng {
+            RngArg::Chacha => RngKind::ChaCha,
+            RngArg::Numpy => RngKind::NumpyLegacy,
+        },
+        gamma: a.gamma,
+        epsilon: a.epsilon,
+        tau: a.tau,
+        rechunk_all: a.rechunk == RechunkArg::All,
         anchor: a.anchor,
         anchors: a.anchors,
         align: match a.align {
@@ -282,6 +349,13 @@ fn go<B: Backend + MemoryProbe>(
             AlignArg::Authors => AlignMode::Authors,
         },
         fit: Sim3FitOptions::default(),
+        // The authors keep the patch tokens at full precision between the DINO pass and the
+        // chunks; the f16 cache's rounding would show in every chunk's output.
+        token_dtype: if a.align == AlignArg::Authors {
+            TokenDtype::F32
+        } else {
+            ReconstructOptions::default().token_dtype
+        },
         ..ReconstructOptions::default()
     };
     let hidden = a.no_progress || !std::io::stderr().is_terminal();
@@ -294,6 +368,42 @@ fn go<B: Backend + MemoryProbe>(
         bars.handle(e);
     };
     pipeline::reconstruct(&mut chunk_model, &opts, &mut on_event)
+}
+
+/// The merged arrays under the names and shapes of the authors' merged outputs: cameras in
+/// f64 (the alignment's own precision), maps in f32.
+fn dump_tensors(r: &pipeline::Reconstruction) -> Vec<(String, Vec<usize>, TensorData)> {
+    let (n, h, w) = (r.frames, r.h, r.w);
+    let mut t = vec![
+        (
+            "extrinsic".to_string(),
+            vec![n, 3, 4],
+            TensorData::F64(r.extrinsic_f64.clone()),
+        ),
+        (
+            "intrinsic".to_string(),
+            vec![n, 3, 3],
+            TensorData::F64(r.intrinsic.iter().map(|&v| v as f64).collect()),
+        ),
+        (
+            "depth".to_string(),
+            vec![n, h, w],
+            TensorData::F32(r.depth.clone()),
+        ),
+        (
+            "depth_conf".to_string(),
+            vec![n, h, w],
+            TensorData::F32(r.depth_conf.clone()),
+        ),
+    ];
+    if let Some(s) = &r.similarity {
+        t.push((
+            "similarity".to_string(),
+            vec![n, n],
+            TensorData::F32(s.clone()),
+        ));
+    }
+    t
 }
 
 fn paths_len(frames: &PreprocessedFrames) -> usize {

@@ -1,5 +1,6 @@
 //! Reading and writing flat safetensors files of named f32 tensors (fixtures, `--dump`,
-//! `--input-tensor`, descriptor files). Any stored float dtype is read as f32.
+//! `--input-tensor`, descriptor files). Any stored float dtype is read as f32; [`write_typed`]
+//! also writes f64 where the values are f64 (merged cameras).
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
@@ -92,6 +93,48 @@ pub fn read_one(path: &Path, name: &str) -> Result<HostTensor> {
             )
         }
     }
+}
+
+/// Values of one tensor to write, in the dtype they are stored with.
+#[derive(Debug, Clone)]
+pub enum TensorData {
+    F32(Vec<f32>),
+    F64(Vec<f64>),
+}
+
+impl TensorData {
+    fn len(&self) -> usize {
+        match self {
+            TensorData::F32(v) => v.len(),
+            TensorData::F64(v) => v.len(),
+        }
+    }
+    fn dtype_and_bytes(&self) -> (Dtype, &[u8]) {
+        match self {
+            TensorData::F32(v) => (Dtype::F32, bytemuck::cast_slice(v)),
+            TensorData::F64(v) => (Dtype::F64, bytemuck::cast_slice(v)),
+        }
+    }
+}
+
+/// Writes named tensors of mixed dtypes atomically, as [`write`].
+pub fn write_typed(
+    path: &Path,
+    tensors: &[(String, Vec<usize>, TensorData)],
+    metadata: &BTreeMap<String, String>,
+) -> Result<()> {
+    let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = tensors
+        .iter()
+        .map(|(n, s, d)| {
+            let (dtype, bytes) = d.dtype_and_bytes();
+            let v = safetensors::tensor::TensorView::new(dtype, s.clone(), bytes)
+                .with_context(|| format!("tensor {n}: {} values for shape {s:?}", d.len()))?;
+            Ok((n.clone(), v))
+        })
+        .collect::<Result<_>>()?;
+    let meta: HashMap<String, String> = metadata.clone().into_iter().collect();
+    let bytes = safetensors::serialize(views, Some(meta))?;
+    crate::io::atomic::write_bytes(path, &bytes)
 }
 
 /// Writes named f32 tensors atomically (temporary file in the same directory, then rename).
