@@ -13,13 +13,13 @@ use davggt::geometry::align::Sim3FitOptions;
 use davggt::io::export::{self, ConfFilter, ExportOptions, WorldFrame};
 use davggt::io::images;
 use davggt::io::preprocess::{PreprocessMode, PreprocessOptions};
+use davggt::io::tensorfile::{self, TensorData};
 use davggt::model::{Config, Vggt, Weights};
 use davggt::ops::Backend;
 use davggt::ops::cpu::Cpu;
+use davggt::partition::RngKind;
 use davggt::pipeline::sources::PreprocessedFrames;
 use davggt::pipeline::vggt::{MemoryProbe, VggtChunkModel};
-use davggt::io::tensorfile::{self, TensorData};
-use davggt::partition::RngKind;
 use davggt::pipeline::{
     self, AlignMode, Bars, Event, PartitionMode, ReconstructOptions, Summary, TokenDtype,
 };
