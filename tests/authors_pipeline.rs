@@ -88,7 +88,7 @@ fn worst_ratio(actual: &[f64], expected: &[f64], atol: f64, rtol: f64) -> (f64, 
 
 /// `davggt reconstruct` on the fixture's photos with the authors' settings; `cpu` picks the CPU
 /// backend. Returns the summary and the dumped tensors.
-fn run(fx: &Fixture, out: &Path, cpu: bool) -> (Value, Tensors) {
+fn run(fx: &Fixture, out: &Path, cpu: bool, extra: &[&str]) -> (Value, Tensors) {
     let chunk_size = fx.expected["chunk_size"].as_u64().unwrap().to_string();
     let dump = out.with_extension("safetensors");
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_davggt"));
@@ -111,6 +111,7 @@ fn run(fx: &Fixture, out: &Path, cpu: bool) -> (Value, Tensors) {
             std::env::var("XDG_RUNTIME_DIR").unwrap_or("/tmp".into()),
         );
     cmd.args(["--device", if cpu { "cpu" } else { "gpu" }]);
+    cmd.args(extra);
     let o = cmd.output().expect("running davggt");
     assert!(
         o.status.success(),
@@ -201,9 +202,43 @@ fn authors_pipeline_on_the_cpu() {
         return;
     };
     let tmp = tempfile::tempdir().unwrap();
-    let (summary, got) = run(&fx, &tmp.path().join("cpu"), true);
+    let (summary, got) = run(&fx, &tmp.path().join("cpu"), true, &[]);
     margin_report("cpu", &fx, &got);
     check(&fx, "cpu", &summary, &got);
+}
+
+/// `--rechunk all` (the authors' Python default) re-searches chunk 0 too: still every frame
+/// once, the anchor first in every chunk, balanced sizes, and a full set of outputs.
+#[test]
+fn authors_rechunk_all_keeps_every_frame_once() {
+    let Some(fx) = fixture() else {
+        return;
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let (summary, got) = run(&fx, &tmp.path().join("all"), true, &["--rechunk", "all"]);
+    let n = fx.expected["images"].as_array().unwrap().len() as u64;
+    let chunks = chunk_lists(&summary["chunks"]);
+    assert_eq!(chunks.len(), fx.expected["K"].as_u64().unwrap() as usize);
+    let mut seen: Vec<u64> = chunks.iter().flat_map(|c| c[1..].iter().copied()).collect();
+    seen.extend(chunks[0].first().copied());
+    seen.sort();
+    assert_eq!(seen, (0..n).collect::<Vec<_>>(), "{chunks:?}");
+    assert!(chunks.iter().all(|c| c[0] == 0), "anchor first: {chunks:?}");
+    let sizes: Vec<usize> = chunks.iter().map(Vec::len).collect();
+    assert!(
+        sizes.iter().max().unwrap() - sizes.iter().min().unwrap() <= 1,
+        "{sizes:?}"
+    );
+    for name in [
+        "extrinsic",
+        "intrinsic",
+        "depth",
+        "depth_conf",
+        "similarity",
+    ] {
+        let (_, v) = &got[name];
+        assert!(!v.is_empty() && v.iter().all(|x| x.is_finite()), "{name}");
+    }
 }
 
 #[test]
@@ -215,7 +250,7 @@ fn authors_pipeline_on_the_gpu() {
         return;
     };
     let tmp = tempfile::tempdir().unwrap();
-    let (summary, got) = run(&fx, &tmp.path().join("gpu"), false);
+    let (summary, got) = run(&fx, &tmp.path().join("gpu"), false, &[]);
     margin_report("gpu", &fx, &got);
     check(&fx, "gpu", &summary, &got);
 }

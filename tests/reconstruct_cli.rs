@@ -441,3 +441,80 @@ fn gpu_memory_budget_stops_one_pass_but_not_chunks() {
     assert!(peak <= 87_000_000 && live > 0 && live <= peak, "{s}");
     assert!(out.join("cameras.json").exists());
 }
+
+/// A `.npy` file's f32 values (the header is skipped; `tests/exports.rs` checks the format).
+fn npy_values(p: &Path) -> Vec<f32> {
+    let b = std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    let header = 10 + u16::from_le_bytes([b[8], b[9]]) as usize;
+    b[header..]
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect()
+}
+
+fn matrix_values(v: &Value) -> Vec<f32> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|row| row.as_array().unwrap().iter())
+        .map(|x| x.as_f64().unwrap() as f32)
+        .collect()
+}
+
+/// The native CPU backend and the WGSL kernels (lavapipe here) give the same results through
+/// the whole pipeline, alignment of three chunks included, within the fixture's tolerances for
+/// each output. The partition is `sequential` so the chunks cannot differ between the two.
+#[test]
+fn cpu_backend_exports_match_the_gpu_route() {
+    if common::gpu().is_none() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let (cpu, gpu) = (tmp.path().join("cpu"), tmp.path().join("gpu"));
+    let common_args = ["--partition", "sequential", "--chunk-size", "3"];
+    let Some(o) = tiny_run(
+        &samples(),
+        &cpu,
+        &[&common_args[..], &["--device", "cpu"]].concat(),
+    ) else {
+        return;
+    };
+    ok(&o);
+    ok(&tiny_run(
+        &samples(),
+        &gpu,
+        &[&common_args[..], &["--device", "gpu"]].concat(),
+    )
+    .unwrap());
+    let (cc, gc) = (
+        json(&cpu.join("cameras.json")),
+        json(&gpu.join("cameras.json")),
+    );
+    let (cf, gf) = (
+        cc["frames"].as_array().unwrap(),
+        gc["frames"].as_array().unwrap(),
+    );
+    assert_eq!(cf.len(), 8);
+    assert_eq!(cf.len(), gf.len());
+    for (i, (c, g)) in cf.iter().zip(gf).enumerate() {
+        for (key, atol) in [("extrinsic", 1e-4), ("intrinsic_model", 5e-3)] {
+            common::assert_close(
+                &format!("frame {i} {key}"),
+                &matrix_values(&c[key]),
+                &matrix_values(&g[key]),
+                atol,
+                1e-5,
+            );
+        }
+        for (dir, atol) in [("depth", 5e-4), ("conf", 1e-4)] {
+            let name = format!("{dir}/{i:04}.npy");
+            common::assert_close(
+                &name,
+                &npy_values(&cpu.join(&name)),
+                &npy_values(&gpu.join(&name)),
+                atol,
+                1e-5,
+            );
+        }
+    }
+}

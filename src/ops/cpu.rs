@@ -4,8 +4,8 @@
 
 use std::sync::Arc;
 
+use super::shapes::{self, err as shape_err, rows_cols};
 use super::{Backend, Binary, Epilogue, QkNorm, Result, Rope, Unary};
-use crate::gpu::GpuError;
 
 /// The CPU reference backend.
 #[derive(Debug, Clone, Copy, Default)]
@@ -34,10 +34,6 @@ impl CpuTensor {
     pub fn numel(&self) -> usize {
         self.data.len()
     }
-}
-
-fn shape_err(op: &'static str, msg: String) -> GpuError {
-    GpuError::Shape { op, msg }
 }
 
 /// `C[m×n] = A[m×k] · B` where B is given as `[n, k]` (transposed), i.e. `A·Bᵀ`.
@@ -186,12 +182,6 @@ fn t(data: Vec<f32>, shape: Vec<usize>) -> CpuTensor {
     }
 }
 
-fn rows_cols(shape: &[usize]) -> (usize, usize) {
-    let c = *shape.last().unwrap_or(&1);
-    let r = shape.iter().product::<usize>().checked_div(c).unwrap_or(0);
-    (r, c)
-}
-
 impl Backend for Cpu {
     type T = CpuTensor;
 
@@ -224,22 +214,14 @@ impl Backend for Cpu {
         b: Option<&CpuTensor>,
         epilogue: Epilogue<'_, CpuTensor>,
     ) -> Result<CpuTensor> {
-        let (m, k) = rows_cols(&x.shape);
-        if w.shape.len() != 2 || w.shape[1] != k {
-            return Err(shape_err(
-                "linear",
-                format!("x {:?} with weight {:?}", x.shape, w.shape),
-            ));
-        }
-        let n = w.shape[0];
-        if let Some(b) = b
-            && b.numel() != n
-        {
-            return Err(shape_err(
-                "linear",
-                format!("bias {:?} for {n} outputs", b.shape),
-            ));
-        }
+        let residual = match &epilogue {
+            Epilogue::Residual { residual, gamma } => {
+                Some((residual.shape.as_slice(), gamma.map(|g| g.shape.as_slice())))
+            }
+            _ => None,
+        };
+        let (m, k, n) =
+            shapes::linear(&x.shape, &w.shape, b.map(|b| b.shape.as_slice()), residual)?;
         let mut y = matmul_nt(&x.data, &w.data, m, k, n);
         if let Some(b) = b {
             for r in 0..m {
@@ -252,17 +234,6 @@ impl Backend for Cpu {
             Epilogue::None => {}
             Epilogue::Gelu => y.iter_mut().for_each(|v| *v = gelu(*v)),
             Epilogue::Residual { residual, gamma } => {
-                if residual.numel() != m * n {
-                    return Err(shape_err(
-                        "linear",
-                        format!("residual {:?} for [{m}, {n}]", residual.shape),
-                    ));
-                }
-                if let Some(g) = gamma
-                    && g.numel() != n
-                {
-                    return Err(shape_err("linear", format!("gamma {:?} for {n}", g.shape)));
-                }
                 for r in 0..m {
                     for j in 0..n {
                         let g = gamma.map_or(1.0, |g| g.data[j]);
@@ -366,20 +337,8 @@ impl Backend for Cpu {
         qk_norm: Option<QkNorm<'_, CpuTensor>>,
         rope: Option<&Rope>,
     ) -> Result<CpuTensor> {
-        if qkv.shape.len() != 3 || !qkv.shape[2].is_multiple_of(3 * heads.max(1)) || heads == 0 {
-            return Err(shape_err(
-                "attention",
-                format!("qkv {:?} with {heads} heads", qkv.shape),
-            ));
-        }
-        let (bsz, l, c3) = (qkv.shape[0], qkv.shape[1], qkv.shape[2]);
-        let c = c3 / 3;
-        let d = c / heads;
-        if let Some(r) = rope
-            && (r.positions.is_empty() || !d.is_multiple_of(4))
-        {
-            return Err(shape_err("attention", format!("rope with head_dim {d}")));
-        }
+        let (bsz, l, c, d) = shapes::attention(&qkv.shape, heads, rope)?;
+        let c3 = 3 * c;
         let scale = 1.0 / (d as f32).sqrt();
         let mut out = vec![0f32; bsz * l * c];
         for bi in 0..bsz {
@@ -452,22 +411,15 @@ impl Backend for Cpu {
         stride: usize,
         padding: usize,
     ) -> Result<CpuTensor> {
-        if x.shape.len() != 4 || w.shape.len() != 4 || w.shape[1] != x.shape[1] || stride == 0 {
-            return Err(shape_err(
-                "conv2d",
-                format!("x {:?} w {:?} stride {stride}", x.shape, w.shape),
-            ));
-        }
-        let (n, ci, h, wd) = (x.shape[0], x.shape[1], x.shape[2], x.shape[3]);
-        let (co, kh, kw) = (w.shape[0], w.shape[2], w.shape[3]);
-        if h + 2 * padding < kh || wd + 2 * padding < kw {
-            return Err(shape_err(
-                "conv2d",
-                format!("kernel {kh}x{kw} larger than padded input {h}x{wd}"),
-            ));
-        }
-        let ho = (h + 2 * padding - kh) / stride + 1;
-        let wo = (wd + 2 * padding - kw) / stride + 1;
+        let s = shapes::conv2d(
+            &x.shape,
+            &w.shape,
+            b.map(|b| b.shape.as_slice()),
+            stride,
+            padding,
+        )?;
+        let (n, ci, h, wd, co, kh, kw) = (s.n, s.ci, s.h, s.w, s.co, s.kh, s.kw);
+        let (ho, wo) = (s.ho, s.wo);
         // im2col then one matmul per image: [co, ci·kh·kw] × [ci·kh·kw, ho·wo].
         let kk = ci * kh * kw;
         let mut out = vec![0f32; n * co * ho * wo];
@@ -514,18 +466,8 @@ impl Backend for Cpu {
         w: &CpuTensor,
         b: Option<&CpuTensor>,
     ) -> Result<CpuTensor> {
-        if x.shape.len() != 4
-            || w.shape.len() != 4
-            || w.shape[0] != x.shape[1]
-            || w.shape[2] != w.shape[3]
-        {
-            return Err(shape_err(
-                "conv_transpose2d",
-                format!("x {:?} w {:?}", x.shape, w.shape),
-            ));
-        }
-        let (n, ci, h, wd) = (x.shape[0], x.shape[1], x.shape[2], x.shape[3]);
-        let (co, k) = (w.shape[1], w.shape[2]);
+        let (n, ci, h, wd, co, k) =
+            shapes::conv_transpose2d(&x.shape, &w.shape, b.map(|b| b.shape.as_slice()))?;
         let (ho, wo) = (h * k, wd * k);
         let mut out = vec![0f32; n * co * ho * wo];
         for img in 0..n {
@@ -600,12 +542,7 @@ impl Backend for Cpu {
     }
 
     fn narrow1(&self, x: &CpuTensor, start: usize, len: usize) -> Result<CpuTensor> {
-        if x.shape.len() < 2 || start + len > x.shape[1] {
-            return Err(shape_err(
-                "narrow1",
-                format!("{:?}[:, {start}..{}]", x.shape, start + len),
-            ));
-        }
+        shapes::narrow1(&x.shape, start, len)?;
         let a = x.shape[0];
         let b = x.shape[1];
         let inner: usize = x.shape[2..].iter().product();
@@ -619,26 +556,10 @@ impl Backend for Cpu {
     }
 
     fn cat1(&self, parts: &[&CpuTensor]) -> Result<CpuTensor> {
-        let first = parts
-            .first()
-            .ok_or_else(|| shape_err("cat1", "no parts".into()))?;
-        if first.shape.len() < 2 {
-            return Err(shape_err("cat1", format!("{:?}", first.shape)));
-        }
-        let a = first.shape[0];
-        let inner: usize = first.shape[2..].iter().product();
-        for p in parts {
-            if p.shape.len() != first.shape.len()
-                || p.shape[0] != a
-                || p.shape[2..] != first.shape[2..]
-            {
-                return Err(shape_err(
-                    "cat1",
-                    format!("{:?} with {:?}", first.shape, p.shape),
-                ));
-            }
-        }
-        let total: usize = parts.iter().map(|p| p.shape[1]).sum();
+        let shapes: Vec<&[usize]> = parts.iter().map(|p| p.shape.as_slice()).collect();
+        let shape = shapes::cat1(&shapes)?;
+        let (a, total) = (shape[0], shape[1]);
+        let inner: usize = shape[2..].iter().product();
         let mut out = Vec::with_capacity(a * total * inner);
         for i in 0..a {
             for p in parts {
@@ -646,25 +567,13 @@ impl Backend for Cpu {
                 out.extend_from_slice(&p.data[i * b * inner..(i + 1) * b * inner]);
             }
         }
-        let mut shape = first.shape.clone();
-        shape[1] = total;
         Ok(t(out, shape))
     }
 
     fn cat_last(&self, parts: &[&CpuTensor]) -> Result<CpuTensor> {
-        let first = parts
-            .first()
-            .ok_or_else(|| shape_err("cat_last", "no parts".into()))?;
-        let (r, _) = rows_cols(&first.shape);
-        for p in parts {
-            if p.shape[..p.shape.len() - 1] != first.shape[..first.shape.len() - 1] {
-                return Err(shape_err(
-                    "cat_last",
-                    format!("{:?} with {:?}", first.shape, p.shape),
-                ));
-            }
-        }
-        let total: usize = parts.iter().map(|p| *p.shape.last().unwrap()).sum();
+        let shapes: Vec<&[usize]> = parts.iter().map(|p| p.shape.as_slice()).collect();
+        let shape = shapes::cat_last(&shapes)?;
+        let (r, total) = rows_cols(&shape);
         let mut out = Vec::with_capacity(r * total);
         for i in 0..r {
             for p in parts {
@@ -672,19 +581,12 @@ impl Backend for Cpu {
                 out.extend_from_slice(&p.data[i * c..(i + 1) * c]);
             }
         }
-        let mut shape = first.shape.clone();
-        *shape.last_mut().unwrap() = total;
         Ok(t(out, shape))
     }
 
     fn narrow_last(&self, x: &CpuTensor, start: usize, len: usize) -> Result<CpuTensor> {
+        shapes::narrow_last(&x.shape, start, len)?;
         let (r, c) = rows_cols(&x.shape);
-        if start + len > c {
-            return Err(shape_err(
-                "narrow_last",
-                format!("{:?}[.., {start}..{}]", x.shape, start + len),
-            ));
-        }
         let mut out = Vec::with_capacity(r * len);
         for i in 0..r {
             out.extend_from_slice(&x.data[i * c + start..i * c + start + len]);

@@ -11,6 +11,7 @@
 pub mod cpu;
 mod gpu;
 pub mod host;
+pub mod shapes;
 
 use std::sync::Arc;
 

@@ -6,38 +6,16 @@
 use rayon::prelude::*;
 
 use super::gemm::{SyncPtr, sgemm, with_scratch};
+use crate::ops::shapes::ConvDims;
 
 /// Output pixels per task, at least one whole row.
 fn rows_per_block(wo: usize) -> usize {
     (512 / wo.max(1)).max(1)
 }
 
-/// Shapes of one conv2d.
-#[derive(Clone, Copy, Debug)]
-pub struct ConvShape {
-    pub n: usize,
-    pub ci: usize,
-    pub h: usize,
-    pub w: usize,
-    pub co: usize,
-    pub kh: usize,
-    pub kw: usize,
-    pub stride: usize,
-    pub padding: usize,
-}
-
-impl ConvShape {
-    pub fn out_hw(&self) -> (usize, usize) {
-        (
-            (self.h + 2 * self.padding - self.kh) / self.stride + 1,
-            (self.w + 2 * self.padding - self.kw) / self.stride + 1,
-        )
-    }
-}
-
 /// `out[n, co, ho, wo] = W[co, ci·kh·kw] · patches + b`.
-pub fn conv2d(x: &[f32], w: &[f32], b: Option<&[f32]>, s: ConvShape, out: &mut [f32]) {
-    let (ho, wo) = s.out_hw();
+pub fn conv2d(x: &[f32], w: &[f32], b: Option<&[f32]>, s: ConvDims, out: &mut [f32]) {
+    let (ho, wo) = (s.ho, s.wo);
     let hw_out = ho * wo;
     let kk = s.ci * s.kh * s.kw;
     let rb = rows_per_block(wo);
@@ -105,7 +83,7 @@ pub fn conv2d(x: &[f32], w: &[f32], b: Option<&[f32]>, s: ConvShape, out: &mut [
 }
 
 /// Patches of output rows `y0..y1` as `[ci·kh·kw, (y1−y0)·wo]`, zeros outside the input.
-fn pack_patches(x: &[f32], s: ConvShape, wo: usize, y0: usize, y1: usize, col: &mut [f32]) {
+fn pack_patches(x: &[f32], s: ConvDims, wo: usize, y0: usize, y1: usize, col: &mut [f32]) {
     let np = (y1 - y0) * wo;
     let pad = s.padding as isize;
     for c in 0..s.ci {

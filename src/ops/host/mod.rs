@@ -20,6 +20,7 @@ use std::sync::Arc;
 use rayon::prelude::*;
 
 use super::cpu::apply_unary;
+use super::shapes::{self, err as shape_err, rows_cols};
 use super::{Backend, Binary, Epilogue, MappedWeight, QkNorm, Result, Rope, Unary, WeightDType};
 use crate::gpu::GpuError;
 pub use pool::HostMemoryStats;
@@ -57,16 +58,6 @@ impl std::fmt::Debug for Host {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "Host({} threads)", self.threads)
     }
-}
-
-fn shape_err(op: &'static str, msg: String) -> GpuError {
-    GpuError::Shape { op, msg }
-}
-
-fn rows_cols(shape: &[usize]) -> (usize, usize) {
-    let c = *shape.last().unwrap_or(&1);
-    let r = shape.iter().product::<usize>().checked_div(c).unwrap_or(0);
-    (r, c)
 }
 
 /// Elements per parallel task of a memory-bound loop.
@@ -270,37 +261,22 @@ impl Backend for Host {
         epilogue: Epilogue<'_, HostTensor>,
     ) -> Result<HostTensor> {
         self.timed("linear", || {
-            let (m, k) = rows_cols(&x.shape);
-            if w.shape.len() != 2 || w.shape[1] != k {
-                return Err(shape_err(
-                    "linear",
-                    format!("x {:?} with weight {:?}", x.shape, w.shape),
-                ));
-            }
-            let n = w.shape[0];
-            if let Some(b) = b
-                && b.numel() != n
-            {
-                return Err(shape_err(
-                    "linear",
-                    format!("bias {:?} for {n} outputs", b.shape),
-                ));
-            }
+            let residual_shapes = match &epilogue {
+                Epilogue::Residual { residual, gamma } => {
+                    Some((residual.shape.as_slice(), gamma.map(|g| g.shape.as_slice())))
+                }
+                _ => None,
+            };
+            let (m, k, n) = shapes::linear(
+                &x.shape,
+                &w.shape,
+                b.map(|b| b.shape.as_slice()),
+                residual_shapes,
+            )?;
             let xv = x.values();
             let bv = b.map(|b| b.values());
             let (res, gam) = match epilogue {
                 Epilogue::Residual { residual, gamma } => {
-                    if residual.numel() != m * n {
-                        return Err(shape_err(
-                            "linear",
-                            format!("residual {:?} for [{m}, {n}]", residual.shape),
-                        ));
-                    }
-                    if let Some(g) = gamma
-                        && g.numel() != n
-                    {
-                        return Err(shape_err("linear", format!("gamma {:?} for {n}", g.shape)));
-                    }
                     (Some(residual.values()), gamma.map(|g| g.values()))
                 }
                 _ => (None, None),
@@ -469,20 +445,7 @@ impl Backend for Host {
         rope: Option<&Rope>,
     ) -> Result<HostTensor> {
         self.timed("attention", || {
-            if qkv.shape.len() != 3 || heads == 0 || !qkv.shape[2].is_multiple_of(3 * heads) {
-                return Err(shape_err(
-                    "attention",
-                    format!("qkv {:?} with {heads} heads", qkv.shape),
-                ));
-            }
-            let (bsz, l, c3) = (qkv.shape[0], qkv.shape[1], qkv.shape[2]);
-            let c = c3 / 3;
-            let d = c / heads;
-            if let Some(r) = rope
-                && (r.positions.is_empty() || !d.is_multiple_of(4))
-            {
-                return Err(shape_err("attention", format!("rope with head_dim {d}")));
-            }
+            let (bsz, l, c, d) = shapes::attention(&qkv.shape, heads, rope)?;
             let norm_vals = match &qk_norm {
                 Some(n) => {
                     let v = [n.q_weight, n.q_bias, n.k_weight, n.k_bias].map(|t| t.values());
@@ -538,41 +501,14 @@ impl Backend for Host {
             "conv2d"
         };
         self.timed(op, || {
-            if x.shape.len() != 4 || w.shape.len() != 4 || w.shape[1] != x.shape[1] || stride == 0 {
-                return Err(shape_err(
-                    "conv2d",
-                    format!("x {:?} w {:?} stride {stride}", x.shape, w.shape),
-                ));
-            }
-            let s = conv::ConvShape {
-                n: x.shape[0],
-                ci: x.shape[1],
-                h: x.shape[2],
-                w: x.shape[3],
-                co: w.shape[0],
-                kh: w.shape[2],
-                kw: w.shape[3],
+            let s = shapes::conv2d(
+                &x.shape,
+                &w.shape,
+                b.map(|b| b.shape.as_slice()),
                 stride,
                 padding,
-            };
-            if s.h + 2 * padding < s.kh || s.w + 2 * padding < s.kw {
-                return Err(shape_err(
-                    "conv2d",
-                    format!(
-                        "kernel {}x{} larger than padded input {}x{}",
-                        s.kh, s.kw, s.h, s.w
-                    ),
-                ));
-            }
-            if let Some(b) = b
-                && b.numel() != s.co
-            {
-                return Err(shape_err(
-                    "conv2d",
-                    format!("bias {:?} for {} outputs", b.shape, s.co),
-                ));
-            }
-            let (ho, wo) = s.out_hw();
+            )?;
+            let (ho, wo) = (s.ho, s.wo);
             let (xv, wv, bv) = (x.values(), w.values(), b.map(|b| b.values()));
             let mut out = self.out(s.n * s.co * ho * wo);
             self.run(|| conv::conv2d(&xv, &wv, bv.as_deref(), s, &mut out.data));
@@ -587,26 +523,8 @@ impl Backend for Host {
         b: Option<&HostTensor>,
     ) -> Result<HostTensor> {
         self.timed("conv_transpose2d", || {
-            if x.shape.len() != 4
-                || w.shape.len() != 4
-                || w.shape[0] != x.shape[1]
-                || w.shape[2] != w.shape[3]
-            {
-                return Err(shape_err(
-                    "conv_transpose2d",
-                    format!("x {:?} w {:?}", x.shape, w.shape),
-                ));
-            }
-            let (n, ci, h, wd) = (x.shape[0], x.shape[1], x.shape[2], x.shape[3]);
-            let (co, k) = (w.shape[1], w.shape[2]);
-            if let Some(b) = b
-                && b.numel() != co
-            {
-                return Err(shape_err(
-                    "conv_transpose2d",
-                    format!("bias {:?} for {co} outputs", b.shape),
-                ));
-            }
+            let (n, ci, h, wd, co, k) =
+                shapes::conv_transpose2d(&x.shape, &w.shape, b.map(|b| b.shape.as_slice()))?;
             let (xv, wv, bv) = (x.values(), w.values(), b.map(|b| b.values()));
             let mut out = self.out(n * co * h * k * wd * k);
             self.run(|| {
@@ -705,12 +623,7 @@ impl Backend for Host {
 
     fn narrow1(&self, x: &HostTensor, start: usize, len: usize) -> Result<HostTensor> {
         self.timed("narrow1", || {
-            if x.shape.len() < 2 || start + len > x.shape[1] {
-                return Err(shape_err(
-                    "narrow1",
-                    format!("{:?}[:, {start}..{}]", x.shape, start + len),
-                ));
-            }
+            shapes::narrow1(&x.shape, start, len)?;
             let (a, b) = (x.shape[0], x.shape[1]);
             let inner: usize = x.shape[2..].iter().product();
             let xv = x.values();
@@ -728,26 +641,10 @@ impl Backend for Host {
 
     fn cat1(&self, parts: &[&HostTensor]) -> Result<HostTensor> {
         self.timed("cat1", || {
-            let first = parts
-                .first()
-                .ok_or_else(|| shape_err("cat1", "no parts".into()))?;
-            if first.shape.len() < 2 {
-                return Err(shape_err("cat1", format!("{:?}", first.shape)));
-            }
-            let a = first.shape[0];
-            let inner: usize = first.shape[2..].iter().product();
-            for p in parts {
-                if p.shape.len() != first.shape.len()
-                    || p.shape[0] != a
-                    || p.shape[2..] != first.shape[2..]
-                {
-                    return Err(shape_err(
-                        "cat1",
-                        format!("{:?} with {:?}", first.shape, p.shape),
-                    ));
-                }
-            }
-            let total: usize = parts.iter().map(|p| p.shape[1]).sum();
+            let dims: Vec<&[usize]> = parts.iter().map(|p| p.shape.as_slice()).collect();
+            let shape = shapes::cat1(&dims)?;
+            let (a, total) = (shape[0], shape[1]);
+            let inner: usize = shape[2..].iter().product();
             let vals: Vec<_> = parts.iter().map(|p| p.values()).collect();
             let mut out = self.out(a * total * inner);
             let mut at = 0;
@@ -758,29 +655,15 @@ impl Backend for Host {
                     at += n;
                 }
             }
-            let mut shape = first.shape.clone();
-            shape[1] = total;
             Ok(self.tensor(out, &shape))
         })
     }
 
     fn cat_last(&self, parts: &[&HostTensor]) -> Result<HostTensor> {
         self.timed("cat_last", || {
-            let first = parts
-                .first()
-                .ok_or_else(|| shape_err("cat_last", "no parts".into()))?;
-            let (r, _) = rows_cols(&first.shape);
-            for p in parts {
-                if p.shape.len() != first.shape.len()
-                    || p.shape[..p.shape.len() - 1] != first.shape[..first.shape.len() - 1]
-                {
-                    return Err(shape_err(
-                        "cat_last",
-                        format!("{:?} with {:?}", first.shape, p.shape),
-                    ));
-                }
-            }
-            let total: usize = parts.iter().map(|p| *p.shape.last().unwrap()).sum();
+            let dims: Vec<&[usize]> = parts.iter().map(|p| p.shape.as_slice()).collect();
+            let shape = shapes::cat_last(&dims)?;
+            let (r, total) = rows_cols(&shape);
             let vals: Vec<_> = parts.iter().map(|p| p.values()).collect();
             let mut out = self.out(r * total);
             let mut at = 0;
@@ -791,21 +674,14 @@ impl Backend for Host {
                     at += c;
                 }
             }
-            let mut shape = first.shape.clone();
-            *shape.last_mut().unwrap() = total;
             Ok(self.tensor(out, &shape))
         })
     }
 
     fn narrow_last(&self, x: &HostTensor, start: usize, len: usize) -> Result<HostTensor> {
         self.timed("narrow_last", || {
+            shapes::narrow_last(&x.shape, start, len)?;
             let (r, c) = rows_cols(&x.shape);
-            if start + len > c {
-                return Err(shape_err(
-                    "narrow_last",
-                    format!("{:?}[.., {start}..{}]", x.shape, start + len),
-                ));
-            }
             let xv = x.values();
             let mut out = self.out(r * len);
             if len > 0 {
