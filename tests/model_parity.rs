@@ -161,6 +161,68 @@ fn tiny_fixture_host_f32_checkpoint_in_place() {
     check_all(&h, &fx, "host-f32");
 }
 
+/// A bf16 checkpoint (the fixture's weights rounded to bf16) stays bf16 in memory on the CPU
+/// backend and gives the reference's results on the same rounded values. The fixture's
+/// expected values do not apply (bf16 moves the weights), so the reference is the judge, at
+/// the fixture's tolerances.
+#[test]
+fn tiny_fixture_host_bf16_checkpoint_matches_the_reference() {
+    use safetensors::{Dtype, tensor::TensorView};
+    let Some(fx) = fixture() else { return };
+    let (tensors, _) = tensorfile::read(&fx.dir.join("weights.safetensors")).unwrap();
+    let bits: Vec<(String, Vec<usize>, Vec<u8>)> = tensors
+        .into_iter()
+        .map(|(k, t)| {
+            let b = t
+                .data
+                .iter()
+                .flat_map(|v| half::bf16::from_f32(*v).to_le_bytes())
+                .collect();
+            (k, t.shape, b)
+        })
+        .collect();
+    let views: Vec<(&str, TensorView)> = bits
+        .iter()
+        .map(|(k, s, b)| {
+            (
+                k.as_str(),
+                TensorView::new(Dtype::BF16, s.clone(), b).unwrap(),
+            )
+        })
+        .collect();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("weights-bf16.safetensors");
+    std::fs::write(&path, safetensors::serialize(views, None).unwrap()).unwrap();
+    let h = common::host();
+    let hm = Vggt::load(&h, &fx.cfg, &path).unwrap();
+    assert_eq!(
+        hm.aggregator.frame_blocks[0].qkv.weight.storage_kind(),
+        "bf16 (mapped)"
+    );
+    let cm = Vggt::load(&Cpu, &fx.cfg, &path).unwrap();
+    let images = &fx.expected["images"];
+    let run = |name: &str| -> Vec<(String, Vec<usize>, Vec<f32>)> {
+        if name == "host" {
+            let x = h.upload(&images.data, &images.shape).unwrap();
+            hm.forward(&h, &x).unwrap().read_back(&h).unwrap().named()
+        } else {
+            let x = Cpu.upload(&images.data, &images.shape).unwrap();
+            cm.forward(&Cpu, &x)
+                .unwrap()
+                .read_back(&Cpu)
+                .unwrap()
+                .named()
+        }
+    };
+    let (got, want) = (run("host"), run("cpu"));
+    assert_eq!(got.len(), want.len());
+    for ((name, shape, a), (_, shape_e, e)) in got.iter().zip(&want) {
+        assert_eq!(shape, shape_e, "{name}");
+        let (atol, rtol) = fx.tol(name);
+        common::assert_close(&format!("host-bf16 {name}"), a, e, atol, rtol);
+    }
+}
+
 #[test]
 fn tiny_fixture_gpu_every_output_and_intermediate() {
     let Some(fx) = fixture() else { return };

@@ -191,14 +191,16 @@ impl Backend for Host {
     fn upload_weight(&self, data: &[f32], shape: &[usize]) -> Result<HostTensor> {
         Self::check_numel("upload_weight", data.len(), shape)?;
         if self.weights_f16 && Self::is_matrix(shape) {
-            let bits = data
+            let bits: Vec<u16> = data
                 .iter()
                 .map(|&v| half::f16::from_f32(v).to_bits())
                 .collect();
+            let counted = Some(self.bufs.count(2 * bits.len() as u64));
             return Ok(HostTensor {
                 store: Arc::new(Store::Half {
                     bits: HalfBits::Owned(bits),
                     bf16: false,
+                    _live: counted,
                 }),
                 shape: shape.to_vec(),
             });
@@ -225,6 +227,7 @@ impl Backend for Host {
                         len: w.numel(),
                     },
                     bf16: w.dtype == WeightDType::Bf16,
+                    _live: None,
                 }
             }
             _ => return self.upload_weight(&w.to_f32(), shape),

@@ -8,7 +8,8 @@ use std::sync::{Arc, Mutex};
 
 #[derive(Debug, Default, Clone, Copy)]
 pub struct HostMemoryStats {
-    /// Bytes of live tensors (weights in host memory included; mapped weights excluded).
+    /// Bytes of live tensors (weights in host memory included, 16-bit ones at 2 bytes a value;
+    /// weights mapped from the checkpoint file excluded: the page cache holds them).
     pub live_bytes: u64,
     pub peak_live_bytes: u64,
     /// Bytes held idle for reuse.
@@ -78,6 +79,17 @@ impl BufferPool {
         }
     }
 
+    /// Counts `bytes` held outside the pool (16-bit weights) as live until the guard drops.
+    pub fn count(self: &Arc<Self>, bytes: u64) -> Counted {
+        let mut s = self.state.lock().unwrap();
+        s.stats.live_bytes += bytes;
+        s.stats.peak_live_bytes = s.stats.peak_live_bytes.max(s.stats.live_bytes);
+        Counted {
+            pool: self.clone(),
+            bytes,
+        }
+    }
+
     fn give_back(&self, data: Vec<f32>) {
         let bytes = (data.len() * 4) as u64;
         let mut s = self.state.lock().unwrap();
@@ -131,6 +143,18 @@ fn advise_huge_pages(addr: usize, bytes: usize) {
 
 #[cfg(not(target_os = "linux"))]
 fn advise_huge_pages(_addr: usize, _bytes: usize) {}
+
+/// Live bytes of a tensor the pool does not hold; released when dropped.
+pub struct Counted {
+    pool: Arc<BufferPool>,
+    bytes: u64,
+}
+
+impl Drop for Counted {
+    fn drop(&mut self) {
+        self.pool.state.lock().unwrap().stats.live_bytes -= self.bytes;
+    }
+}
 
 /// A buffer that returns to its pool when dropped.
 pub struct PoolBuf {

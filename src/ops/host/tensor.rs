@@ -7,7 +7,7 @@ use std::sync::Arc;
 
 use memmap2::Mmap;
 
-use super::pool::PoolBuf;
+use super::pool::{Counted, PoolBuf};
 use super::simd;
 
 /// 16-bit weight bits, mapped from the checkpoint or owned.
@@ -42,6 +42,8 @@ pub enum Store {
     Half {
         bits: HalfBits,
         bf16: bool,
+        /// Held for its drop: owned bits count as live host memory until then.
+        _live: Option<Counted>,
     },
 }
 
@@ -83,10 +85,12 @@ impl HostTensor {
             Store::Half {
                 bits: HalfBits::Mapped { .. },
                 bf16: false,
+                ..
             } => "f16 (mapped)",
             Store::Half {
                 bits: HalfBits::Mapped { .. },
                 bf16: true,
+                ..
             } => "bf16 (mapped)",
             Store::Half { bf16: false, .. } => "f16",
             Store::Half { bf16: true, .. } => "bf16",
@@ -107,7 +111,7 @@ impl HostTensor {
     /// The 16-bit storage, `(bits, is_bf16)`, when the tensor has one.
     pub fn half_bits(&self) -> Option<(&[u16], bool)> {
         match &*self.store {
-            Store::Half { bits, bf16 } => Some((bits.bits(), *bf16)),
+            Store::Half { bits, bf16, .. } => Some((bits.bits(), *bf16)),
             _ => None,
         }
     }

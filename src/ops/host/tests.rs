@@ -202,8 +202,10 @@ fn linear_with_16_bit_weights_owned_and_mapped() {
                 ..Default::default()
             })
             .unwrap();
+            let before = h16.memory().live_bytes;
             let wo = h16.upload_weight(&w, &[n, k]).unwrap();
             assert_eq!(wo.storage_kind(), "f16");
+            assert_eq!(h16.memory().live_bytes - before, 2 * (n * k) as u64);
             let got = h16
                 .linear(
                     &h16.upload(&x, &[m, k]).unwrap(),
