@@ -9,6 +9,24 @@ use davggt::partition::{self, Descriptors, KRule, Method, PartitionConfig, RngKi
 use serde_json::json;
 
 /// Boxed so the subcommand enum stays small (its arguments are mostly paths and strings).
+/// The pose-aware re-chunking's settings, with the authors' defaults (shared by `partition`
+/// and `reconstruct`).
+#[derive(clap::Args, Clone, Copy, Debug)]
+pub struct PoseWeighting {
+    /// Softmax temperature γ of the pose propagation: each frame outside chunk 0 gets the
+    /// softmax(s/γ)-weighted mean of chunk 0's camera centres (the authors' default: 0.001).
+    #[arg(long, default_value_t = 0.001)]
+    pub gamma: f64,
+    /// Weight ε of the pose proximity in the re-chunking score δ − ε·exp(−d/τ) (the authors'
+    /// default: 0.005).
+    #[arg(long, default_value_t = 0.005)]
+    pub epsilon: f64,
+    /// Absolute τ of the pose proximity; default (the authors'): the median pairwise distance
+    /// of the pseudo camera centres.
+    #[arg(long)]
+    pub tau: Option<f64>,
+}
+
 #[derive(clap::Args)]
 pub struct Args {
     #[command(flatten)]
@@ -52,13 +70,8 @@ struct PartitionArgs {
     /// Re-search every chunk in the refinement instead of freezing chunk 0.
     #[arg(long)]
     rechunk_all: bool,
-    #[arg(long, default_value_t = 0.001)]
-    gamma: f64,
-    #[arg(long, default_value_t = 0.005)]
-    epsilon: f64,
-    /// Absolute τ (default: the median pairwise pseudo-position distance).
-    #[arg(long)]
-    tau: Option<f64>,
+    #[command(flatten)]
+    pose: PoseWeighting,
     /// JSON list of chunk lists (anchor first), like `initial_chunks` in the fixtures.
     #[arg(long)]
     initial_split: Option<PathBuf>,
@@ -198,9 +211,9 @@ pub fn run(a: Args) -> Result<()> {
             RngArg::Numpy => RngKind::NumpyLegacy,
         },
         rechunk_all: a.rechunk_all,
-        gamma: a.gamma,
-        epsilon: a.epsilon,
-        tau: a.tau,
+        gamma: a.pose.gamma,
+        epsilon: a.pose.epsilon,
+        tau: a.pose.tau,
         initial_split,
     };
     let (mut plan, mut report) = partition::partition(&sim, &cfg)?;

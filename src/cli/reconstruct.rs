@@ -73,18 +73,8 @@ pub struct Args {
     /// Outer passes of both swap searches; 0 disables them (the authors' default: 5).
     #[arg(long, default_value_t = 5)]
     iters: usize,
-    /// Softmax temperature γ of the pose propagation: each frame outside chunk 0 gets the
-    /// softmax(s/γ)-weighted mean of chunk 0's camera centres (the authors' default: 0.001).
-    #[arg(long, default_value_t = 0.001)]
-    gamma: f64,
-    /// Weight ε of the pose proximity in the re-chunking score δ − ε·exp(−d/τ) (the authors'
-    /// default: 0.005).
-    #[arg(long, default_value_t = 0.005)]
-    epsilon: f64,
-    /// Absolute τ of the pose proximity; default (the authors'): the median pairwise distance
-    /// of the pseudo camera centres.
-    #[arg(long)]
-    tau: Option<f64>,
+    #[command(flatten)]
+    pose: super::partition::PoseWeighting,
     /// Which chunks the pose-aware re-chunking searches: `remaining` freezes chunk 0 and reuses
     /// its results (the authors' scripts: `--rechunk_remaining_only`); `all` re-searches every
     /// chunk and runs chunk 0 again when its frames changed (their Python default).
@@ -338,9 +328,9 @@ fn go<B: Backend + MemoryProbe>(
             RngArg::Chacha => RngKind::ChaCha,
             RngArg::Numpy => RngKind::NumpyLegacy,
         },
-        gamma: a.gamma,
-        epsilon: a.epsilon,
-        tau: a.tau,
+        gamma: a.pose.gamma,
+        epsilon: a.pose.epsilon,
+        tau: a.pose.tau,
         rechunk_all: a.rechunk == RechunkArg::All,
         anchor: a.anchor,
         anchors: a.anchors,

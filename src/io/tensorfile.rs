@@ -123,18 +123,11 @@ pub fn write_typed(
     tensors: &[(String, Vec<usize>, TensorData)],
     metadata: &BTreeMap<String, String>,
 ) -> Result<()> {
-    let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = tensors
-        .iter()
-        .map(|(n, s, d)| {
-            let (dtype, bytes) = d.dtype_and_bytes();
-            let v = safetensors::tensor::TensorView::new(dtype, s.clone(), bytes)
-                .with_context(|| format!("tensor {n}: {} values for shape {s:?}", d.len()))?;
-            Ok((n.clone(), v))
-        })
-        .collect::<Result<_>>()?;
-    let meta: HashMap<String, String> = metadata.clone().into_iter().collect();
-    let bytes = safetensors::serialize(views, Some(meta))?;
-    crate::io::atomic::write_bytes(path, &bytes)
+    let items = tensors.iter().map(|(n, s, d)| {
+        let (dtype, bytes) = d.dtype_and_bytes();
+        (n.as_str(), s.as_slice(), dtype, bytes, d.len())
+    });
+    serialize_atomically(path, items, metadata)
 }
 
 /// Writes named f32 tensors atomically (temporary file in the same directory, then rename).
@@ -143,16 +136,24 @@ pub fn write(
     tensors: &[(String, Vec<usize>, Vec<f32>)],
     metadata: &BTreeMap<String, String>,
 ) -> Result<()> {
-    let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = tensors
-        .iter()
-        .map(|(n, s, d)| {
-            let v = safetensors::tensor::TensorView::new(
-                Dtype::F32,
-                s.clone(),
-                bytemuck::cast_slice(d),
-            )
-            .with_context(|| format!("tensor {n}: {} values for shape {s:?}", d.len()))?;
-            Ok((n.clone(), v))
+    let items = tensors.iter().map(|(n, s, d)| {
+        let bytes: &[u8] = bytemuck::cast_slice(d);
+        (n.as_str(), s.as_slice(), Dtype::F32, bytes, d.len())
+    });
+    serialize_atomically(path, items, metadata)
+}
+
+/// `(name, shape, dtype, bytes, values)` per tensor → one safetensors file, written atomically.
+fn serialize_atomically<'a>(
+    path: &Path,
+    items: impl Iterator<Item = (&'a str, &'a [usize], Dtype, &'a [u8], usize)>,
+    metadata: &BTreeMap<String, String>,
+) -> Result<()> {
+    let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = items
+        .map(|(n, s, dtype, bytes, len)| {
+            let v = safetensors::tensor::TensorView::new(dtype, s.to_vec(), bytes)
+                .with_context(|| format!("tensor {n}: {len} values for shape {s:?}"))?;
+            Ok((n.to_string(), v))
         })
         .collect::<Result<_>>()?;
     let meta: HashMap<String, String> = metadata.clone().into_iter().collect();

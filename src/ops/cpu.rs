@@ -175,6 +175,53 @@ pub fn rope_head(v: &mut [f32], row: u32, col: u32, base: f32) {
     }
 }
 
+/// Source rows (or columns) and weight of output coordinate `o` of a bilinear resize from `inp`
+/// to `out` samples, align_corners = true.
+pub fn bilinear_tap(o: usize, out: usize, inp: usize) -> (usize, usize, f32) {
+    let s = if out > 1 {
+        o as f32 * (inp as f32 - 1.0) / (out as f32 - 1.0)
+    } else {
+        0.0
+    };
+    let i0 = (s.floor() as usize).min(inp - 1);
+    let i1 = (i0 + 1).min(inp - 1);
+    (i0, i1, s - i0 as f32)
+}
+
+/// Mean over axis 1 of `[a, b, c]` into `out` `[a, c]`, summed in f64 in token order.
+pub fn mean1_into(x: &[f32], a: usize, b: usize, c: usize, out: &mut [f32]) {
+    let mut acc = vec![0f64; c];
+    for i in 0..a {
+        acc.fill(0.0);
+        for j in 0..b {
+            for (s, &v) in acc.iter_mut().zip(&x[(i * b + j) * c..(i * b + j + 1) * c]) {
+                *s += v as f64;
+            }
+        }
+        for (o, s) in out[i * c..(i + 1) * c].iter_mut().zip(&acc) {
+            *o = (s / b as f64) as f32;
+        }
+    }
+}
+
+/// Rows of width `c` divided by `max(‖row‖₂, 1e-12)` (norm in f64).
+pub fn l2_normalize_into(x: &[f32], c: usize, out: &mut [f32]) {
+    if c == 0 {
+        return;
+    }
+    for (row, o) in x.chunks_exact(c).zip(out.chunks_exact_mut(c)) {
+        let n = row
+            .iter()
+            .map(|&v| (v as f64).powi(2))
+            .sum::<f64>()
+            .sqrt()
+            .max(1e-12);
+        for (o, &v) in o.iter_mut().zip(row) {
+            *o = (v as f64 / n) as f32;
+        }
+    }
+}
+
 fn t(data: Vec<f32>, shape: Vec<usize>) -> CpuTensor {
     CpuTensor {
         data: Arc::new(data),
@@ -198,9 +245,7 @@ impl Backend for Cpu {
         x.shape.clone()
     }
     fn reshape(&self, x: &CpuTensor, shape: &[usize]) -> Result<CpuTensor> {
-        if shape.iter().product::<usize>() != x.numel() {
-            return Err(shape_err("reshape", format!("{:?} -> {shape:?}", x.shape)));
-        }
+        shapes::reshape(&x.shape, shape)?;
         Ok(CpuTensor {
             data: x.data.clone(),
             shape: shape.to_vec(),
@@ -492,23 +537,9 @@ impl Backend for Cpu {
     }
 
     fn resize_bilinear(&self, x: &CpuTensor, ho: usize, wo: usize) -> Result<CpuTensor> {
-        if x.shape.len() != 4 || ho == 0 || wo == 0 {
-            return Err(shape_err(
-                "resize_bilinear",
-                format!("{:?} -> {ho}x{wo}", x.shape),
-            ));
-        }
+        shapes::resize(&x.shape, ho, wo)?;
         let (n, c, h, w) = (x.shape[0], x.shape[1], x.shape[2], x.shape[3]);
-        let src = |o: usize, out: usize, inp: usize| -> (usize, usize, f32) {
-            let s = if out > 1 {
-                o as f32 * (inp as f32 - 1.0) / (out as f32 - 1.0)
-            } else {
-                0.0
-            };
-            let i0 = (s.floor() as usize).min(inp - 1);
-            let i1 = (i0 + 1).min(inp - 1);
-            (i0, i1, s - i0 as f32)
-        };
+        let src = bilinear_tap;
         let mut out = vec![0f32; n * c * ho * wo];
         for p in 0..n * c {
             let plane = &x.data[p * h * w..(p + 1) * h * w];
@@ -597,35 +628,16 @@ impl Backend for Cpu {
     }
 
     fn mean1(&self, x: &CpuTensor) -> Result<CpuTensor> {
-        if x.shape.len() != 3 || x.shape[1] == 0 {
-            return Err(shape_err("mean1", format!("{:?}", x.shape)));
-        }
-        let (a, b, c) = (x.shape[0], x.shape[1], x.shape[2]);
+        let (a, b, c) = shapes::mean1(&x.shape)?;
         let mut out = vec![0f32; a * c];
-        for i in 0..a {
-            for k in 0..c {
-                let s: f64 = (0..b).map(|j| x.data[(i * b + j) * c + k] as f64).sum();
-                out[i * c + k] = (s / b as f64) as f32;
-            }
-        }
+        mean1_into(&x.data, a, b, c, &mut out);
         Ok(t(out, vec![a, c]))
     }
 
     fn l2_normalize(&self, x: &CpuTensor) -> Result<CpuTensor> {
         let (r, c) = rows_cols(&x.shape);
         let mut out = vec![0f32; r * c];
-        for i in 0..r {
-            let row = &x.data[i * c..(i + 1) * c];
-            let n = row
-                .iter()
-                .map(|&v| (v as f64).powi(2))
-                .sum::<f64>()
-                .sqrt()
-                .max(1e-12);
-            for k in 0..c {
-                out[i * c + k] = (row[k] as f64 / n) as f32;
-            }
-        }
+        l2_normalize_into(&x.data, c, &mut out);
         Ok(t(out, x.shape.clone()))
     }
 

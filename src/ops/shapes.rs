@@ -144,6 +144,30 @@ pub fn conv_transpose2d(
     Ok((x[0], x[1], x[2], x[3], co, w[2]))
 }
 
+/// Same elements, new shape.
+pub fn reshape(x: &[usize], shape: &[usize]) -> Result<()> {
+    if numel(shape) != numel(x) {
+        return Err(err("reshape", format!("{x:?} -> {shape:?}")));
+    }
+    Ok(())
+}
+
+/// NCHW resized to `ho × wo`.
+pub fn resize(x: &[usize], ho: usize, wo: usize) -> Result<()> {
+    if x.len() != 4 || ho == 0 || wo == 0 || x[2] == 0 || x[3] == 0 {
+        return Err(err("resize_bilinear", format!("{x:?} -> {ho}x{wo}")));
+    }
+    Ok(())
+}
+
+/// `[A, B, C]` averaged over B: `(A, B, C)`.
+pub fn mean1(x: &[usize]) -> Result<(usize, usize, usize)> {
+    if x.len() != 3 || x[1] == 0 {
+        return Err(err("mean1", format!("{x:?}")));
+    }
+    Ok((x[0], x[1], x[2]))
+}
+
 pub fn narrow1(x: &[usize], start: usize, len: usize) -> Result<()> {
     if x.len() < 2 || start + len > x[1] {
         return Err(err(

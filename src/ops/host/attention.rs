@@ -21,8 +21,9 @@ pub struct QkNormRef<'a> {
     pub eps: f32,
 }
 
-/// Queries per task and the most keys scored at once: 256×1024 scores (1 MiB) stay in L2; a
-/// sweep of 32–256 × 256–2048 on VGGT's L = 1041 / 4164 put this corner at the top (±10%).
+/// Queries per task and the most keys scored at once: 256×1024 scores (1 MiB) stay in L2. A
+/// sweep of 32–256 × 256–2048 on L = 1041 / 4164 (one core, while another build shared the
+/// machine) ranged 44–92 GFLOP/s, this corner at the top; most corners were within 10% of it.
 const QUERY_BLOCK: usize = 256;
 const MAX_KEY_BLOCK: usize = 1024;
 

@@ -1,6 +1,8 @@
 //! Dense products on the host through the `gemm` crate (AVX-512 / AVX2 / NEON micro-kernels
-//! chosen at run time; measured 1.2–1.9× `matrixmultiply` on VGGT's shapes on an AVX-512 CPU,
-//! where `matrixmultiply` has no AVX-512 kernel), and the Linear layer built on it.
+//! chosen at run time), and the Linear layer built on it. On a 2-core AVX-512 CPU, `bench
+//! kernels --device cpu` measured this Linear at 1.06–1.49× `matrixmultiply`'s AVX-512 sgemm
+//! over VGGT's six Linear shapes, and single-threaded `gemm` at 148–159 GFLOP/s against
+//! `matrixmultiply`'s 82–133.
 //!
 //! A Linear is split into tasks of output columns (and rows, when there are few columns), one
 //! single-threaded GEMM each: the task's block of the weight is read in place (or widened from

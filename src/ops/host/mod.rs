@@ -19,7 +19,7 @@ use std::sync::Arc;
 
 use rayon::prelude::*;
 
-use super::cpu::apply_unary;
+use super::cpu::{apply_unary, bilinear_tap, l2_normalize_into, mean1_into};
 use super::shapes::{self, err as shape_err, rows_cols};
 use super::{Backend, Binary, Epilogue, MappedWeight, QkNorm, Result, Rope, Unary, WeightDType};
 use crate::gpu::GpuError;
@@ -247,9 +247,7 @@ impl Backend for Host {
     }
 
     fn reshape(&self, x: &HostTensor, shape: &[usize]) -> Result<HostTensor> {
-        if shape.iter().product::<usize>() != x.numel() {
-            return Err(shape_err("reshape", format!("{:?} -> {shape:?}", x.shape)));
-        }
+        shapes::reshape(&x.shape, shape)?;
         Ok(HostTensor {
             store: x.store.clone(),
             shape: shape.to_vec(),
@@ -539,27 +537,11 @@ impl Backend for Host {
 
     fn resize_bilinear(&self, x: &HostTensor, ho: usize, wo: usize) -> Result<HostTensor> {
         self.timed("resize_bilinear", || {
-            if x.shape.len() != 4 || ho == 0 || wo == 0 || x.shape[2] == 0 || x.shape[3] == 0 {
-                return Err(shape_err(
-                    "resize_bilinear",
-                    format!("{:?} -> {ho}x{wo}", x.shape),
-                ));
-            }
+            shapes::resize(&x.shape, ho, wo)?;
             let (n, c, h, w) = (x.shape[0], x.shape[1], x.shape[2], x.shape[3]);
-            // Source taps per output coordinate, as the reference computes them (align_corners).
+            // Source taps per output row and column, computed once.
             let taps = |out: usize, inp: usize| -> Vec<(usize, usize, f32)> {
-                (0..out)
-                    .map(|o| {
-                        let s = if out > 1 {
-                            o as f32 * (inp as f32 - 1.0) / (out as f32 - 1.0)
-                        } else {
-                            0.0
-                        };
-                        let i0 = (s.floor() as usize).min(inp - 1);
-                        let i1 = (i0 + 1).min(inp - 1);
-                        (i0, i1, s - i0 as f32)
-                    })
-                    .collect()
+                (0..out).map(|o| bilinear_tap(o, out, inp)).collect()
             };
             let (ty, tx) = (taps(ho, h), taps(wo, w));
             let xv = x.values();
@@ -699,27 +681,10 @@ impl Backend for Host {
     }
 
     fn mean1(&self, x: &HostTensor) -> Result<HostTensor> {
-        if x.shape.len() != 3 || x.shape[1] == 0 {
-            return Err(shape_err("mean1", format!("{:?}", x.shape)));
-        }
-        let (a, b, c) = (x.shape[0], x.shape[1], x.shape[2]);
+        let (a, b, c) = shapes::mean1(&x.shape)?;
         let xv = x.values();
         let mut out = self.out(a * c);
-        let mut acc = vec![0f64; c];
-        for i in 0..a {
-            acc.fill(0.0);
-            for j in 0..b {
-                for (s, &v) in acc
-                    .iter_mut()
-                    .zip(&xv[(i * b + j) * c..(i * b + j + 1) * c])
-                {
-                    *s += v as f64;
-                }
-            }
-            for (o, s) in out.data[i * c..(i + 1) * c].iter_mut().zip(&acc) {
-                *o = (s / b as f64) as f32;
-            }
-        }
+        mean1_into(&xv, a, b, c, &mut out.data);
         Ok(self.tensor(out, &[a, c]))
     }
 
@@ -727,18 +692,7 @@ impl Backend for Host {
         let (r, c) = rows_cols(&x.shape);
         let xv = x.values();
         let mut out = self.out(r * c);
-        for i in 0..r {
-            let row = &xv[i * c..(i + 1) * c];
-            let n = row
-                .iter()
-                .map(|&v| (v as f64).powi(2))
-                .sum::<f64>()
-                .sqrt()
-                .max(1e-12);
-            for (o, &v) in out.data[i * c..(i + 1) * c].iter_mut().zip(row) {
-                *o = (v as f64 / n) as f32;
-            }
-        }
+        l2_normalize_into(&xv, c, &mut out.data);
         Ok(self.tensor(out, &x.shape))
     }
 

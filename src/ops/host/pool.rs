@@ -119,8 +119,8 @@ impl BufferPool {
 
 /// A zeroed buffer. It comes from calloc, so its pages cost nothing until written; large ones
 /// are marked for transparent huge pages first, which turns 512 page faults (each zeroing 4 KiB
-/// in the kernel) into one and spares the GEMMs TLB misses. On the first frame of a run, faults
-/// on fresh buffers were a sixth of the time.
+/// in the kernel) into one and spares the GEMMs TLB misses. In a `perf` profile of `bench model`
+/// (weight upload plus one frame) the kernel's page zeroing was 17% of the samples.
 pub fn fresh(len: usize) -> Vec<f32> {
     let v = vec![0f32; len];
     advise_huge_pages(v.as_ptr() as usize, len * 4);
