@@ -17,6 +17,7 @@ pub mod model;
 pub mod ops;
 pub mod partition;
 pub mod pipeline;
+pub mod scene;
 
 pub use gpu::{Gpu, GpuOptions, Tensor};
 pub use wgpu;

@@ -37,7 +37,7 @@ fn main() -> anyhow::Result<()> {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
-    match cli.command {
+    let result = match cli.command {
         Command::Info(a) => cli::info::run(a),
         Command::Inspect(a) => cli::inspect::run(a),
         Command::Infer(a) => cli::infer::run(a),
@@ -45,5 +45,25 @@ fn main() -> anyhow::Result<()> {
         Command::Partition(a) => cli::partition::run(a),
         Command::Reconstruct(a) => cli::reconstruct::run(a),
         Command::Bench(a) => cli::bench::run(a),
+    };
+    result.map_err(with_memory_advice)
+}
+
+/// The library's out-of-memory error names the budget; the flags that set and avoid it are the
+/// CLI's to name.
+fn with_memory_advice(e: anyhow::Error) -> anyhow::Error {
+    let oom = e.chain().any(|c| {
+        matches!(
+            c.downcast_ref::<davggt::gpu::GpuError>(),
+            Some(davggt::gpu::GpuError::OutOfMemory { .. })
+        )
+    });
+    if oom {
+        e.context(
+            "davggt's GPU memory budget (--gpu-memory / DAVGGT_GPU_MEMORY) was exceeded; a \
+             chunked run (--partition da with a smaller --chunk-size) bounds memory by the chunk",
+        )
+    } else {
+        e
     }
 }

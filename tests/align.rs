@@ -3,12 +3,28 @@
 
 use davggt::geometry::align::{
     AnchorPair, DepthView, Extrinsic, Intrinsic, Sim3, Sim3FitOptions, authors_apply_pose,
-    authors_depth_scale, authors_pose_transform, camera_center, fit_sim3_anchors, fit_sim3_robust,
-    rotation_angle_deg, umeyama_weighted, unproject_pixel,
+    authors_depth_scale, authors_pose_transform, camera_from_nalgebra, fit_sim3_anchors,
+    fit_sim3_robust, rotation_angle_deg, umeyama_weighted,
 };
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+
+/// The library's camera centre, in the alignment's matrices.
+fn camera_center(e: &Extrinsic) -> Vector3<f64> {
+    let c = camera_from_nalgebra(e, &Intrinsic::identity())
+        .unwrap()
+        .center();
+    Vector3::new(c.x, c.y, c.z)
+}
+
+/// The library's unprojection of pixel column `u`, row `v`, in the alignment's matrices.
+fn unproject_pixel(e: &Extrinsic, k: &Intrinsic, u: usize, v: usize, d: f64) -> Vector3<f64> {
+    let p = camera_from_nalgebra(e, k)
+        .unwrap()
+        .unproject(u as f64, v as f64, d);
+    Vector3::new(p.x, p.y, p.z)
+}
 
 fn gauss(rng: &mut ChaCha8Rng) -> f64 {
     // Box–Muller: no distribution crate needed.
@@ -133,8 +149,7 @@ fn observe_marked(
 
 fn view<'a>(e: Extrinsic, depth: &'a [f32], conf: &'a [f32]) -> DepthView<'a> {
     DepthView {
-        extrinsic: e,
-        intrinsic: intrinsic(),
+        camera: camera_from_nalgebra(&e, &intrinsic()).unwrap(),
         depth,
         conf: Some(conf),
         height: H,

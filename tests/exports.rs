@@ -6,9 +6,8 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use davggt::io::export::{
-    self, ConfFilter, ExportOptions, Frame, FrameWindow, PointSource, Reconstruction,
-};
+use davggt::io::export::{self, ConfFilter, ExportOptions, PointSource};
+use davggt::scene::{Camera, FramePrediction, FrameWindow, Intrinsics, Photo, Reconstruction};
 use nalgebra::{Matrix3, Matrix4, Quaternion, UnitQuaternion, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -111,6 +110,40 @@ fn t_of(e: &[[f64; 4]; 3]) -> Vector3<f64> {
     Vector3::new(e[0][3], e[1][3], e[2][3])
 }
 
+/// One frame as the checks below read it: its prediction and its photo side by side, cameras as
+/// plain row-major matrices.
+struct Frame<'a> {
+    source: &'a str,
+    model_size: (u32, u32),
+    window: FrameWindow,
+    extrinsic: [[f64; 4]; 3],
+    intrinsic: [[f64; 3]; 3],
+    depth: &'a [f32],
+    depth_conf: &'a [f32],
+    colors: &'a [[u8; 3]],
+}
+
+fn view<'a>(f: &'a FramePrediction, p: &'a Photo) -> Frame<'a> {
+    Frame {
+        source: &p.source,
+        model_size: (f.width as u32, f.height as u32),
+        window: p.window,
+        extrinsic: f.camera.extrinsic,
+        intrinsic: f.camera.intrinsics.to_matrix(),
+        depth: &f.depth,
+        depth_conf: &f.depth_conf,
+        colors: &p.colors,
+    }
+}
+
+fn views(r: &Reconstruction) -> Vec<Frame<'_>> {
+    r.frames
+        .iter()
+        .zip(&r.photos)
+        .map(|(f, p)| view(f, p))
+        .collect()
+}
+
 /// Independent unprojection: VGGT §8, integer pixel indices, `X = Rᵀ(x_cam − t)`.
 fn unproject_here(f: &Frame, u: u32, v: u32, d: f64) -> Vector3<f64> {
     let k = f.intrinsic;
@@ -126,6 +159,7 @@ fn scene(seed: u64) -> (Reconstruction, Vec<Prep>) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let preps = preps();
     let mut frames = Vec::new();
+    let mut photos = Vec::new();
     for (i, p) in preps.iter().enumerate() {
         let (w, h) = p.model;
         let (r, t) = if i == 0 {
@@ -141,34 +175,40 @@ fn scene(seed: u64) -> (Reconstruction, Vec<Prep>) {
             )
         };
         let f = rng.random_range(20.0..40.0);
-        let intrinsic = [
-            [f, 0.0, w as f64 / 2.0],
-            [0.0, f * rng.random_range(0.9..1.1), h as f64 / 2.0],
-            [0.0, 0.0, 1.0],
-        ];
+        let intrinsics = Intrinsics {
+            fx: f,
+            fy: f * rng.random_range(0.9..1.1),
+            cx: w as f64 / 2.0,
+            cy: h as f64 / 2.0,
+        };
         let n = (w * h) as usize;
         let depth: Vec<f32> = (0..n).map(|_| rng.random_range(1.0..5.0)).collect();
         let depth_conf: Vec<f32> = (0..n).map(|_| rng.random_range(1.0..10.0)).collect();
         let colors: Vec<[u8; 3]> = (0..n)
             .map(|_| [rng.random(), rng.random(), rng.random()])
             .collect();
-        let mut frame = Frame {
-            source: format!("photos/img_{i}.jpg"),
-            original_size: p.original,
-            model_size: p.model,
-            window: FrameWindow::from_resize(p.original, p.resized, p.crop, p.pad),
-            extrinsic: extrinsic_of(&r, &t),
-            intrinsic,
+        let mut frame = FramePrediction {
+            width: w as usize,
+            height: h as usize,
+            camera: Camera {
+                extrinsic: extrinsic_of(&r, &t),
+                intrinsics,
+            },
             depth,
             depth_conf,
             world_points: None,
             world_points_conf: None,
+        };
+        let photo = Photo {
+            source: format!("photos/img_{i}.jpg"),
+            original_size: p.original,
+            window: FrameWindow::from_resize(p.original, p.resized, p.crop, p.pad),
             colors,
         };
         let wp: Vec<[f32; 3]> = (0..n)
             .map(|k| {
                 let (u, v) = ((k as u32) % w, (k as u32) / w);
-                let x = unproject_here(&frame, u, v, frame.depth[k] as f64);
+                let x = unproject_here(&view(&frame, &photo), u, v, frame.depth[k] as f64);
                 [
                     x.x as f32 + rng.random_range(-0.01..0.01),
                     x.y as f32,
@@ -179,8 +219,9 @@ fn scene(seed: u64) -> (Reconstruction, Vec<Prep>) {
         frame.world_points = Some(wp);
         frame.world_points_conf = Some((0..n).map(|_| rng.random_range(1.0..10.0)).collect());
         frames.push(frame);
+        photos.push(photo);
     }
-    (Reconstruction::new(frames), preps)
+    (Reconstruction::new(frames, photos), preps)
 }
 
 /// numpy.percentile (linear), by sorting: independent of the library's selection-based one.
@@ -198,8 +239,9 @@ type ExpectedPoint = (usize, u32, u32, Vector3<f64>, [u8; 3], f32);
 
 /// Expected exported points for depth unprojection, computed here.
 fn expected_points(recon: &Reconstruction, preps: &[Prep], pct: f64) -> Vec<ExpectedPoint> {
+    let vs = views(recon);
     let mut cand = Vec::new();
-    for (fi, f) in recon.frames.iter().enumerate() {
+    for (fi, f) in vs.iter().enumerate() {
         let (w, h) = f.model_size;
         for v in 0..h {
             for u in 0..w {
@@ -211,16 +253,14 @@ fn expected_points(recon: &Reconstruction, preps: &[Prep], pct: f64) -> Vec<Expe
     }
     let confs: Vec<f32> = cand
         .iter()
-        .map(|&(fi, u, v)| {
-            recon.frames[fi].depth_conf[(v * recon.frames[fi].model_size.0 + u) as usize]
-        })
+        .map(|&(fi, u, v)| vs[fi].depth_conf[(v * vs[fi].model_size.0 + u) as usize])
         .collect();
     let thr = numpy_percentile(&confs, pct);
     cand.into_iter()
         .zip(confs)
         .filter(|(_, c)| *c >= thr)
         .map(|((fi, u, v), c)| {
-            let f = &recon.frames[fi];
+            let f = &vs[fi];
             let i = (v * f.model_size.0 + u) as usize;
             (
                 fi,
@@ -568,8 +608,8 @@ fn ply_matches_independent_unprojection_and_percentile_filter() {
         .iter()
         .zip(&preps)
         .map(|(f, p)| {
-            (0..f.model_size.1)
-                .flat_map(|v| (0..f.model_size.0).map(move |u| (u, v)))
+            (0..f.height as u32)
+                .flat_map(|v| (0..f.width as u32).map(move |u| (u, v)))
                 .filter(|&(u, v)| p.on_photo(u, v))
                 .count()
         })
@@ -598,7 +638,7 @@ fn colmap_text_round_trip_and_conventions() {
     let m = read_colmap_text(&out.join("sparse/0"));
     assert_eq!(m.cams.len(), recon.frames.len());
     assert_eq!(m.imgs.len(), recon.frames.len());
-    for (i, f) in recon.frames.iter().enumerate() {
+    for (i, f) in views(&recon).iter().enumerate() {
         let c = &m.cams[i];
         let p = preps[i];
         assert_eq!((c.id, c.model.as_str()), (i as u32 + 1, "PINHOLE"));
@@ -708,8 +748,8 @@ fn synthetic_scene_points_project_back_to_original_pixels() {
                 .iter()
                 .zip(&preps)
                 .map(|(f, p)| {
-                    (0..f.model_size.1)
-                        .flat_map(|v| (0..f.model_size.0).map(move |u| (u, v)))
+                    (0..f.height as u32)
+                        .flat_map(|v| (0..f.width as u32).map(move |u| (u, v)))
                         .filter(|&(u, v)| p.on_photo(u, v))
                         .count()
                 })
@@ -717,7 +757,7 @@ fn synthetic_scene_points_project_back_to_original_pixels() {
             assert_eq!(model.pts.len(), on_photo);
             // Source pixels, found here by unprojecting every on-photo pixel independently.
             let mut sources: HashMap<usize, Vec<(u32, u32, Vector3<f64>)>> = HashMap::new();
-            for (fi, f) in recon.frames.iter().enumerate() {
+            for (fi, f) in views(&recon).iter().enumerate() {
                 for v in 0..f.model_size.1 {
                     for u in 0..f.model_size.0 {
                         if preps[fi].on_photo(u, v) {
@@ -773,8 +813,8 @@ fn transforms_json_is_opengl_inverse_of_extrinsic() {
     let frames = doc["frames"].as_array().unwrap();
     assert_eq!(frames.len(), recon.frames.len());
     let flip = Matrix4::from_diagonal(&nalgebra::Vector4::new(1.0, -1.0, -1.0, 1.0));
-    for (i, (fr, f)) in frames.iter().zip(&recon.frames).enumerate() {
-        assert_eq!(fr["file_path"], f.source.as_str());
+    for (i, (fr, f)) in frames.iter().zip(views(&recon)).enumerate() {
+        assert_eq!(fr["file_path"], f.source);
         let m = Matrix4::from_fn(|r, c| fr["transform_matrix"][r][c].as_f64().unwrap());
         let e = &f.extrinsic;
         let w2c = Matrix4::from_fn(|r, c| {
@@ -809,7 +849,7 @@ fn depth_and_conf_maps_round_trip() {
     let (_t, out, _) = export(&recon, &ExportOptions::default());
     let cams: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("cameras.json")).unwrap()).unwrap();
-    for (i, f) in recon.frames.iter().enumerate() {
+    for (i, f) in views(&recon).iter().enumerate() {
         let (w, h) = f.model_size;
         for (dir, data, key) in [
             ("depth", &f.depth, "depth_png_scale"),
@@ -865,9 +905,9 @@ fn cameras_json_states_frames_windows_and_conventions() {
     );
     let frames = doc["frames"].as_array().unwrap();
     assert_eq!(frames.len(), recon.frames.len());
-    for (i, (fr, f)) in frames.iter().zip(&recon.frames).enumerate() {
+    for (i, (fr, f)) in frames.iter().zip(views(&recon)).enumerate() {
         let p = preps[i];
-        assert_eq!(fr["source"], f.source.as_str());
+        assert_eq!(fr["source"], f.source);
         assert_eq!(
             fr["original_size"],
             serde_json::json!([p.original.0, p.original.1])
@@ -926,7 +966,7 @@ fn cameras_json_states_frames_windows_and_conventions() {
         for (key, pct) in [("median", 50.0), ("p5", 5.0), ("p95", 95.0)] {
             assert_eq!(
                 s[key].as_f64().unwrap() as f32,
-                numpy_percentile(&f.depth_conf, pct),
+                numpy_percentile(f.depth_conf, pct),
                 "{key}"
             );
         }
@@ -979,7 +1019,7 @@ fn glb_imports_with_gltf_and_matches_points_and_cameras() {
                     let idx: Vec<u32> = reader.read_indices().unwrap().into_u32().collect();
                     assert_eq!(idx.len(), 16 * n);
                     assert!(idx.iter().all(|&i| (i as usize) < pos.len()));
-                    for (i, f) in recon.frames.iter().enumerate() {
+                    for (i, f) in views(&recon).iter().enumerate() {
                         let c = -(r_of(&f.extrinsic).transpose() * t_of(&f.extrinsic));
                         let apex = pos[5 * i];
                         let want = [c.x as f32, -c.y as f32, -c.z as f32];
@@ -1014,7 +1054,7 @@ fn point_head_source_and_seeded_cap() {
     let ply = read_ply(&out.join("points.ply"));
     let mut want = Vec::new();
     for (fi, f) in recon.frames.iter().enumerate() {
-        let (w, h) = f.model_size;
+        let (w, h) = (f.width as u32, f.height as u32);
         for v in 0..h {
             for u in 0..w {
                 let i = (v * w + u) as usize;
@@ -1062,9 +1102,9 @@ fn point_head_source_and_seeded_cap() {
 fn min_depth_masks_near_zero_depth() {
     let (mut recon, preps) = scene(13);
     let f = &mut recon.frames[0];
-    let w = f.model_size.0;
+    let w = f.width as u32;
     // An on-photo pixel with a near-zero depth and the highest confidence.
-    let (u, v) = (0..f.model_size.1)
+    let (u, v) = (0..f.height as u32)
         .flat_map(|v| (0..w).map(move |u| (u, v)))
         .find(|&(u, v)| preps[0].on_photo(u, v))
         .unwrap();
@@ -1178,7 +1218,7 @@ fn failures_after_writing_began_leave_no_partial_results() {
     let t = tmp();
     // Duplicate COLMAP names fail after the depth maps were already staged.
     let (mut recon, _) = scene(15);
-    recon.frames[1].source = "elsewhere/img_0.jpg".into();
+    recon.photos[1].source = "elsewhere/img_0.jpg".into();
     let out = t.path().join("results");
     let e = export::export_all(&recon, &out, &ExportOptions::default()).unwrap_err();
     assert!(format!("{e:#}").contains("img_0.jpg"), "{e:#}");
@@ -1202,16 +1242,17 @@ fn failures_after_writing_began_leave_no_partial_results() {
     let e = export::export_all(&recon, &out2, &ExportOptions::default()).unwrap_err();
     let msg = format!("{e:#}");
     assert!(msg.contains("frame 2") && msg.contains("depth"), "{msg}");
-    let (mut recon, _) = scene(16);
-    recon.frames[1].intrinsic[0][1] = 3.0;
-    let e = export::export_all(&recon, &out2, &ExportOptions::default()).unwrap_err();
+    // A skewed K cannot become a camera.
+    let mut k = [20.0f32, 0.0, 14.0, 0.0, 20.0, 14.0, 0.0, 0.0, 1.0];
+    k[1] = 3.0;
+    let e = Camera::from_vggt(&[0.0; 12], &k).unwrap_err();
     assert!(format!("{e:#}").contains("skew"), "{e:#}");
     let (mut recon, _) = scene(16);
-    recon.frames[1].extrinsic[0][0] = 2.0;
+    recon.frames[1].camera.extrinsic[0][0] = 2.0;
     let e = export::export_all(&recon, &out2, &ExportOptions::default()).unwrap_err();
     assert!(format!("{e:#}").contains("not a rotation"), "{e:#}");
     let e = export::export_all(
-        &Reconstruction::new(vec![]),
+        &Reconstruction::new(vec![], vec![]),
         &out2,
         &ExportOptions::default(),
     )
@@ -1253,10 +1294,10 @@ fn library_percentile_matches_numpy_definition() {
 
 #[test]
 fn synthetic_frames_export_a_consistent_plane() {
-    let frames: Vec<Frame> = (0..3)
+    let (frames, photos): (Vec<_>, Vec<_>) = (0..3)
         .map(|i| {
             let window = FrameWindow::from_resize((90, 60), (21, 14), (0, 0), (0, 0));
-            export::scene::synthetic_frame(
+            davggt::pipeline::synthetic::synthetic_frame(
                 i,
                 format!("f{i}.png"),
                 (90, 60),
@@ -1266,7 +1307,7 @@ fn synthetic_frames_export_a_consistent_plane() {
             )
         })
         .collect();
-    let recon = Reconstruction::new(frames);
+    let recon = Reconstruction::new(frames, photos);
     for source in [PointSource::DepthUnprojection, PointSource::PointHead] {
         let opts = ExportOptions {
             point_source: source,
@@ -1281,7 +1322,7 @@ fn synthetic_frames_export_a_consistent_plane() {
         }
     }
     assert_eq!(
-        recon.frames[0].extrinsic,
+        recon.frames[0].camera.extrinsic,
         [
             [1.0, 0.0, 0.0, 0.0],
             [0.0, 1.0, 0.0, 0.0],
@@ -1293,7 +1334,7 @@ fn synthetic_frames_export_a_consistent_plane() {
 #[test]
 fn colmap_text_refuses_names_with_spaces() {
     let (mut recon, _) = scene(18);
-    recon.frames[2].source = "photos/IMG 0002.jpg".into();
+    recon.photos[2].source = "photos/IMG 0002.jpg".into();
     let t = tmp();
     let out = t.path().join("r");
     let e = export::export_all(&recon, &out, &ExportOptions::default()).unwrap_err();

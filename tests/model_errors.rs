@@ -7,9 +7,10 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use davggt::io::tensorfile::{self, HostTensor};
-use davggt::model::{Config, HostPredictions, Vggt, Weights};
+use davggt::model::{Config, HostOutputs, Vggt, Weights};
 use davggt::ops::Backend;
 use davggt::ops::cpu::Cpu;
+use davggt::scene::fixture_tensors;
 
 struct Tiny {
     cfg: Config,
@@ -28,9 +29,18 @@ fn model<B: Backend>(b: &B, t: &Tiny) -> Vggt<B> {
     Vggt::load(b, &t.cfg, &t.dir.join("weights.safetensors")).unwrap()
 }
 
-fn run<B: Backend>(b: &B, m: &Vggt<B>, data: &[f32], shape: &[usize]) -> HostPredictions {
+fn run<B: Backend>(b: &B, m: &Vggt<B>, data: &[f32], shape: &[usize]) -> HostOutputs {
     let x = b.upload(data, shape).unwrap();
     m.forward(b, &x).unwrap().read_back(b).unwrap()
+}
+
+/// One of the official outputs, decoded cameras included, by its fixture name.
+fn output(p: &HostOutputs, name: &str) -> Vec<f32> {
+    fixture_tensors(p)
+        .into_iter()
+        .find(|(n, _, _)| n == name)
+        .unwrap_or_else(|| panic!("no output {name}"))
+        .2
 }
 
 /// Frames of `[S, 3, H, W]` data in the given order.
@@ -63,7 +73,7 @@ fn check_permutation<B: Backend>(b: &B, t: &Tiny, label: &str) {
     let s = 3;
     let map = [0usize, 2, 1];
     let mut worst = 0f32;
-    let pose_list = |p: &HostPredictions, it: usize, f: usize| -> Vec<f32> {
+    let pose_list = |p: &HostOutputs, it: usize, f: usize| -> Vec<f32> {
         p.pose_enc_list[(it * s + f) * 9..(it * s + f) * 9 + 9].to_vec()
     };
     for (f, &g) in map.iter().enumerate() {
@@ -85,13 +95,13 @@ fn check_permutation<B: Backend>(b: &B, t: &Tiny, label: &str) {
             ),
             (
                 "extrinsic",
-                frame(&swapped.extrinsic, s, f).to_vec(),
-                frame(&base.extrinsic, s, g).to_vec(),
+                frame(&output(&swapped, "camera.extrinsic"), s, f).to_vec(),
+                frame(&output(&base, "camera.extrinsic"), s, g).to_vec(),
             ),
             (
                 "world_points_from_depth",
-                frame(&swapped.world_points_from_depth, s, f).to_vec(),
-                frame(&base.world_points_from_depth, s, g).to_vec(),
+                frame(&output(&swapped, "world_points_from_depth"), s, f).to_vec(),
+                frame(&output(&base, "world_points_from_depth"), s, g).to_vec(),
             ),
             (
                 "pose_enc_list[0]",
@@ -126,7 +136,10 @@ fn check_permutation<B: Backend>(b: &B, t: &Tiny, label: &str) {
         frame(&moved.world_points, s, 0),
         frame(&base.world_points, s, 2),
     );
-    let e = max_diff(frame(&moved.extrinsic, s, 1), frame(&base.extrinsic, s, 0));
+    let e = max_diff(
+        frame(&output(&moved, "camera.extrinsic"), s, 1),
+        frame(&output(&base, "camera.extrinsic"), s, 0),
+    );
     eprintln!(
         "{label}: moving frame 2 to position 0 changes world points by {d}, extrinsics by {e}"
     );
@@ -433,7 +446,7 @@ fn random_weights_predict_finite_cameras() {
     for seed in 0..4 {
         let m = Vggt::random(&Cpu, &t.cfg, seed).unwrap();
         let p = run(&Cpu, &m, &t.images.data, &t.images.shape);
-        let named = p.named();
+        let named = fixture_tensors(&p);
         let intr = &named
             .iter()
             .find(|(n, _, _)| n == "camera.intrinsic")

@@ -6,10 +6,10 @@ mod common;
 use std::collections::HashMap;
 
 use davggt::io::tensorfile::{self, HostTensor};
-use davggt::model::vggt::descriptors;
 use davggt::model::{Config, Taps, Vggt};
 use davggt::ops::Backend;
 use davggt::ops::cpu::Cpu;
+use davggt::partition::descriptors;
 
 struct Fixture {
     cfg: Config,
@@ -68,8 +68,9 @@ fn check_all<B: Backend>(b: &B, fx: &Fixture, label: &str) {
     let mut taps = Taps::collect();
     let pred = model.forward_taps(b, &x, &mut taps).unwrap();
     let host = pred.read_back(b).unwrap();
-    let mut got: Vec<(String, Vec<usize>, Vec<f32>)> = host.named();
-    let (m, n, g) = descriptors(b, &pred.patch_tokens).unwrap();
+    let mut got: Vec<(String, Vec<usize>, Vec<f32>)> = davggt::scene::fixture_tensors(&host);
+    let (m, n) = descriptors(b, &pred.patch_tokens).unwrap();
+    let g = b.gram(&n).unwrap();
     let desc = [&m, &n, &g].map(|t| (b.shape(t), b.download(t).unwrap()));
     for (name, (shape, data)) in [
         "descriptor.mean_pooled",
@@ -204,14 +205,10 @@ fn tiny_fixture_host_bf16_checkpoint_matches_the_reference() {
     let run = |name: &str| -> Vec<(String, Vec<usize>, Vec<f32>)> {
         if name == "host" {
             let x = h.upload(&images.data, &images.shape).unwrap();
-            hm.forward(&h, &x).unwrap().read_back(&h).unwrap().named()
+            davggt::scene::fixture_tensors(&hm.forward(&h, &x).unwrap().read_back(&h).unwrap())
         } else {
             let x = Cpu.upload(&images.data, &images.shape).unwrap();
-            cm.forward(&Cpu, &x)
-                .unwrap()
-                .read_back(&Cpu)
-                .unwrap()
-                .named()
+            davggt::scene::fixture_tensors(&cm.forward(&Cpu, &x).unwrap().read_back(&Cpu).unwrap())
         }
     };
     let (got, want) = (run("host"), run("cpu"));

@@ -4,13 +4,62 @@
 mod common;
 
 use davggt::geometry::align::{
-    camera_center, extrinsic_from_row_major, rotation_angle_deg, unproject_depth_map,
+    Extrinsic, Intrinsic, camera_from_nalgebra, extrinsic_from_row_major, rotation_angle_deg,
 };
 use davggt::pipeline::synthetic::{SyntheticModel, SyntheticScene};
 use davggt::pipeline::{
-    AlignMode, ChunkModel, ChunkPredictions, EncodedFrames, Event, PartitionMode,
-    ReconstructOptions, Reconstruction, Stage, Summary, TokenCache, reconstruct,
+    AlignMode, ChunkModel, EncodedFrames, Event, PartitionMode, ReconstructOptions, Stage, Summary,
+    TokenCache, reconstruct,
 };
+use davggt::scene::{FramePrediction, Reconstruction};
+use nalgebra::Vector3;
+
+/// The library's camera centre, in the alignment's matrices.
+fn camera_center(e: &Extrinsic) -> Vector3<f64> {
+    let c = camera_from_nalgebra(e, &Intrinsic::identity())
+        .unwrap()
+        .center();
+    Vector3::new(c.x, c.y, c.z)
+}
+
+/// The library's unprojection of a row-major `h × w` depth map.
+fn unproject_depth_map(
+    e: &Extrinsic,
+    k: &Intrinsic,
+    depth: &[f32],
+    h: usize,
+    w: usize,
+) -> Vec<Vector3<f64>> {
+    camera_from_nalgebra(e, k)
+        .unwrap()
+        .unproject_depth_map(depth, w, h)
+        .into_iter()
+        .map(|p| Vector3::new(p.x, p.y, p.z))
+        .collect()
+}
+
+/// Frames' cameras as VGGT's flat `[S, 3, 4]` f32 extrinsics.
+fn extrinsics(p: &[FramePrediction]) -> Vec<f32> {
+    p.iter().flat_map(|f| f.camera.to_vggt().0).collect()
+}
+
+/// Frames' depth maps as one `[S, H, W]` array.
+fn depths(p: &[FramePrediction]) -> Vec<f32> {
+    p.iter().flat_map(|f| f.depth.iter().copied()).collect()
+}
+
+fn depth_confs(p: &[FramePrediction]) -> Vec<f32> {
+    p.iter()
+        .flat_map(|f| f.depth_conf.iter().copied())
+        .collect()
+}
+
+/// Frames' point-head maps as one `[S, H, W, 3]` array.
+fn world_points(p: &[FramePrediction]) -> Vec<f32> {
+    p.iter()
+        .flat_map(|f| f.world_points.as_ref().unwrap().iter().flatten().copied())
+        .collect()
+}
 
 const H: usize = 5;
 const W: usize = 7;
@@ -42,7 +91,7 @@ struct Errors {
 
 /// Every merged frame against the ground truth expressed in chunk 0's world.
 fn errors(m: &SyntheticModel, r: &Reconstruction) -> Errors {
-    let g0 = m.chunk_frame(&r.chunks[0]);
+    let g0 = m.chunk_frame(&r.chunking.chunks[0]);
     let (h, w) = (m.scene.h, m.scene.w);
     let hw = h * w;
     let mut e = Errors {
@@ -51,9 +100,9 @@ fn errors(m: &SyntheticModel, r: &Reconstruction) -> Errors {
         depth_rel: 0.0,
         points: 0.0,
     };
-    for f in 0..r.frames {
+    for f in 0..r.frames.len() {
         let truth = g0.transform_extrinsic(&m.scene.extrinsic(f));
-        let got = extrinsic_from_row_major(&r.extrinsic[f * 12..(f + 1) * 12]);
+        let got = extrinsic_from_row_major(&extrinsics(&r.frames)[f * 12..(f + 1) * 12]);
         let dr = got.fixed_view::<3, 3>(0, 0) * truth.fixed_view::<3, 3>(0, 0).transpose();
         e.rot_deg = e.rot_deg.max(rotation_angle_deg(&dr.into_owned()));
         e.center = e
@@ -61,7 +110,7 @@ fn errors(m: &SyntheticModel, r: &Reconstruction) -> Errors {
             .max((camera_center(&got) - camera_center(&truth)).norm());
         for i in 0..hw {
             let d_true = m.scene.depth[f * hw + i] as f64 * g0.scale;
-            let rel = (r.depth[f * hw + i] as f64 - d_true).abs() / d_true;
+            let rel = (depths(&r.frames)[f * hw + i] as f64 - d_true).abs() / d_true;
             e.depth_rel = e.depth_rel.max(rel);
         }
         let gt_pts = unproject_depth_map(
@@ -71,13 +120,12 @@ fn errors(m: &SyntheticModel, r: &Reconstruction) -> Errors {
             h,
             w,
         );
-        let pts = r.points_from_depth(f);
+        let pts = r.frames[f].points_from_depth();
         for (i, q) in gt_pts.iter().enumerate() {
             let q = g0.transform_point(q);
-            let d = ((pts[3 * i] as f64 - q.x).powi(2)
-                + (pts[3 * i + 1] as f64 - q.y).powi(2)
-                + (pts[3 * i + 2] as f64 - q.z).powi(2))
-            .sqrt();
+            let d =
+                ((pts[i].x - q.x).powi(2) + (pts[i].y - q.y).powi(2) + (pts[i].z - q.z).powi(2))
+                    .sqrt();
             e.points = e.points.max(d);
         }
     }
@@ -91,17 +139,17 @@ fn every_frame_once_in_input_order_with_the_anchor_from_chunk_0() {
     let (r, s, _) = run(&mut m, &opts(8));
     let k = n / 8;
     assert_eq!(s.chunk_count, k);
-    assert_eq!(s.chunks, r.chunks);
+    assert_eq!(s.chunks, r.chunking.chunks);
     assert_eq!(
         m.calls.len(),
         k,
         "one VGGT pass per chunk, chunk 0 not rerun"
     );
-    assert_eq!(m.calls, r.chunks);
+    assert_eq!(m.calls, r.chunking.chunks);
     assert!(!s.single_pass);
     // Anchor first in every chunk; every other frame in exactly one chunk.
     let mut seen = vec![0; n];
-    for c in &r.chunks {
+    for c in &r.chunking.chunks {
         assert_eq!(c[0], 0);
         for &f in &c[1..] {
             seen[f] += 1;
@@ -111,26 +159,26 @@ fn every_frame_once_in_input_order_with_the_anchor_from_chunk_0() {
     assert!(seen[1..].iter().all(|&c| c == 1), "{seen:?}");
     assert_eq!(s.frame_slots, n + k - 1);
     // Outputs are indexed by input frame, each from its own chunk.
-    assert_eq!(r.frames, n);
-    for (ci, c) in r.chunks.iter().enumerate() {
+    assert_eq!(r.frames.len(), n);
+    for (ci, c) in r.chunking.chunks.iter().enumerate() {
         for &f in &c[1..] {
-            assert_eq!(r.source_chunk[f], ci);
+            assert_eq!(r.chunking.source_chunk[f], ci);
         }
     }
-    assert_eq!(r.source_chunk[0], 0);
+    assert_eq!(r.chunking.source_chunk[0], 0);
     // The anchor's outputs are chunk 0's prediction for it, bit for bit.
     let mut fresh = model(n, 3);
-    let tokens = encode_all(&mut fresh, &r.chunks[0]);
+    let tokens = encode_all(&mut fresh, &r.chunking.chunks[0]);
     let p0 = fresh.run_chunk(&tokens).unwrap();
     let hw = H * W;
-    assert_eq!(&r.extrinsic[..12], &p0.extrinsic[..12]);
-    assert_eq!(&r.depth[..hw], &p0.depth[..hw]);
-    assert_eq!(&r.depth_conf[..hw], &p0.depth_conf[..hw]);
+    assert_eq!(&extrinsics(&r.frames)[..12], &extrinsics(&p0)[..12]);
+    assert_eq!(&depths(&r.frames)[..hw], &depths(&p0)[..hw]);
+    assert_eq!(&depth_confs(&r.frames)[..hw], &depth_confs(&p0)[..hw]);
     // Frames of chunk 0 are copied unchanged too.
-    for (j, &f) in r.chunks[0].iter().enumerate() {
+    for (j, &f) in r.chunking.chunks[0].iter().enumerate() {
         assert_eq!(
-            &r.extrinsic[f * 12..(f + 1) * 12],
-            &p0.extrinsic[j * 12..(j + 1) * 12]
+            &extrinsics(&r.frames)[f * 12..(f + 1) * 12],
+            &extrinsics(&p0)[j * 12..(j + 1) * 12]
         );
     }
     // Encoded once each, in input order.
@@ -161,9 +209,9 @@ fn sim3_alignment_recovers_the_scene_and_authors_keeps_the_scale_drift() {
     let scales: Vec<f64> = s.alignment.iter().map(|a| a.scale).collect();
     assert!(scales.iter().any(|s| (s - 1.0).abs() > 0.05), "{scales:?}");
     // Point-head maps are brought into the same world.
-    let g0 = m.chunk_frame(&r.chunks[0]);
-    let wp = r.world_points.as_ref().unwrap();
-    let f = r.chunks[1][1];
+    let g0 = m.chunk_frame(&r.chunking.chunks[0]);
+    let wp = world_points(&r.frames);
+    let f = r.chunking.chunks[1][1];
     let hw = H * W;
     let gt = unproject_depth_map(
         &m.scene.extrinsic(f),
@@ -206,7 +254,7 @@ fn sim3_alignment_recovers_the_scene_and_authors_keeps_the_scale_drift() {
         e.center > 0.05,
         "authors' translations should drift in scale"
     );
-    assert!(r.world_points.is_none());
+    assert!(r.frames.iter().all(|f| f.world_points.is_none()));
     assert_eq!(s.align, AlignMode::Authors);
 }
 
@@ -221,7 +269,7 @@ fn the_same_seed_gives_the_same_bytes() {
     let o2 = ReconstructOptions { seed: 7, ..o };
     let (c, _, _) = run(&mut model(30, 5), &o2);
     assert_ne!(
-        a.chunks, c.chunks,
+        a.chunking.chunks, c.chunking.chunks,
         "a different seed should give another partition"
     );
 }
@@ -240,7 +288,7 @@ fn too_few_frames_fall_back_to_one_pass_and_say_so() {
         s.notes
     );
     assert!(events.iter().any(|e| matches!(e, Event::Note(_))));
-    assert!(r.alignment.is_empty());
+    assert!(r.chunking.alignment.is_empty());
 }
 
 #[test]
@@ -258,12 +306,9 @@ fn partition_none_is_one_direct_pass_over_all_frames() {
     let mut fresh = model(n, 7);
     let all: Vec<usize> = (0..n).collect();
     let tokens = encode_all(&mut fresh, &all);
-    let p: ChunkPredictions = fresh.run_chunk(&tokens).unwrap();
-    assert_eq!(r.extrinsic, p.extrinsic);
-    assert_eq!(r.intrinsic, p.intrinsic);
-    assert_eq!(r.depth, p.depth);
-    assert_eq!(r.depth_conf, p.depth_conf);
-    assert_eq!(r.world_points, p.world_points);
+    let p: Vec<FramePrediction> = fresh.run_chunk(&tokens).unwrap();
+    // Cameras, depth, confidence and point maps, bit for bit.
+    assert_eq!(r.frames, p);
 }
 
 #[test]
@@ -396,14 +441,14 @@ fn several_anchors_sit_in_every_chunk_and_come_from_chunk_0() {
     let (r, s, _) = run(&mut m, &o);
     assert_eq!(s.anchors.len(), 3);
     assert_eq!(s.anchors[0], 0);
-    for c in &r.chunks {
+    for c in &r.chunking.chunks {
         assert_eq!(&c[..3], &s.anchors[..]);
     }
     for &a in &s.anchors {
-        assert_eq!(r.source_chunk[a], 0);
+        assert_eq!(r.chunking.source_chunk[a], 0);
     }
     let mut seen = vec![0; n];
-    for c in &r.chunks {
+    for c in &r.chunking.chunks {
         for &f in &c[3..] {
             seen[f] += 1;
         }
@@ -413,7 +458,12 @@ fn several_anchors_sit_in_every_chunk_and_come_from_chunk_0() {
     }
     let e = errors(&m, &r);
     assert!(e.rot_deg < 1e-3 && e.center < 1e-5 && e.depth_rel < 1e-5);
-    assert!(r.alignment.iter().all(|a| a.correspondences == 3 * H * W));
+    assert!(
+        r.chunking
+            .alignment
+            .iter()
+            .all(|a| a.correspondences == 3 * H * W)
+    );
     // The authors' alignment is single-anchor, as released.
     let o = ReconstructOptions {
         align: AlignMode::Authors,
@@ -436,9 +486,9 @@ impl ChunkModel for Broken {
     fn encode(&mut self, frames: &[usize]) -> anyhow::Result<EncodedFrames> {
         self.0.encode(frames)
     }
-    fn run_chunk(&mut self, t: &EncodedFrames) -> anyhow::Result<ChunkPredictions> {
+    fn run_chunk(&mut self, t: &EncodedFrames) -> anyhow::Result<Vec<FramePrediction>> {
         let mut p = self.0.run_chunk(t)?;
-        p.depth.pop();
+        p[0].depth.pop();
         Ok(p)
     }
 }
@@ -512,8 +562,8 @@ fn direct(m: &VggtChunkModel<Cpu>, images: &[Vec<f32>]) -> (Vec<f32>, Vec<f32>, 
         .upload(&images.concat(), &[images.len(), 3, TH, TW])
         .unwrap();
     let p = m.model.forward(b, &x).unwrap();
-    let h = p.read_back(b).unwrap();
-    (h.extrinsic, h.depth, h.world_points)
+    let frames = davggt::scene::frame_predictions(&p.read_back(b).unwrap()).unwrap();
+    (extrinsics(&frames), depths(&frames), world_points(&frames))
 }
 
 fn max_abs(a: &[f32], b: &[f32]) -> f32 {
@@ -538,16 +588,19 @@ fn tiny_vggt_partition_none_equals_a_direct_call() {
     };
     let (r, s) = reconstruct(&mut m, &o, &mut |_| {}).unwrap();
     assert!(s.single_pass);
-    assert_eq!(r.extrinsic, e);
-    assert_eq!(r.depth, d);
-    assert_eq!(r.world_points.as_ref().unwrap(), &wp);
+    assert_eq!(extrinsics(&r.frames), e);
+    assert_eq!(depths(&r.frames), d);
+    assert_eq!(world_points(&r.frames), wp);
     // The default f16 token cache: close, not equal.
     let o = ReconstructOptions {
         token_dtype: TokenDtype::F16,
         ..o
     };
     let (r, _) = reconstruct(&mut m, &o, &mut |_| {}).unwrap();
-    let (de, dd) = (max_abs(&r.extrinsic, &e), max_abs(&r.depth, &d));
+    let (de, dd) = (
+        max_abs(&extrinsics(&r.frames), &e),
+        max_abs(&depths(&r.frames), &d),
+    );
     eprintln!("f16 token cache vs direct call: extrinsic {de:.2e}, depth {dd:.2e} max abs");
     assert!(de > 0.0 || dd > 0.0, "f16 rounding should show");
     assert!(de < 1e-2 && dd < 5e-2, "extrinsic {de}, depth {dd}");
@@ -566,9 +619,9 @@ fn tiny_vggt_over_three_chunks() {
     };
     let (r, s) = reconstruct(&mut m, &o, &mut |_| {}).unwrap();
     assert_eq!(s.chunk_count, 3);
-    assert_eq!(r.frames, n);
+    assert_eq!(r.frames.len(), n);
     let mut seen = vec![0; n];
-    for c in &r.chunks {
+    for c in &r.chunking.chunks {
         assert_eq!(c[0], 0);
         for &f in &c[1..] {
             seen[f] += 1;
@@ -576,12 +629,21 @@ fn tiny_vggt_over_three_chunks() {
     }
     assert!(seen[1..].iter().all(|&c| c == 1), "{seen:?}");
     // Chunk 0's frames, the anchor first, are a direct VGGT call on those frames in that order.
-    let c0: Vec<Vec<f32>> = r.chunks[0].iter().map(|&f| images[f].clone()).collect();
+    let c0: Vec<Vec<f32>> = r.chunking.chunks[0]
+        .iter()
+        .map(|&f| images[f].clone())
+        .collect();
     let (e, d, _) = direct(&m, &c0);
     let hw = TH * TW;
-    for (j, &f) in r.chunks[0].iter().enumerate() {
-        assert_eq!(&r.extrinsic[f * 12..(f + 1) * 12], &e[j * 12..(j + 1) * 12]);
-        assert_eq!(&r.depth[f * hw..(f + 1) * hw], &d[j * hw..(j + 1) * hw]);
+    for (j, &f) in r.chunking.chunks[0].iter().enumerate() {
+        assert_eq!(
+            &extrinsics(&r.frames)[f * 12..(f + 1) * 12],
+            &e[j * 12..(j + 1) * 12]
+        );
+        assert_eq!(
+            &depths(&r.frames)[f * hw..(f + 1) * hw],
+            &d[j * hw..(j + 1) * hw]
+        );
     }
     assert_eq!(s.alignment.len(), 2);
     assert!(
@@ -642,11 +704,18 @@ fn every_partition_method_covers_each_frame_once_and_bars_take_the_events() {
             partition: mode,
             ..opts(5)
         };
-        let mut bars = davggt::pipeline::Bars::new(true);
-        let (r, s) = reconstruct(&mut m, &o, &mut |e| bars.handle(e)).unwrap();
+        // Every stage that starts finishes, in order, whatever the partition.
+        let mut open = Vec::new();
+        let (r, s) = reconstruct(&mut m, &o, &mut |e| match e {
+            Event::Started { stage, .. } => open.push(*stage),
+            Event::Finished { stage, .. } => assert_eq!(open.pop(), Some(*stage)),
+            _ => {}
+        })
+        .unwrap();
+        assert!(open.is_empty(), "{mode:?}: {open:?} never finished");
         assert_eq!(s.chunk_count, 4, "{mode:?}");
         let mut seen = vec![0; n];
-        for c in &r.chunks {
+        for c in &r.chunking.chunks {
             assert_eq!(c[0], 0);
             for &f in &c[1..] {
                 seen[f] += 1;

@@ -588,9 +588,10 @@ fn larger_size_and_window_mapping() {
             if mode == PreprocessMode::Pad {
                 assert!(y0.abs() < 1e-9 && (y1 - h as f64).abs() < 1e-9);
             }
-            let [u, v2] = f.original_to_model(w as f64 / 2.0, h as f64 / 2.0);
-            let [x, y] = f.model_to_original(u, v2);
-            assert!((x - w as f64 / 2.0).abs() < 1e-9 && (y - h as f64 / 2.0).abs() < 1e-9);
+            let win = f.window();
+            let centre = glam::DVec2::new(w as f64 / 2.0, h as f64 / 2.0);
+            let back = win.model_to_original(win.original_to_model(centre));
+            assert!((back - centre).length() < 1e-9);
         }
     }
 }

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use davggt::io::preprocess::{self, PreprocessMode, PreprocessOptions};
-use davggt::pipeline::sources::{PreprocessedFrames, window_of};
+use davggt::pipeline::sources::PreprocessedFrames;
 use davggt::pipeline::vggt::FrameSource;
 use serde_json::Value;
 
@@ -365,17 +365,23 @@ fn frame_source_matches_official_batch_padding() {
                     assert_eq!(f32::from(v) / 255.0, mine[ch * h * w + o]);
                 }
             }
-            // The export window and the preprocessing's own map agree on every corner.
+            // The exported photo's window is the official batch's (padding included), and it maps
+            // every corner as resize, crop and placement do.
             let info = &batch.frames[i];
-            let win = window_of(info);
+            let win = src.photo(i).unwrap().window;
+            assert_eq!(win, info.window(), "{mode} frame {i}");
             let [ow, oh] = info.original_size;
+            let [rw, rh] = info.resized_size;
             for (x, y) in [
                 (0.0, 0.0),
                 (ow as f64, 0.0),
                 (0.0, oh as f64),
                 (ow as f64, oh as f64),
             ] {
-                let m = info.original_to_model(x, y);
+                let m = [
+                    x * rw as f64 / ow as f64 - info.crop[0] as f64 + info.placement[0] as f64,
+                    y * rh as f64 / oh as f64 - info.crop[1] as f64 + info.placement[1] as f64,
+                ];
                 let q = win.original_to_model(glam::DVec2::new(x, y));
                 assert!(
                     (q.x - m[0]).abs() < 1e-9 && (q.y - m[1]).abs() < 1e-9,

@@ -64,7 +64,7 @@ pub fn run(device: &super::device::DeviceArgs) -> anyhow::Result<()> {
         return super::bench_host::run(&device.host()?);
     }
     let quick = std::env::var("DAVGGT_BENCH_QUICK").is_ok_and(|v| !v.is_empty() && v != "0");
-    let gpu = Gpu::new_headless(GpuOptions::default())?;
+    let gpu = Gpu::new_headless(super::device::gpu_options(None)?)?;
     println!(
         "adapter: {} ({:?}, {:?} kernels)",
         gpu.info.name, gpu.info.backend, gpu.class
@@ -96,7 +96,7 @@ pub fn run(device: &super::device::DeviceArgs) -> anyhow::Result<()> {
     };
     let g2 = Gpu::new_headless(GpuOptions {
         force_class: Some(other),
-        ..Default::default()
+        ..super::device::gpu_options(None)?
     })?;
     println!("linear, the other variant ({other:?}) on the same adapter");
     bench_linear(&g2, &format!("{other:?} variant"), &shapes[..1])?;

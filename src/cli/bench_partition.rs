@@ -59,7 +59,9 @@ fn fixtures_dir() -> PathBuf {
 }
 
 pub fn run() -> Result<()> {
-    let gpu = davggt::Gpu::new_headless(Default::default()).ok();
+    let gpu = super::device::gpu_options(None)
+        .ok()
+        .and_then(|o| davggt::Gpu::new_headless(o).ok());
     match &gpu {
         Some(g) => println!("GPU: {} ({:?})", g.info.name, g.info.backend),
         None => println!("GPU: none (similarity on the host only)"),

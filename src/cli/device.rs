@@ -43,12 +43,46 @@ pub enum Device {
     Cpu(Host),
 }
 
-/// What `--device auto` resolves to on this machine, and why.
-pub fn auto_choice() -> (DeviceKind, String) {
-    let wanted = std::env::var("DAVGGT_ADAPTER")
+/// `DAVGGT_ADAPTER`: the adapter to pick (a substring of its name or backend).
+pub fn adapter_from_env() -> Option<String> {
+    std::env::var("DAVGGT_ADAPTER")
         .ok()
         .filter(|s| !s.is_empty())
-        .map(|s| s.to_lowercase());
+}
+
+/// `DAVGGT_PROFILE=1`: a per-kernel (GPU) or per-op (CPU) time table.
+pub fn profile_from_env() -> bool {
+    std::env::var("DAVGGT_PROFILE").is_ok_and(|v| v == "1")
+}
+
+/// The GPU options the environment asks for: `DAVGGT_ADAPTER`, `DAVGGT_GPU_MEMORY` (when
+/// `--gpu-memory` is not given) and `DAVGGT_PROFILE`.
+pub fn gpu_options(gpu_memory: Option<&str>) -> Result<GpuOptions> {
+    let (flag, value) = match gpu_memory {
+        Some(v) => ("--gpu-memory", Some(v.to_string())),
+        None => (
+            "DAVGGT_GPU_MEMORY",
+            std::env::var("DAVGGT_GPU_MEMORY")
+                .ok()
+                .filter(|v| !v.trim().is_empty()),
+        ),
+    };
+    let memory_budget = value
+        .as_deref()
+        .map(davggt::gpu::parse_bytes)
+        .transpose()
+        .map_err(|e| anyhow::anyhow!("{flag}: {e}"))?;
+    Ok(GpuOptions {
+        adapter: adapter_from_env(),
+        memory_budget,
+        profile: profile_from_env(),
+        ..Default::default()
+    })
+}
+
+/// What `--device auto` resolves to on this machine, and why.
+pub fn auto_choice() -> (DeviceKind, String) {
+    let wanted = adapter_from_env().map(|s| s.to_lowercase());
     let adapters: Vec<_> = list_adapters()
         .into_iter()
         .filter(|i| {
@@ -117,22 +151,13 @@ impl DeviceArgs {
             threads: self.threads,
             weights_f16: self.f16_weights,
             pool_bytes: None,
-            profile: std::env::var("DAVGGT_PROFILE").is_ok_and(|v| v == "1"),
+            profile: profile_from_env(),
         })?)
     }
 
     /// The headless GPU, with f16 weight storage when asked and supported.
     pub fn gpu(&self) -> Result<Gpu> {
-        let memory_budget = self
-            .gpu_memory
-            .as_deref()
-            .map(davggt::gpu::parse_bytes)
-            .transpose()
-            .map_err(|e| anyhow::anyhow!("--gpu-memory: {e}"))?;
-        let gpu = Gpu::new_headless(GpuOptions {
-            memory_budget,
-            ..Default::default()
-        })?;
+        let gpu = Gpu::new_headless(gpu_options(self.gpu_memory.as_deref())?)?;
         if self.f16_weights && !gpu.set_weights_f16(true) {
             eprintln!("note: this device has no f16 support; weights stay f32");
         }

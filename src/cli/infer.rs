@@ -6,9 +6,9 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use davggt::io::tensorfile;
-use davggt::model::vggt::descriptors;
 use davggt::model::{Config, Vggt, Weights};
 use davggt::ops::Backend;
+use davggt::partition::descriptors;
 
 use super::device::{Device, DeviceArgs};
 
@@ -156,7 +156,7 @@ fn go<B: Backend>(
             vec![1],
             vec![cfg.aggregator.patch_start_idx() as f32],
         ));
-        tensors.extend(host.named());
+        tensors.extend(davggt::scene::fixture_tensors(&host));
         for (name, shape, data) in descriptor_tensors(b, &pred.patch_tokens)? {
             tensors.push((name.to_string(), shape, data));
         }
@@ -179,7 +179,8 @@ fn descriptor_tensors<B: Backend>(b: &B, tokens: &B::T) -> Result<Vec<Named>> {
         "descriptor.normalized",
         "descriptor.similarity",
     ];
-    let (m, n, g) = descriptors(b, tokens)?;
+    let (m, n) = descriptors(b, tokens)?;
+    let g = b.gram(&n)?;
     let mut out = Vec::new();
     for (name, t) in names.into_iter().zip([&m, &n, &g]) {
         out.push((name, b.shape(t), b.download(t)?));

@@ -1,10 +1,10 @@
 //! `davggt info`: which backend `--device auto` takes and why, the CPU backend, every adapter,
 //! and the chosen adapter's limits.
 
+use davggt::Gpu;
 use davggt::gpu::{is_software_adapter, list_adapters};
 use davggt::ops::Backend;
 use davggt::ops::host::{Host, HostOptions};
-use davggt::{Gpu, GpuOptions};
 
 use super::device::{DeviceKind, auto_choice};
 
@@ -40,10 +40,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             }
         );
     }
-    match Gpu::new_headless(GpuOptions {
-        adapter: a.adapter,
-        ..Default::default()
-    }) {
+    let mut opts = super::device::gpu_options(None)?;
+    if a.adapter.is_some() {
+        opts.adapter = a.adapter;
+    }
+    match Gpu::new_headless(opts) {
         Ok(gpu) => {
             println!("\n--device gpu uses:");
             print!("{}", gpu.describe());

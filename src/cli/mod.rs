@@ -1,5 +1,6 @@
 //! One module per subcommand: its clap arguments and its `run`.
 
+pub mod args;
 pub mod bench;
 pub mod bench_host;
 pub mod bench_kernels;
@@ -11,4 +12,5 @@ pub mod info;
 pub mod inspect;
 pub mod partition;
 pub mod preprocess;
+pub mod progress;
 pub mod reconstruct;

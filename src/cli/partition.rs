@@ -5,7 +5,9 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use davggt::io::tensorfile;
-use davggt::partition::{self, Descriptors, KRule, Method, PartitionConfig, RngKind, Similarity};
+use davggt::partition::{self, Descriptors, KRule, Method, PartitionConfig, Similarity};
+
+use super::args::RngArg;
 use serde_json::json;
 
 /// Boxed so the subcommand enum stays small (its arguments are mostly paths and strings).
@@ -97,12 +99,6 @@ enum KRuleArg {
     Ceil,
 }
 
-#[derive(Clone, Copy, clap::ValueEnum)]
-enum RngArg {
-    Chacha,
-    Numpy,
-}
-
 fn load_similarity(a: &PartitionArgs) -> Result<Similarity> {
     let (mut all, _) = tensorfile::read(&a.descriptors)?;
     let mut names: Vec<String> = all.keys().cloned().collect();
@@ -144,7 +140,7 @@ fn load_similarity(a: &PartitionArgs) -> Result<Similarity> {
     }
     let desc = Descriptors::new(t.data, t.shape[0], t.shape[1])?;
     if a.gpu {
-        let gpu = davggt::Gpu::new_headless(Default::default())?;
+        let gpu = davggt::Gpu::new_headless(super::device::gpu_options(None)?)?;
         Ok(Similarity::from_descriptors_gpu(&gpu, desc)?)
     } else {
         Ok(Similarity::from_descriptors(desc))
@@ -206,10 +202,7 @@ pub fn run(a: Args) -> Result<()> {
             KRuleArg::Floor => KRule::Floor,
             KRuleArg::Ceil => KRule::Ceil,
         },
-        rng: match a.rng {
-            RngArg::Chacha => RngKind::ChaCha,
-            RngArg::Numpy => RngKind::NumpyLegacy,
-        },
+        rng: a.rng.into(),
         rechunk_all: a.rechunk_all,
         gamma: a.pose.gamma,
         epsilon: a.pose.epsilon,

@@ -2,7 +2,9 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use davggt::io::images;
-use davggt::io::preprocess::{self, PreprocessMode, PreprocessOptions};
+use davggt::io::preprocess::{self, PreprocessOptions};
+
+use super::args::ModeArg;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -10,8 +12,8 @@ pub struct Args {
     #[arg(required = true)]
     pub images: Vec<String>,
     /// `crop`: width = size, portraits centre-cropped; `pad`: longest side = size, white padding.
-    #[arg(long, value_enum, default_value_t = PreprocessMode::Crop)]
-    pub mode: PreprocessMode,
+    #[arg(long, value_enum, default_value_t = ModeArg::Crop)]
+    pub mode: ModeArg,
     /// Target side in pixels, a multiple of 14.
     #[arg(long, default_value_t = preprocess::DEFAULT_SIZE)]
     pub size: usize,
@@ -22,7 +24,7 @@ pub struct Args {
 
 pub fn run(a: Args) -> Result<()> {
     let opts = PreprocessOptions {
-        mode: a.mode,
+        mode: a.mode.into(),
         size: a.size,
     };
     opts.validate()?;

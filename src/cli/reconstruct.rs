@@ -5,27 +5,26 @@
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use davggt::geometry::align::Sim3FitOptions;
-use davggt::io::export::{self, ConfFilter, ExportOptions, WorldFrame};
+use davggt::io::export::{self, ConfFilter, ExportOptions};
 use davggt::io::images;
-use davggt::io::preprocess::{PreprocessMode, PreprocessOptions};
+use davggt::io::preprocess::PreprocessOptions;
 use davggt::io::tensorfile::{self, TensorData};
 use davggt::model::{Config, Vggt, Weights};
 use davggt::ops::Backend;
 use davggt::ops::host::Host;
-use davggt::partition::RngKind;
 use davggt::pipeline::sources::PreprocessedFrames;
-use davggt::pipeline::vggt::{MemoryProbe, VggtChunkModel};
-use davggt::pipeline::{
-    self, AlignMode, Bars, Event, PartitionMode, ReconstructOptions, Summary, TokenDtype,
-};
+use davggt::pipeline::vggt::{FrameSource, MemoryProbe, VggtChunkModel};
+use davggt::pipeline::{self, AlignMode, Event, ReconstructOptions, Summary, TokenDtype};
+use davggt::scene::{FramePrediction, Reconstruction};
 
+use super::args::{ModeArg, PartitionArg, RngArg};
 use super::device::{Device, DeviceArgs};
 use super::infer::{load_config, load_weights};
+use super::progress::Bars;
 
 /// The environment variable naming the checkpoint when `--weights` is not given.
 pub const WEIGHTS_ENV: &str = "DAVGGT_WEIGHTS";
@@ -56,8 +55,8 @@ pub struct Args {
     /// Replace an existing non-empty results directory.
     #[arg(long)]
     overwrite: bool,
-    #[arg(long, value_enum, default_value_t = PartitionMode::Da)]
-    partition: PartitionMode,
+    #[arg(long, value_enum, default_value_t = PartitionArg::Da)]
+    partition: PartitionArg,
     /// Frames per chunk (c); K = ⌊N / c⌋ chunks.
     #[arg(long, default_value_t = 50)]
     chunk_size: usize,
@@ -96,8 +95,8 @@ pub struct Args {
     #[arg(long, value_name = "FILE.safetensors")]
     dump: Option<PathBuf>,
     /// Preprocessing mode (the official `crop` or `pad`).
-    #[arg(long, value_enum, default_value_t = PreprocessMode::Crop)]
-    mode: PreprocessMode,
+    #[arg(long, value_enum, default_value_t = ModeArg::Crop)]
+    mode: ModeArg,
     /// Model input side (a multiple of 14; 518 officially).
     #[arg(long, default_value_t = 518)]
     size: usize,
@@ -128,14 +127,6 @@ enum AlignArg {
     /// the left of the camera-from-world matrices, depth × the lower-median anchor-depth ratio,
     /// translations unscaled, f32 token cache. Add `--rng numpy` for the authors' split.
     Authors,
-}
-
-#[derive(Clone, Copy, clap::ValueEnum)]
-enum RngArg {
-    /// ChaCha8 (`seed_from_u64`).
-    Chacha,
-    /// NumPy's legacy `RandomState` (MT19937), as the authors' code.
-    Numpy,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -198,7 +189,7 @@ pub fn run(a: Args) -> Result<()> {
         );
     }
     let pre = PreprocessOptions {
-        mode: a.mode,
+        mode: a.mode.into(),
         size: a.size,
     };
     pre.validate()?;
@@ -213,13 +204,13 @@ pub fn run(a: Args) -> Result<()> {
     }
 
     let t0 = Instant::now();
-    let frames = Arc::new(PreprocessedFrames::load(&paths, &pre)?);
+    let frames = PreprocessedFrames::load(&paths, &pre)?;
     let t_pre = t0.elapsed().as_secs_f64();
     let weights = load_weights(weights_file.as_deref(), a.random_weights, a.seed, &cfg)?;
     let (recon, mut summary) = match a.device.open()? {
         Device::Cpu(host) => {
             let profiled = host.clone();
-            let r = go::<Host>(host, &a, &cfg, &weights, frames.clone(), None)?;
+            let r = go::<Host>(host, &a, &cfg, &weights, frames, None)?;
             if let Some(p) = profiled.profile_report() {
                 eprintln!("{p}");
             }
@@ -228,7 +219,7 @@ pub fn run(a: Args) -> Result<()> {
         Device::Gpu(gpu) => {
             let limit = gpu.limits.max_buffer_size;
             let profiled = gpu.clone();
-            let r = go(gpu, &a, &cfg, &weights, frames.clone(), Some(limit))?;
+            let r = go(gpu, &a, &cfg, &weights, frames, Some(limit))?;
             if let Some(p) = profiled.profile() {
                 eprintln!("{}", p.report());
             }
@@ -239,9 +230,7 @@ pub fn run(a: Args) -> Result<()> {
     summary.seconds.insert("preprocess".into(), t_pre);
 
     let t = Instant::now();
-    let rec = to_export(&recon, &frames)?;
     let dump = a.dump.as_ref().map(|_| dump_tensors(&recon));
-    drop(recon);
     let opts = ExportOptions {
         conf_filter: if a.conf_percentile > 0.0 {
             ConfFilter::Percentile(a.conf_percentile)
@@ -254,7 +243,7 @@ pub fn run(a: Args) -> Result<()> {
         overwrite: a.overwrite,
         ..ExportOptions::default()
     };
-    let written = match export::export_all(&rec, &a.out, &opts) {
+    let written = match export::export_all(&recon, &a.out, &opts) {
         Ok(w) => w,
         Err(e) => {
             // The long run is done: its figures are still worth reading.
@@ -301,33 +290,19 @@ fn go<B: Backend + MemoryProbe>(
     a: &Args,
     cfg: &Config,
     weights: &Weights,
-    frames: Arc<PreprocessedFrames>,
+    frames: PreprocessedFrames,
     limit: Option<u64>,
-) -> Result<(pipeline::Reconstruction, Summary)> {
+) -> Result<(Reconstruction, Summary)> {
     let mut model = Vggt::new(&backend, cfg, weights)?;
     model.opts.max_tensor_bytes = limit;
-    let (h, w) = davggt::pipeline::vggt::FrameSource::size(&*frames);
-    // The largest pass, refused now rather than after the encode: every frame in one pass, or
-    // the biggest of K = ⌊N/c⌋ balanced chunks (up to ⌈N/K⌉ frames) plus the anchors.
-    let n = paths_len(&frames);
-    let opts_k = ReconstructOptions::default().k_rule;
-    let k = davggt::partition::split::num_chunks(n, a.chunk_size.max(1), opts_k);
-    let per_pass = if a.partition == PartitionMode::None || k <= 1 {
-        n
-    } else {
-        (n.div_ceil(k) + a.anchors).min(n)
-    };
-    model.check_sizes(per_pass, h, w)?;
-    let mut chunk_model = VggtChunkModel::new(backend, model, Box::new(frames))?;
+    let (h, w) = frames.size();
+    let n = frames.len();
     let opts = ReconstructOptions {
-        partition: a.partition,
+        partition: a.partition.into(),
         chunk_size: a.chunk_size,
         seed: a.seed,
         iters: a.iters,
-        rng: match a.rng {
-            RngArg::Chacha => RngKind::ChaCha,
-            RngArg::Numpy => RngKind::NumpyLegacy,
-        },
+        rng: a.rng.into(),
         gamma: a.pose.gamma,
         epsilon: a.pose.epsilon,
         tau: a.pose.tau,
@@ -348,6 +323,9 @@ fn go<B: Backend + MemoryProbe>(
         },
         ..ReconstructOptions::default()
     };
+    // The largest pass is refused now rather than after the encode.
+    model.check_sizes(opts.largest_pass(n), h, w)?;
+    let mut chunk_model = VggtChunkModel::new(backend, model, Box::new(frames))?;
     let hidden = a.no_progress || !std::io::stderr().is_terminal();
     let mut bars = Bars::new(hidden);
     let mut on_event = |e: &Event| {
@@ -362,31 +340,48 @@ fn go<B: Backend + MemoryProbe>(
 
 /// The merged arrays under the names and shapes of the authors' merged outputs: cameras in
 /// f64 (the alignment's own precision), maps in f32.
-fn dump_tensors(r: &pipeline::Reconstruction) -> Vec<(String, Vec<usize>, TensorData)> {
-    let (n, h, w) = (r.frames, r.h, r.w);
+fn dump_tensors(r: &Reconstruction) -> Vec<(String, Vec<usize>, TensorData)> {
+    let n = r.frames.len();
+    let (h, w) = (r.frames[0].height, r.frames[0].width);
+    let all = |f: &dyn Fn(&FramePrediction) -> &[f32]| -> Vec<f32> {
+        r.frames.iter().flat_map(|p| f(p).iter().copied()).collect()
+    };
     let mut t = vec![
         (
             "extrinsic".to_string(),
             vec![n, 3, 4],
-            TensorData::F64(r.extrinsic_f64.clone()),
+            TensorData::F64(
+                r.chunking
+                    .extrinsics_f64
+                    .iter()
+                    .flatten()
+                    .flatten()
+                    .copied()
+                    .collect(),
+            ),
         ),
         (
             "intrinsic".to_string(),
             vec![n, 3, 3],
-            TensorData::F64(r.intrinsic.iter().map(|&v| v as f64).collect()),
+            TensorData::F64(
+                r.frames
+                    .iter()
+                    .flat_map(|p| p.camera.intrinsics.to_matrix().into_iter().flatten())
+                    .collect(),
+            ),
         ),
         (
             "depth".to_string(),
             vec![n, h, w],
-            TensorData::F32(r.depth.clone()),
+            TensorData::F32(all(&|p| &p.depth)),
         ),
         (
             "depth_conf".to_string(),
             vec![n, h, w],
-            TensorData::F32(r.depth_conf.clone()),
+            TensorData::F32(all(&|p| &p.depth_conf)),
         ),
     ];
-    if let Some(s) = &r.similarity {
+    if let Some(s) = &r.chunking.similarity {
         t.push((
             "similarity".to_string(),
             vec![n, n],
@@ -394,69 +389,4 @@ fn dump_tensors(r: &pipeline::Reconstruction) -> Vec<(String, Vec<usize>, Tensor
         ));
     }
     t
-}
-
-fn paths_len(frames: &PreprocessedFrames) -> usize {
-    frames.infos().len()
-}
-
-/// The merged result as the exporters' host arrays, in input order.
-fn to_export(
-    r: &pipeline::Reconstruction,
-    frames: &PreprocessedFrames,
-) -> Result<export::Reconstruction> {
-    let hw = r.h * r.w;
-    let mut out = Vec::with_capacity(r.frames);
-    for (i, info) in frames.infos().iter().enumerate().take(r.frames) {
-        let e = &r.extrinsic[i * 12..(i + 1) * 12];
-        let k = &r.intrinsic[i * 9..(i + 1) * 9];
-        let mut extrinsic = [[0f64; 4]; 3];
-        for (row, x) in extrinsic.iter_mut().enumerate() {
-            for (col, v) in x.iter_mut().enumerate() {
-                *v = e[row * 4 + col] as f64;
-            }
-        }
-        let mut intrinsic = [[0f64; 3]; 3];
-        for (row, x) in intrinsic.iter_mut().enumerate() {
-            for (col, v) in x.iter_mut().enumerate() {
-                *v = k[row * 3 + col] as f64;
-            }
-        }
-        let world_points = r.world_points.as_ref().map(|p| {
-            p[i * hw * 3..(i + 1) * hw * 3]
-                .chunks_exact(3)
-                .map(|v| [v[0], v[1], v[2]])
-                .collect()
-        });
-        let world_points_conf = r
-            .world_points_conf
-            .as_ref()
-            .map(|c| c[i * hw..(i + 1) * hw].to_vec());
-        out.push(export::Frame {
-            source: info.path.display().to_string(),
-            original_size: (info.original_size[0] as u32, info.original_size[1] as u32),
-            model_size: (r.w as u32, r.h as u32),
-            window: frames.window(i),
-            extrinsic,
-            intrinsic,
-            depth: r.depth[i * hw..(i + 1) * hw].to_vec(),
-            depth_conf: r.depth_conf[i * hw..(i + 1) * hw].to_vec(),
-            world_points,
-            world_points_conf,
-            colors: frames.colors(i),
-        });
-    }
-    if out.len() != frames.infos().len() {
-        bail!(
-            "the pipeline returned {} frames for {} images",
-            out.len(),
-            frames.infos().len()
-        );
-    }
-    let mut rec = export::Reconstruction::new(out);
-    let anchor = r.anchors.first().copied().unwrap_or(0);
-    rec.world_frame = WorldFrame::Aligned(format!(
-        "chunk 0's VGGT world: the camera of its first frame, the anchor frame {anchor} (OpenCV axes: x right, y down, z forward), as VGGT predicts it; every other chunk aligned into it"
-    ));
-    Ok(rec)
 }

@@ -20,6 +20,8 @@
 use anyhow::{Result, bail, ensure};
 use nalgebra::{Matrix3, Matrix3x4, Matrix4, Vector3};
 
+use super::camera::{Camera, Intrinsics};
+
 /// Camera-from-world [R | t].
 pub type Extrinsic = Matrix3x4<f64>;
 /// Pinhole intrinsics (fx, fy, cx, cy, zero skew).
@@ -35,43 +37,28 @@ pub fn extrinsic_to_row_major(e: &Extrinsic) -> [f32; 12] {
     std::array::from_fn(|i| e[(i / 4, i % 4)] as f32)
 }
 
-pub fn intrinsic_from_row_major(v: &[f32]) -> Intrinsic {
-    Intrinsic::from_fn(|r, c| v[r * 3 + c] as f64)
+/// The alignment's nalgebra matrices of a camera (the fits are written in nalgebra; this is
+/// where cameras enter them).
+pub fn to_nalgebra(c: &Camera) -> (Extrinsic, Intrinsic) {
+    let k = c.intrinsics.to_matrix();
+    (
+        Extrinsic::from_fn(|r, col| c.extrinsic[r][col]),
+        Intrinsic::from_fn(|r, col| k[r][col]),
+    )
 }
 
-/// The camera centre −Rᵀt of a camera-from-world extrinsic.
-pub fn camera_center(e: &Extrinsic) -> Vector3<f64> {
-    let r = e.fixed_view::<3, 3>(0, 0);
-    let t = e.fixed_view::<3, 1>(0, 3);
-    -(r.transpose() * t)
+/// A camera from the alignment's matrices; refuses a `K` with skew.
+pub fn camera_from_nalgebra(e: &Extrinsic, k: &Intrinsic) -> Result<Camera> {
+    Ok(Camera {
+        extrinsic: std::array::from_fn(|r| std::array::from_fn(|col| e[(r, col)])),
+        intrinsics: Intrinsics::from_matrix(&std::array::from_fn(|r| {
+            std::array::from_fn(|col| k[(r, col)])
+        }))?,
+    })
 }
 
-/// The official unprojection of one pixel (integer indices u = column, v = row, no +0.5):
-/// x_cam = ((u − cx)·d/fx, (v − cy)·d/fy, d), world = Rᵀ(x_cam − t).
-pub fn unproject_pixel(e: &Extrinsic, k: &Intrinsic, u: usize, v: usize, d: f64) -> Vector3<f64> {
-    let (fx, fy, cx, cy) = (k[(0, 0)], k[(1, 1)], k[(0, 2)], k[(1, 2)]);
-    let xc = Vector3::new((u as f64 - cx) * d / fx, (v as f64 - cy) * d / fy, d);
-    let r = e.fixed_view::<3, 3>(0, 0);
-    let t = e.fixed_view::<3, 1>(0, 3);
-    r.transpose() * (xc - t)
-}
-
-/// Unprojects a whole depth map [H, W] (row-major) into world points [H·W].
-pub fn unproject_depth_map(
-    e: &Extrinsic,
-    k: &Intrinsic,
-    depth: &[f32],
-    height: usize,
-    width: usize,
-) -> Vec<Vector3<f64>> {
-    debug_assert_eq!(depth.len(), height * width);
-    let mut out = Vec::with_capacity(height * width);
-    for v in 0..height {
-        for u in 0..width {
-            out.push(unproject_pixel(e, k, u, v, depth[v * width + u] as f64));
-        }
-    }
-    out
+fn vector(p: glam::DVec3) -> Vector3<f64> {
+    Vector3::new(p.x, p.y, p.z)
 }
 
 /// A similarity transform x ↦ s·R·x + t.
@@ -421,8 +408,7 @@ pub fn fit_sim3_robust_from(
 /// One frame's dense geometry as a chunk predicts it.
 #[derive(Debug, Clone, Copy)]
 pub struct DepthView<'a> {
-    pub extrinsic: Extrinsic,
-    pub intrinsic: Intrinsic,
+    pub camera: Camera,
     /// [H, W] row-major.
     pub depth: &'a [f32],
     /// [H, W] row-major; `None` weighs every pixel 1.
@@ -487,20 +473,8 @@ pub fn anchor_correspondences(
                 if !(wi.is_finite() && wi > 0.0) {
                     continue;
                 }
-                src.push(unproject_pixel(
-                    &p.src.extrinsic,
-                    &p.src.intrinsic,
-                    x,
-                    y,
-                    ds,
-                ));
-                dst.push(unproject_pixel(
-                    &p.dst.extrinsic,
-                    &p.dst.intrinsic,
-                    x,
-                    y,
-                    dd,
-                ));
+                src.push(vector(p.src.camera.unproject(x as f64, y as f64, ds)));
+                dst.push(vector(p.dst.camera.unproject(x as f64, y as f64, dd)));
                 w.push(wi);
             }
         }
@@ -546,11 +520,17 @@ fn anchor_pose_guess(p: &AnchorPair, opts: &Sim3FitOptions) -> Option<Sim3> {
     } else {
         1.0
     };
-    let r_src = p.src.extrinsic.fixed_view::<3, 3>(0, 0).into_owned();
-    let r_dst = p.dst.extrinsic.fixed_view::<3, 3>(0, 0).into_owned();
+    let r_src = to_nalgebra(&p.src.camera)
+        .0
+        .fixed_view::<3, 3>(0, 0)
+        .into_owned();
+    let r_dst = to_nalgebra(&p.dst.camera)
+        .0
+        .fixed_view::<3, 3>(0, 0)
+        .into_owned();
     let rotation = r_dst.transpose() * r_src;
     let translation =
-        camera_center(&p.dst.extrinsic) - scale * (rotation * camera_center(&p.src.extrinsic));
+        vector(p.dst.camera.center()) - scale * (rotation * vector(p.src.camera.center()));
     Some(Sim3 {
         scale,
         rotation,

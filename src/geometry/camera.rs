@@ -11,7 +11,7 @@
 //! - All host math is f64: a world point 10⁴ units away still projects to well under 1e-3 px.
 
 use anyhow::{Result, bail};
-use glam::{DMat3, DMat4, DVec2, DVec3, DVec4};
+use glam::{DMat3, DVec2, DVec3};
 use serde::{Deserialize, Serialize};
 
 /// A 3×4 matrix in row-major order, as VGGT's extrinsics are stored.
@@ -67,16 +67,6 @@ pub fn camera_to_world_point(ext: &Mat3x4, x_cam: DVec3) -> DVec3 {
 /// Pads a 3×4 to a homogeneous 4×4.
 pub fn to_homogeneous(m: &Mat3x4) -> Mat4 {
     [m[0], m[1], m[2], [0.0, 0.0, 0.0, 1.0]]
-}
-
-/// Row-major 4×4 → glam (column-major).
-pub fn mat4_to_glam(m: &Mat4) -> DMat4 {
-    DMat4::from_cols(
-        DVec4::new(m[0][0], m[1][0], m[2][0], m[3][0]),
-        DVec4::new(m[0][1], m[1][1], m[2][1], m[3][1]),
-        DVec4::new(m[0][2], m[1][2], m[2][2], m[3][2]),
-        DVec4::new(m[0][3], m[1][3], m[2][3], m[3][3]),
-    )
 }
 
 /// Largest `|RᵀR − I|` entry, and the determinant: how far a matrix is from a rotation.
@@ -243,6 +233,85 @@ impl Intrinsics {
     /// Camera-frame point at pixel `(u, v)` and depth `d` (z), as VGGT's unprojection.
     pub fn unproject_to_camera(&self, u: f64, v: f64, d: f64) -> DVec3 {
         DVec3::new((u - self.cx) * d / self.fx, (v - self.cy) * d / self.fy, d)
+    }
+}
+
+/// A pinhole camera: camera-from-world `[R | t]` (OpenCV axes, row-major, f64) and `K` at the
+/// model input (index convention). The host side's one camera type: VGGT's flat f32 arrays and
+/// the alignment's nalgebra matrices are converted to and from it where they enter and leave.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Camera {
+    pub extrinsic: Mat3x4,
+    pub intrinsics: Intrinsics,
+}
+
+impl Camera {
+    /// From VGGT's row-major `[3, 4]` extrinsic and `[3, 3]` intrinsic (f32, widened exactly);
+    /// refuses a `K` with skew or a bad last row.
+    pub fn from_vggt(extrinsic: &[f32], intrinsic: &[f32]) -> Result<Camera> {
+        if extrinsic.len() != 12 || intrinsic.len() != 9 {
+            bail!(
+                "a camera needs 12 extrinsic and 9 intrinsic values, got {} and {}",
+                extrinsic.len(),
+                intrinsic.len()
+            );
+        }
+        let e = std::array::from_fn(|r| std::array::from_fn(|c| extrinsic[r * 4 + c] as f64));
+        let k = std::array::from_fn(|r| std::array::from_fn(|c| intrinsic[r * 3 + c] as f64));
+        Ok(Camera {
+            extrinsic: e,
+            intrinsics: Intrinsics::from_matrix(&k)?,
+        })
+    }
+
+    /// VGGT's row-major `[3, 4]` extrinsic and `[3, 3]` intrinsic, rounded to f32.
+    pub fn to_vggt(&self) -> ([f32; 12], [f32; 9]) {
+        let k = self.intrinsics.to_matrix();
+        (
+            std::array::from_fn(|i| self.extrinsic[i / 4][i % 4] as f32),
+            std::array::from_fn(|i| k[i / 3][i % 3] as f32),
+        )
+    }
+
+    /// The same camera with every entry rounded to f32, the precision VGGT predicts in.
+    pub fn rounded_to_f32(&self) -> Camera {
+        let r = |v: f64| v as f32 as f64;
+        Camera {
+            extrinsic: self.extrinsic.map(|row| row.map(r)),
+            intrinsics: Intrinsics {
+                fx: r(self.intrinsics.fx),
+                fy: r(self.intrinsics.fy),
+                cx: r(self.intrinsics.cx),
+                cy: r(self.intrinsics.cy),
+            },
+        }
+    }
+
+    /// The camera centre in world coordinates, `−Rᵀt`.
+    pub fn center(&self) -> DVec3 {
+        camera_center(&self.extrinsic)
+    }
+
+    /// World point of pixel `(u, v)` (integer index convention, as VGGT) at depth `d`.
+    pub fn unproject(&self, u: f64, v: f64, d: f64) -> DVec3 {
+        unproject(&self.intrinsics, &self.extrinsic, u, v, d)
+    }
+
+    /// A row-major `width × height` depth map unprojected pixel by pixel.
+    pub fn unproject_depth_map(&self, depth: &[f32], width: usize, height: usize) -> Vec<DVec3> {
+        debug_assert_eq!(depth.len(), width * height);
+        let mut out = Vec::with_capacity(width * height);
+        for v in 0..height {
+            for u in 0..width {
+                out.push(self.unproject(u as f64, v as f64, depth[v * width + u] as f64));
+            }
+        }
+        out
+    }
+
+    /// Pixel and depth of a world point; `None` behind the camera.
+    pub fn project(&self, x_world: DVec3) -> Option<(DVec2, f64)> {
+        project(&self.intrinsics, &self.extrinsic, x_world)
     }
 }
 

@@ -34,8 +34,7 @@ pub enum GpuError {
     },
     #[error(
         "out of GPU memory: {what} needs {bytes} more bytes with {live} in use, over the \
-         {budget}-byte budget (--gpu-memory / DAVGGT_GPU_MEMORY); a chunked run \
-         (--partition da with a smaller --chunk-size) bounds memory by the chunk"
+         {budget}-byte budget; fewer frames per pass (smaller chunks) need less"
     )]
     OutOfMemory {
         what: String,
@@ -66,17 +65,19 @@ pub enum AdapterClass {
 /// Options for [`Gpu::new_headless`].
 #[derive(Debug, Clone, Default)]
 pub struct GpuOptions {
-    /// Substring of the adapter name or backend to pick (case-insensitive). Falls back to the
-    /// environment variable `DAVGGT_ADAPTER`, then to wgpu's default choice.
+    /// Substring of the adapter name or backend to pick (case-insensitive); `None`: wgpu's
+    /// default choice.
     pub adapter: Option<String>,
     /// Cap the storage-binding size below the device's (tests use this to exercise the split
     /// paths on small tensors).
     pub max_binding_override: Option<u64>,
     /// Force a kernel class instead of the one implied by the adapter type.
     pub force_class: Option<AdapterClass>,
-    /// Cap davggt's device memory (bytes); falls back to `DAVGGT_GPU_MEMORY` (e.g. `6GiB`).
-    /// Allocations past it fail with a clear error instead of the driver's.
+    /// Cap davggt's device memory (bytes). Allocations past it fail with a clear error instead
+    /// of the driver's.
     pub memory_budget: Option<u64>,
+    /// Time every kernel launch (see [`Gpu::profile`]); it serialises the queue.
+    pub profile: bool,
 }
 
 /// Parses a byte size: a plain number, or one with a suffix K/M/G/T (powers of 1000) or
@@ -198,11 +199,7 @@ impl Gpu {
             backends: wgpu::Backends::all(),
             ..wgpu::InstanceDescriptor::new_without_display_handle()
         });
-        let want = options
-            .adapter
-            .clone()
-            .or_else(|| std::env::var("DAVGGT_ADAPTER").ok())
-            .filter(|s| !s.is_empty());
+        let want = options.adapter.clone().filter(|s| !s.is_empty());
         let adapter = match &want {
             Some(name) => {
                 let needle = name.to_lowercase();
@@ -256,21 +253,12 @@ impl Gpu {
             queue,
             adapter.get_info(),
             options.max_binding_override,
+            options.profile,
         )?;
         if let Some(c) = options.force_class {
             gpu.class = c;
         }
-        let budget = match options.memory_budget {
-            Some(b) => Some(b),
-            None => match std::env::var("DAVGGT_GPU_MEMORY") {
-                Ok(v) if !v.trim().is_empty() => Some(
-                    parse_bytes(&v)
-                        .map_err(|e| GpuError::Validation(format!("DAVGGT_GPU_MEMORY: {e}")))?,
-                ),
-                _ => None,
-            },
-        };
-        gpu.alloc.set_budget(budget);
+        gpu.alloc.set_budget(options.memory_budget);
         Ok(gpu)
     }
 
@@ -282,7 +270,7 @@ impl Gpu {
         queue: wgpu::Queue,
         info: wgpu::AdapterInfo,
     ) -> Result<Gpu> {
-        Self::wrap(device, queue, info, None)
+        Self::wrap(device, queue, info, None, false)
     }
 
     fn wrap(
@@ -290,6 +278,7 @@ impl Gpu {
         queue: wgpu::Queue,
         info: wgpu::AdapterInfo,
         max_binding_override: Option<u64>,
+        profile: bool,
     ) -> Result<Gpu> {
         let l = device.limits();
         let check = |name: &'static str, have: u64, need: u64| {
@@ -337,7 +326,7 @@ impl Gpu {
         };
         let features = device.features();
         let alloc = Arc::new(Allocator::new(device.clone(), limits.max_buffer_size));
-        let recorder = Arc::new(Recorder::new(&device, alloc.clone()));
+        let recorder = Arc::new(Recorder::new(&device, alloc.clone(), profile));
         Ok(Gpu {
             device,
             queue,

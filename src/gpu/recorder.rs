@@ -83,7 +83,7 @@ impl Profile {
 }
 
 impl Recorder {
-    pub fn new(device: &wgpu::Device, alloc: Arc<Allocator>) -> Recorder {
+    pub fn new(device: &wgpu::Device, alloc: Arc<Allocator>, profile: bool) -> Recorder {
         let slot = device.limits().min_uniform_buffer_offset_alignment.max(16) as u64;
         Recorder {
             pending: Mutex::new(Pending {
@@ -94,9 +94,7 @@ impl Recorder {
             }),
             alloc,
             slot,
-            profile: std::env::var("DAVGGT_PROFILE")
-                .is_ok_and(|v| v == "1")
-                .then(|| Mutex::new(Profile::default())),
+            profile: profile.then(|| Mutex::new(Profile::default())),
         }
     }
 

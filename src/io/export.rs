@@ -15,7 +15,6 @@ pub mod maps;
 pub mod nerfstudio;
 pub mod ply;
 pub mod points;
-pub mod scene;
 
 use std::path::{Path, PathBuf};
 
@@ -25,9 +24,9 @@ use serde_json::{Value, json};
 use crate::geometry::camera;
 use crate::io::atomic;
 
-pub use crate::geometry::camera::FrameWindow;
 pub use points::{ConfFilter, PointCloud, PointSelection, PointSource, select_points};
-pub use scene::{Frame, Reconstruction, WorldFrame};
+
+use crate::scene::Reconstruction;
 
 /// What to write, and how points are chosen.
 #[derive(Clone, Debug)]
@@ -121,21 +120,22 @@ pub fn cameras_json(
     conf_scales: &[f64],
 ) -> Result<Value> {
     let mut frames = Vec::with_capacity(recon.frames.len());
-    for (i, f) in recon.frames.iter().enumerate() {
-        let k = f.intrinsics()?;
-        let ko = f.intrinsics_original()?;
-        let r = camera::rotation(&f.extrinsic);
+    for (i, (f, p)) in recon.iter().enumerate() {
+        let k = f.camera.intrinsics;
+        let ko = p.window.intrinsics_to_original(&k);
+        let e = &f.camera.extrinsic;
+        let r = camera::rotation(e);
         frames.push(json!({
             "index": i,
-            "source": f.source,
-            "original_size": [f.original_size.0, f.original_size.1],
-            "model_size": [f.model_size.0, f.model_size.1],
-            "window": f.window,
-            "content_rect_model": f.window.content_rect_model(f.original_size),
-            "extrinsic": f.extrinsic,
-            "camera_to_world": camera::to_homogeneous(&camera::camera_to_world(&f.extrinsic)),
+            "source": p.source,
+            "original_size": [p.original_size.0, p.original_size.1],
+            "model_size": [f.width, f.height],
+            "window": p.window,
+            "content_rect_model": p.window.content_rect_model(p.original_size),
+            "extrinsic": e,
+            "camera_to_world": camera::to_homogeneous(&camera::camera_to_world(e)),
             "quaternion_wxyz": camera::rotation_to_quat_wxyz(r),
-            "camera_center": camera::camera_center(&f.extrinsic).to_array(),
+            "camera_center": f.camera.center().to_array(),
             "intrinsic_model": k.to_matrix(),
             "intrinsic_original": ko.to_matrix(),
             "depth_conf": conf_summary(&f.depth_conf),
@@ -263,8 +263,8 @@ pub fn write_into(
     let mut depth_scales = Vec::new();
     let mut conf_scales = Vec::new();
     for (i, f) in recon.frames.iter().enumerate() {
-        let (w, h) = f.model_size;
-        let shape = [h as usize, w as usize];
+        let (w, h) = (f.width, f.height);
+        let shape = [h, w];
         let ds = maps::png16_scale(&f.depth);
         let cs = maps::png16_scale(&f.depth_conf);
         if opts.depth_maps {
@@ -274,7 +274,7 @@ pub fn write_into(
             )?;
             put(
                 &format!("depth/{}.png", map_name(i)),
-                &maps::png16(w, h, &f.depth, ds)?,
+                &maps::png16(w as u32, h as u32, &f.depth, ds)?,
             )?;
             depth_scales.push(ds);
         }
@@ -285,7 +285,7 @@ pub fn write_into(
             )?;
             put(
                 &format!("conf/{}.png", map_name(i)),
-                &maps::png16(w, h, &f.depth_conf, cs)?,
+                &maps::png16(w as u32, h as u32, &f.depth_conf, cs)?,
             )?;
             conf_scales.push(cs);
         }

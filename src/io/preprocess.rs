@@ -18,6 +18,7 @@ use anyhow::{Context, Result, bail};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::geometry::camera::FrameWindow;
 use crate::io::images::{self, RgbImage};
 
 /// The side of one ViT patch: every model input side is a multiple of it.
@@ -28,7 +29,7 @@ pub const DEFAULT_SIZE: usize = 518;
 pub const FRAMES_METADATA_KEY: &str = "frames";
 
 /// How an image is fitted to the model's input (the official `mode` argument).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum PreprocessMode {
     /// Width becomes `size`; portraits keep their centred `size` rows.
@@ -101,36 +102,16 @@ pub struct FrameInfo {
 }
 
 impl FrameInfo {
-    /// Original pixels per resized pixel, [x, y].
-    pub fn scale(&self) -> [f64; 2] {
-        [
-            self.original_size[0] as f64 / self.resized_size[0] as f64,
-            self.original_size[1] as f64 / self.resized_size[1] as f64,
-        ]
-    }
-
-    /// `([sx, sy], [tx, ty])` with `original = s · model + t` per axis; e.g. intrinsics at the
-    /// original size are `fx·sx, fy·sy, cx·sx + tx, cy·sy + ty`.
-    pub fn model_to_original_affine(&self) -> ([f64; 2], [f64; 2]) {
-        let s = self.scale();
-        let t = [
-            s[0] * (self.crop[0] as f64 - self.placement[0] as f64),
-            s[1] * (self.crop[1] as f64 - self.placement[1] as f64),
-        ];
-        (s, t)
-    }
-
-    /// A model-input point (u, v) in original-photo coordinates.
-    pub fn model_to_original(&self, u: f64, v: f64) -> [f64; 2] {
-        let (s, t) = self.model_to_original_affine();
-        [s[0] * u + t[0], s[1] * v + t[1]]
-    }
-
-    /// An original-photo point (x, y) in model-input coordinates (may fall outside the input
-    /// where crop mode dropped rows).
-    pub fn original_to_model(&self, x: f64, y: f64) -> [f64; 2] {
-        let (s, t) = self.model_to_original_affine();
-        [(x - t[0]) / s[0], (y - t[1]) / s[1]]
+    /// The photo ↔ model-input map: scale = resized / original, offset = placement − crop (the
+    /// placement holds pad-mode and batch padding).
+    pub fn window(&self) -> FrameWindow {
+        let u = |v: usize| v as u32;
+        FrameWindow::from_resize(
+            (u(self.original_size[0]), u(self.original_size[1])),
+            (u(self.resized_size[0]), u(self.resized_size[1])),
+            (u(self.crop[0]), u(self.crop[1])),
+            (u(self.placement[0]), u(self.placement[1])),
+        )
     }
 
     /// `[x0, y0, x1, y1)` of the model-input pixels holding image content (not padding).
@@ -152,15 +133,16 @@ impl FrameInfo {
     /// `[x0, y0, x1, y1]` of the original photo that the model sees (continuous coordinates).
     pub fn visible_in_original(&self) -> [f64; 4] {
         let [x0, y0, x1, y1] = self.content_in_model();
-        let a = self.model_to_original(x0 as f64, y0 as f64);
-        let b = self.model_to_original(x1 as f64, y1 as f64);
-        [a[0], a[1], b[0], b[1]]
+        let w = self.window();
+        let a = w.model_to_original(glam::DVec2::new(x0 as f64, y0 as f64));
+        let b = w.model_to_original(glam::DVec2::new(x1 as f64, y1 as f64));
+        [a.x, a.y, b.x, b.y]
     }
 }
 
 /// One image after resize and crop / pad, before batch padding.
 #[derive(Debug, Clone)]
-pub struct Frame {
+pub struct PreprocessedImage {
     /// `height × width × 3` RGB, row-major (HWC).
     pub pixels: Vec<u8>,
     pub width: usize,
@@ -235,7 +217,11 @@ pub fn resized_size(width: usize, height: usize, opts: &PreprocessOptions) -> [u
 }
 
 /// Resize and crop / pad one decoded image (`path` is only recorded and named in errors).
-pub fn preprocess_image(img: &RgbImage, path: &Path, opts: &PreprocessOptions) -> Result<Frame> {
+pub fn preprocess_image(
+    img: &RgbImage,
+    path: &Path,
+    opts: &PreprocessOptions,
+) -> Result<PreprocessedImage> {
     opts.validate()?;
     let (w, h) = (img.width, img.height);
     if w < PATCH_SIZE || h < PATCH_SIZE {
@@ -267,7 +253,7 @@ pub fn preprocess_image(img: &RgbImage, path: &Path, opts: &PreprocessOptions) -
             (padded, t, t, [0, 0, rw, rh], [left, top])
         }
     };
-    Ok(Frame {
+    Ok(PreprocessedImage {
         pixels,
         width,
         height,
@@ -284,7 +270,7 @@ pub fn preprocess_image(img: &RgbImage, path: &Path, opts: &PreprocessOptions) -
 }
 
 /// Decode, resize and crop / pad one file.
-pub fn preprocess_file(path: &Path, opts: &PreprocessOptions) -> Result<Frame> {
+pub fn preprocess_file(path: &Path, opts: &PreprocessOptions) -> Result<PreprocessedImage> {
     let img = images::decode(path)?;
     preprocess_image(&img, path, opts)
 }
@@ -308,7 +294,7 @@ fn pad_white(
 
 /// Stacks frames into `[S, 3, H, W]`, padding each to the largest H and W with white, centred
 /// with top/left getting ⌊Δ/2⌋ (the official mixed-shape rule).
-pub fn assemble(frames: Vec<Frame>, opts: &PreprocessOptions) -> Result<Batch> {
+pub fn assemble(frames: Vec<PreprocessedImage>, opts: &PreprocessOptions) -> Result<Batch> {
     if frames.is_empty() {
         bail!("no images to preprocess");
     }
@@ -355,7 +341,8 @@ pub fn load_and_preprocess(paths: &[PathBuf], opts: &PreprocessOptions) -> Resul
     if paths.is_empty() {
         bail!("no images given");
     }
-    let results: Vec<Result<Frame>> = paths.par_iter().map(|p| preprocess_file(p, opts)).collect();
+    let results: Vec<Result<PreprocessedImage>> =
+        paths.par_iter().map(|p| preprocess_file(p, opts)).collect();
     let frames = results.into_iter().collect::<Result<Vec<_>>>()?;
     assemble(frames, opts)
 }
@@ -396,10 +383,10 @@ mod tests {
             placement: [0, 0],
             model_size: [518, 518],
         };
-        let [x, y] = f.model_to_original(0.0, 0.0);
-        assert!((x - 0.0).abs() < 1e-12 && (y - 126.0 * 779.0 / 770.0).abs() < 1e-9);
-        let [u, v] = f.original_to_model(100.0, 400.0);
-        let [x, y] = f.model_to_original(u, v);
-        assert!((x - 100.0).abs() < 1e-9 && (y - 400.0).abs() < 1e-9);
+        let w = f.window();
+        let o = w.model_to_original(glam::DVec2::ZERO);
+        assert!((o.x - 0.0).abs() < 1e-12 && (o.y - 126.0 * 779.0 / 770.0).abs() < 1e-9);
+        let o = w.model_to_original(w.original_to_model(glam::DVec2::new(100.0, 400.0)));
+        assert!((o.x - 100.0).abs() < 1e-9 && (o.y - 400.0).abs() < 1e-9);
     }
 }

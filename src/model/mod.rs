@@ -14,7 +14,7 @@ pub mod vggt;
 pub mod weights;
 
 pub use config::Config;
-pub use vggt::{HostPredictions, Predictions, Vggt, VggtOptions};
+pub use vggt::{HostOutputs, Predictions, Vggt, VggtOptions};
 pub use weights::Weights;
 
 /// Optional debug taps: named intermediate tensors collected during a forward pass (a name

@@ -66,9 +66,10 @@ pub struct Predictions<T> {
     pub world_points_conf: T,
 }
 
-/// Host copies of the predictions plus the host-side geometry.
+/// Host copies of a forward pass's tensors, as the model returns them (the cameras still
+/// encoded; decoding them is geometry, done by the caller).
 #[derive(Debug, Clone)]
-pub struct HostPredictions {
+pub struct HostOutputs {
     pub frames: usize,
     pub h: usize,
     pub w: usize,
@@ -78,22 +79,20 @@ pub struct HostPredictions {
     /// `[iters, S, 9]`.
     pub pose_enc_list: Vec<f32>,
     pub iterations: usize,
-    pub extrinsic: Vec<f32>,
-    pub intrinsic: Vec<f32>,
     pub depth: Vec<f32>,
     pub depth_conf: Vec<f32>,
     pub world_points: Vec<f32>,
     pub world_points_conf: Vec<f32>,
-    pub world_points_from_depth: Vec<f32>,
 }
 
-impl HostPredictions {
+impl HostOutputs {
     pub fn pose_enc(&self) -> &[f32] {
         let n = self.frames * 9;
         &self.pose_enc_list[self.pose_enc_list.len() - n..]
     }
 
-    /// Tensors under the fixture's names and shapes (`expected.safetensors`), descriptors aside.
+    /// Tensors under the fixture's names and shapes (`expected.safetensors`), descriptors and
+    /// the decoded cameras aside.
     pub fn named(&self) -> Vec<(String, Vec<usize>, Vec<f32>)> {
         let (s, h, w) = (self.frames, self.h, self.w);
         let np = self.patch_tokens.len() / (s * self.embed_dim);
@@ -117,16 +116,6 @@ impl HostPredictions {
             vec![self.iterations, 1, s, 9],
             self.pose_enc_list.clone(),
         ));
-        v.push((
-            "camera.extrinsic".into(),
-            vec![1, s, 3, 4],
-            self.extrinsic.clone(),
-        ));
-        v.push((
-            "camera.intrinsic".into(),
-            vec![1, s, 3, 3],
-            self.intrinsic.clone(),
-        ));
         v.push(("depth".into(), vec![1, s, h, w, 1], self.depth.clone()));
         v.push((
             "depth_conf".into(),
@@ -143,30 +132,18 @@ impl HostPredictions {
             vec![1, s, h, w],
             self.world_points_conf.clone(),
         ));
-        v.push((
-            "world_points_from_depth".into(),
-            vec![s, h, w, 3],
-            self.world_points_from_depth.clone(),
-        ));
         v
     }
 }
 
 impl<T> Predictions<T> {
-    pub fn read_back<B: Backend<T = T>>(&self, b: &B) -> Result<HostPredictions> {
+    pub fn read_back<B: Backend<T = T>>(&self, b: &B) -> Result<HostOutputs> {
         let (s, h, w) = (self.frames, self.h, self.w);
         let mut pose = Vec::new();
         for p in &self.pose_enc_list {
             pose.extend(b.download(p)?);
         }
-        let last = &pose[pose.len() - s * 9..];
-        let (extrinsic, intrinsic) =
-            crate::geometry::pose::pose_encoding_to_extri_intri(last, h, w);
-        let depth = b.download(&self.depth)?;
-        let world_points_from_depth = crate::geometry::pose::unproject_depth_map_to_point_map(
-            &depth, &extrinsic, &intrinsic, h, w,
-        );
-        Ok(HostPredictions {
+        Ok(HostOutputs {
             frames: s,
             h,
             w,
@@ -179,24 +156,12 @@ impl<T> Predictions<T> {
                 .collect::<Result<_>>()?,
             pose_enc_list: pose,
             iterations: self.pose_enc_list.len(),
-            extrinsic,
-            intrinsic,
-            depth,
+            depth: b.download(&self.depth)?,
             depth_conf: b.download(&self.depth_conf)?,
             world_points: b.download(&self.world_points)?,
             world_points_conf: b.download(&self.world_points_conf)?,
-            world_points_from_depth,
         })
     }
-}
-
-/// DA-VGGT frame descriptors from patch tokens `[S, Np, C]`: (mean-pooled `[S, C]`,
-/// L2-normalised `[S, C]`, cosine similarity `[S, S]`).
-pub fn descriptors<B: Backend>(b: &B, tokens: &B::T) -> Result<(B::T, B::T, B::T)> {
-    let m = b.mean1(tokens)?;
-    let n = b.l2_normalize(&m)?;
-    let g = b.gram(&n)?;
-    Ok((m, n, g))
 }
 
 impl<B: Backend> Vggt<B> {

@@ -67,12 +67,31 @@ impl Descriptors {
 }
 
 /// Descriptors of frames from their DINO patch tokens `[frames, patches, channels]` (the
-/// final-LayerNorm'd `x_norm_patchtokens`): mean over the patches, then L2 normalisation. Runs on
-/// whichever backend holds the tokens (the GPU launchers `mean1` and `l2_normalize`, or the CPU
-/// twin).
-pub fn descriptors<B: Backend>(backend: &B, patch_tokens: &B::T) -> crate::ops::Result<B::T> {
+/// final-LayerNorm'd `x_norm_patchtokens`) on whichever backend holds the tokens: the mean over
+/// the patches `[frames, channels]`, and its L2 normalisation.
+pub fn descriptors<B: Backend>(
+    backend: &B,
+    patch_tokens: &B::T,
+) -> crate::ops::Result<(B::T, B::T)> {
     let z = backend.mean1(patch_tokens)?;
-    backend.l2_normalize(&z)
+    let n = backend.l2_normalize(&z)?;
+    Ok((z, n))
+}
+
+/// The mean over the patches of host tokens `[frames, patches, dim]`, accumulated in f64:
+/// `[frames, dim]`.
+pub fn mean_pool(tokens: &[f32], patches: usize, dim: usize) -> Vec<f32> {
+    let mut out = Vec::with_capacity(tokens.len() / patches.max(1));
+    for f in tokens.chunks_exact(patches * dim) {
+        let mut m = vec![0f64; dim];
+        for p in f.chunks_exact(dim) {
+            for (a, &v) in m.iter_mut().zip(p) {
+                *a += v as f64;
+            }
+        }
+        out.extend(m.iter().map(|&a| (a / patches as f64) as f32));
+    }
+    out
 }
 
 /// The cosine similarity `s_ij = ẑ_i · ẑ_j` as an N×N float32 matrix.

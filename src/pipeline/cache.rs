@@ -12,7 +12,7 @@ use half::f16;
 use super::model::EncodedFrames;
 
 /// How tokens are stored on the host.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum TokenDtype {
     #[default]

@@ -24,8 +24,8 @@ pub mod synthetic;
 pub mod vggt;
 
 pub use cache::{CacheStats, TokenCache, TokenDtype};
-pub use merge::{AlignMode, ChunkAlignment, Reconstruction};
-pub use model::{ChunkModel, ChunkPredictions, EncodedFrames};
-pub use progress::{Bars, Event, Stage};
+pub use merge::AlignMode;
+pub use model::{ChunkModel, EncodedFrames};
+pub use progress::{Event, Stage};
 pub use run::{PartitionMode, ReconstructOptions, reconstruct};
 pub use summary::Summary;

@@ -1,8 +1,9 @@
-//! What a chunk run needs from the model, and the host arrays it returns.
+//! What a chunk run needs from the model.
 
 use anyhow::{Result, ensure};
 
 use crate::partition::{Descriptors, Similarity};
+use crate::scene::{FramePrediction, Photo};
 
 /// Normalised DINO patch tokens of a batch of frames, `[frames, patches, dim]` row-major f32,
 /// exactly what the aggregator consumes.
@@ -14,61 +15,25 @@ pub struct EncodedFrames {
     pub tokens: Vec<f32>,
 }
 
-/// One chunk's predictions on the host, frames in chunk order (position 0 = the anchor), all
-/// row-major f32 as VGGT returns them.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct ChunkPredictions {
-    pub frames: usize,
-    pub h: usize,
-    pub w: usize,
-    /// `[S, 3, 4]` camera-from-world, in the chunk's own world (≈ the anchor's camera).
-    pub extrinsic: Vec<f32>,
-    /// `[S, 3, 3]`.
-    pub intrinsic: Vec<f32>,
-    /// `[S, H, W]`.
-    pub depth: Vec<f32>,
-    /// `[S, H, W]`.
-    pub depth_conf: Vec<f32>,
-    /// `[S, H, W, 3]` point-head map in the chunk's world, when the model runs the point head.
-    pub world_points: Option<Vec<f32>>,
-    /// `[S, H, W]`.
-    pub world_points_conf: Option<Vec<f32>>,
-}
-
-impl ChunkPredictions {
-    /// Checks every array against `frames × h × w` so the merge can index without panicking.
-    pub fn validate(&self, frames: usize) -> Result<()> {
-        let (s, hw) = (self.frames, self.h * self.w);
+/// Checks a chunk's predictions against its frames and the input size, so the merge can index
+/// without panicking.
+pub fn check_chunk(p: &[FramePrediction], frames: usize, (h, w): (usize, usize)) -> Result<()> {
+    ensure!(
+        p.len() == frames,
+        "the model returned {} frames for a chunk of {frames}",
+        p.len()
+    );
+    for (j, f) in p.iter().enumerate() {
         ensure!(
-            s == frames,
-            "the model returned {s} frames for a chunk of {frames}"
+            (f.height, f.width) == (h, w),
+            "the model predicted {}×{} maps for {h}×{w} frames",
+            f.height,
+            f.width
         );
-        ensure!(
-            hw > 0,
-            "the model returned an empty {}×{} map",
-            self.h,
-            self.w
-        );
-        let check = |name: &str, len: usize, per: usize| {
-            ensure!(
-                len == s * per,
-                "chunk predictions: {name} has {len} values, expected {}",
-                s * per
-            );
-            Ok(())
-        };
-        check("extrinsic", self.extrinsic.len(), 12)?;
-        check("intrinsic", self.intrinsic.len(), 9)?;
-        check("depth", self.depth.len(), hw)?;
-        check("depth_conf", self.depth_conf.len(), hw)?;
-        if let Some(p) = &self.world_points {
-            check("world_points", p.len(), hw * 3)?;
-        }
-        if let Some(c) = &self.world_points_conf {
-            check("world_points_conf", c.len(), hw)?;
-        }
-        Ok(())
+        f.check_lengths()
+            .map_err(|e| e.context(format!("chunk predictions, position {j}")))?;
     }
+    Ok(())
 }
 
 /// The model as the pipeline sees it. Frames are input indices 0..N−1; the implementation
@@ -82,7 +47,13 @@ pub trait ChunkModel {
     fn encode(&mut self, frames: &[usize]) -> Result<EncodedFrames>;
     /// Aggregator + camera + depth (+ point) heads from cached tokens `[S, Np, C]` of the chunk's
     /// frames in chunk order (the first is the reference frame).
-    fn run_chunk(&mut self, tokens: &EncodedFrames) -> Result<ChunkPredictions>;
+    fn run_chunk(&mut self, tokens: &EncodedFrames) -> Result<Vec<FramePrediction>>;
+    /// The photo frame `i` came from; a frame without one gets a mid-grey stand-in named by its
+    /// index.
+    fn photo(&self, i: usize) -> Result<Photo> {
+        let (h, w) = self.image_size();
+        Ok(Photo::unnamed(i, w, h))
+    }
     /// The N×N cosine similarity of the descriptors (the host by default; a GPU model may
     /// override it).
     fn similarity(&mut self, descriptors: Descriptors) -> Result<Similarity> {

@@ -7,15 +7,16 @@ use anyhow::{Context, Result, ensure};
 use serde::Serialize;
 
 use super::cache::{TokenCache, TokenDtype};
-use super::merge::{AlignMode, Merger, Reconstruction};
-use super::model::{ChunkModel, ChunkPredictions};
+use super::merge::{AlignMode, Merger};
+use super::model::{ChunkModel, check_chunk};
 use super::progress::{Event, Stage};
 use super::summary::Summary;
-use crate::geometry::align::{Sim3FitOptions, camera_center, extrinsic_from_row_major};
+use crate::geometry::align::Sim3FitOptions;
 use crate::partition::{self, Descriptors, KRule, Method, PartitionConfig, RngKind, Similarity};
+use crate::scene::{FramePrediction, Reconstruction, WorldFrame};
 
 /// How frames are split into chunks.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum PartitionMode {
     /// DA-VGGT: balanced split + swap search, then pose-aware refinement of chunks 1..K−1.
@@ -98,6 +99,19 @@ impl Default for ReconstructOptions {
             encode_batch: 16,
             token_budget_bytes: 8 << 30,
             token_dtype: TokenDtype::F16,
+        }
+    }
+}
+
+impl ReconstructOptions {
+    /// Frames in the largest VGGT pass a run of `n` frames makes: every frame in one pass, or
+    /// the biggest of K = ⌊N/c⌋ balanced chunks (up to ⌈N/K⌉ frames) plus the anchors.
+    pub fn largest_pass(&self, n: usize) -> usize {
+        let k = partition::split::num_chunks(n, self.chunk_size.max(1), self.k_rule);
+        if self.partition == PartitionMode::None || k <= 1 {
+            n
+        } else {
+            (n.div_ceil(k) + self.anchors).min(n)
         }
     }
 }
@@ -235,15 +249,7 @@ pub fn reconstruct(
         // device peak is one batch's, whatever N.
         model.release_device_memory();
         // The descriptor is the mean over the patch tokens, from the exact (f32) tokens.
-        for f in enc.tokens.chunks_exact(enc.patches * enc.dim) {
-            let mut m = vec![0f64; enc.dim];
-            for p in f.chunks_exact(enc.dim) {
-                for (a, &v) in m.iter_mut().zip(p) {
-                    *a += v as f64;
-                }
-            }
-            desc.extend(m.iter().map(|&a| (a / enc.patches as f64) as f32));
-        }
+        desc.extend(partition::mean_pool(&enc.tokens, enc.patches, enc.dim));
         clock.advance(Stage::Encode, (batch[batch.len() - 1] + 1) as u64);
     }
     let cache = cache.expect("n ≥ 1 frames were encoded");
@@ -337,10 +343,7 @@ pub fn reconstruct(
                     .iter()
                     .position(|g| g == f)
                     .expect("in chunk 0");
-                camera_center(&extrinsic_from_row_major(
-                    &p0.extrinsic[j * 12..(j + 1) * 12],
-                ))
-                .into()
+                p0[j].camera.center().to_array()
             })
             .collect();
         let (refined, report) = partition::refine_with_positions(s, plan, &centres, &cfg)?;
@@ -383,8 +386,15 @@ pub fn reconstruct(
     clock.peak(model, Stage::Chunks);
     clock.finish(Stage::Chunks, t);
     let t = clock.start(model, Stage::Merge, 1);
-    let mut recon = merger.finish()?;
-    recon.similarity = sim.as_ref().map(|(s, _)| s.matrix().to_vec());
+    let (frames, mut chunking) = merger.finish()?;
+    chunking.similarity = sim.as_ref().map(|(s, _)| s.matrix().to_vec());
+    let photos = (0..n).map(|i| model.photo(i)).collect::<Result<Vec<_>>>()?;
+    let mut recon = Reconstruction::new(frames, photos);
+    recon.world_frame = WorldFrame::Aligned(format!(
+        "chunk 0's VGGT world: the camera of its first frame, the anchor frame {} (OpenCV axes: x right, y down, z forward), as VGGT predicts it; every other chunk aligned into it",
+        anchors[0]
+    ));
+    recon.chunking = chunking;
     clock.finish(Stage::Merge, t);
     // Alignment ran inside the chunk loop; report it as its own stage and keep Chunks honest.
     *clock.seconds.entry(Stage::Merge.name().into()).or_default() += merge_s;
@@ -415,7 +425,7 @@ pub fn reconstruct(
         peak_live_gpu_bytes: clock.live_peak,
         stage_peak_gpu_bytes: clock.peaks,
         token_cache: cache.stats(),
-        alignment: recon.alignment.clone(),
+        alignment: recon.chunking.alignment.clone(),
     };
     Ok((recon, summary))
 }
@@ -424,16 +434,10 @@ fn run_one(
     model: &mut dyn ChunkModel,
     cache: &TokenCache,
     frames: &[usize],
-    (h, w): (usize, usize),
-) -> Result<ChunkPredictions> {
+    size: (usize, usize),
+) -> Result<Vec<FramePrediction>> {
     let tokens = cache.gather(frames)?;
     let p = model.run_chunk(&tokens)?;
-    p.validate(frames.len())?;
-    ensure!(
-        (p.h, p.w) == (h, w),
-        "the model predicted {}×{} maps for {h}×{w} frames",
-        p.h,
-        p.w
-    );
+    check_chunk(&p, frames.len(), size)?;
     Ok(p)
 }

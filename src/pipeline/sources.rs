@@ -11,8 +11,8 @@ use anyhow::{Context, Result, bail};
 use rayon::prelude::*;
 
 use super::vggt::FrameSource;
-use crate::geometry::camera::FrameWindow;
 use crate::io::preprocess::{self, FrameInfo, PreprocessOptions};
+use crate::scene::Photo;
 
 /// Every frame preprocessed and padded to the batch's largest H and W with white, exactly as
 /// [`preprocess::load_and_preprocess`] pads a mixed-size batch (top/left get ⌊Δ/2⌋).
@@ -87,23 +87,6 @@ impl PreprocessedFrames {
             .map(|p| [p[0], p[1], p[2]])
             .collect()
     }
-
-    /// Frame `i`'s original photo ↔ model input map for the exports.
-    pub fn window(&self, i: usize) -> FrameWindow {
-        window_of(&self.infos[i])
-    }
-}
-
-/// `FrameInfo` → `FrameWindow`: scale = resized / original, offset = placement − crop (the
-/// placement holds pad-mode and batch padding).
-pub fn window_of(info: &FrameInfo) -> FrameWindow {
-    let u = |v: usize| v as u32;
-    FrameWindow::from_resize(
-        (u(info.original_size[0]), u(info.original_size[1])),
-        (u(info.resized_size[0]), u(info.resized_size[1])),
-        (u(info.crop[0]), u(info.crop[1])),
-        (u(info.placement[0]), u(info.placement[1])),
-    )
 }
 
 impl FrameSource for PreprocessedFrames {
@@ -130,6 +113,19 @@ impl FrameSource for PreprocessedFrames {
         }
         Ok(out)
     }
+
+    fn photo(&self, frame: usize) -> Result<Photo> {
+        let info = self
+            .infos
+            .get(frame)
+            .with_context(|| format!("frame {frame} is out of range"))?;
+        Ok(Photo {
+            source: info.path.display().to_string(),
+            original_size: (info.original_size[0] as u32, info.original_size[1] as u32),
+            window: info.window(),
+            colors: self.colors(frame),
+        })
+    }
 }
 
 /// The CLI keeps the frames (for colours and windows) after the chunk model took its source.
@@ -142,5 +138,8 @@ impl<T: FrameSource + ?Sized> FrameSource for Arc<T> {
     }
     fn load(&self, frame: usize) -> Result<Vec<f32>> {
         (**self).load(frame)
+    }
+    fn photo(&self, frame: usize) -> Result<Photo> {
+        (**self).photo(frame)
     }
 }

@@ -5,8 +5,9 @@ use std::collections::BTreeMap;
 use serde::Serialize;
 
 use super::cache::CacheStats;
-use super::merge::{AlignMode, ChunkAlignment};
+use super::merge::AlignMode;
 use super::run::PartitionMode;
+use crate::scene::ChunkAlignment;
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Summary {

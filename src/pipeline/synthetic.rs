@@ -7,11 +7,12 @@ use nalgebra::{Rotation3, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::model::{ChunkModel, ChunkPredictions, EncodedFrames};
+use super::model::{ChunkModel, EncodedFrames};
 use crate::geometry::align::{
     Extrinsic, Intrinsic, Sim3, extrinsic_from_row_major, extrinsic_to_row_major,
-    unproject_depth_map,
 };
+use crate::geometry::camera::{self, Camera, FrameWindow, Intrinsics};
+use crate::scene::{FramePrediction, Photo};
 
 /// Ground truth: cameras on a loop around the origin, smooth positive depth maps.
 #[derive(Debug, Clone)]
@@ -87,7 +88,11 @@ impl SyntheticScene {
     }
 
     fn feature(&self, i: usize) -> [f32; FAKE_DIM - 1] {
-        let c = crate::geometry::align::camera_center(&self.extrinsic(i));
+        let (r, t) = (
+            self.extrinsic(i).fixed_view::<3, 3>(0, 0).transpose(),
+            self.extrinsic(i).column(3).into_owned(),
+        );
+        let c = -(r * t);
         std::array::from_fn(|k| {
             let w = 1.0 + k as f64 * 0.37;
             let v = match k % 3 {
@@ -195,7 +200,7 @@ impl ChunkModel for SyntheticModel {
         })
     }
 
-    fn run_chunk(&mut self, tokens: &EncodedFrames) -> Result<ChunkPredictions> {
+    fn run_chunk(&mut self, tokens: &EncodedFrames) -> Result<Vec<FramePrediction>> {
         ensure!(
             tokens.patches == FAKE_PATCHES && tokens.dim == FAKE_DIM,
             "not the synthetic model's tokens"
@@ -209,22 +214,21 @@ impl ChunkModel for SyntheticModel {
         let g = self.chunk_frame(&frames);
         let sc = &self.scene;
         let hw = sc.h * sc.w;
-        let mut p = ChunkPredictions {
-            frames: frames.len(),
-            h: sc.h,
-            w: sc.w,
-            world_points: self.with_points.then(Vec::new),
-            world_points_conf: self.with_points.then(Vec::new),
-            ..Default::default()
-        };
+        let k: Vec<f32> = sc.intrinsic.transpose().iter().map(|&v| v as f32).collect();
         // Noise differs per chunk, as two VGGT passes disagree about the shared anchor.
         let mut rng = ChaCha8Rng::seed_from_u64(chunk_hash(self.seed, &frames) ^ 0xA5A5);
+        let mut out = Vec::with_capacity(frames.len());
         for &f in &frames {
             let e = sc.extrinsic(f);
-            p.extrinsic
-                .extend(extrinsic_to_row_major(&g.transform_extrinsic(&e)));
-            p.intrinsic
-                .extend(sc.intrinsic.transpose().iter().map(|&v| v as f32));
+            let mut p = FramePrediction {
+                width: sc.w,
+                height: sc.h,
+                camera: Camera::from_vggt(&extrinsic_to_row_major(&g.transform_extrinsic(&e)), &k)?,
+                depth: Vec::with_capacity(hw),
+                depth_conf: Vec::with_capacity(hw),
+                world_points: self.with_points.then(Vec::new),
+                world_points_conf: self.with_points.then(Vec::new),
+            };
             let d = &sc.depth[f * hw..(f + 1) * hw];
             for &x in d {
                 let n = if self.depth_noise > 0.0 {
@@ -236,14 +240,24 @@ impl ChunkModel for SyntheticModel {
                 p.depth_conf.push(1.0 + (x as f64 * 3.1).sin().abs() as f32);
             }
             if let (Some(pts), Some(conf)) = (&mut p.world_points, &mut p.world_points_conf) {
-                for q in unproject_depth_map(&e, &sc.intrinsic, d, sc.h, sc.w) {
-                    let q = g.transform_point(&q);
-                    pts.extend([q.x as f32, q.y as f32, q.z as f32]);
+                let truth = Camera {
+                    extrinsic: std::array::from_fn(|r| std::array::from_fn(|c| e[(r, c)])),
+                    intrinsics: Intrinsics {
+                        fx: sc.intrinsic[(0, 0)],
+                        fy: sc.intrinsic[(1, 1)],
+                        cx: sc.intrinsic[(0, 2)],
+                        cy: sc.intrinsic[(1, 2)],
+                    },
+                };
+                for q in truth.unproject_depth_map(d, sc.w, sc.h) {
+                    let q = g.transform_point(&Vector3::new(q.x, q.y, q.z));
+                    pts.push([q.x as f32, q.y as f32, q.z as f32]);
                     conf.push(2.0);
                 }
             }
+            out.push(p);
         }
-        Ok(p)
+        Ok(out)
     }
 
     fn peak_gpu_bytes(&self) -> Option<u64> {
@@ -253,4 +267,77 @@ impl ChunkModel for SyntheticModel {
     fn reset_peak_gpu_bytes(&mut self) {
         self.peak = 0;
     }
+}
+
+/// Stand-in predictions with VGGT's conventions, for driving the pipeline and the exports before
+/// (or without) the model: every frame sees the plane `z = 3` of frame 0's camera frame, from a
+/// camera turned by 0.1 rad per frame about the plane's point `(0, 0, 3)`; horizontal field of view
+/// 60°, principal point `(W/2, H/2)`, confidence highest at the image centre. Frame 0's extrinsic is
+/// the identity, as VGGT's.
+pub fn synthetic_frame(
+    index: usize,
+    source: String,
+    original_size: (u32, u32),
+    model_size: (u32, u32),
+    window: FrameWindow,
+    colors: Vec<[u8; 3]>,
+) -> (FramePrediction, Photo) {
+    use glam::{DMat3, DVec3};
+    let (w, h) = model_size;
+    let angle = 0.1 * index as f64;
+    let target = DVec3::new(0.0, 0.0, 3.0);
+    let c2w_r = DMat3::from_rotation_y(angle);
+    let centre = target - 3.0 * (c2w_r * DVec3::Z);
+    let r = c2w_r.transpose();
+    let extrinsic = camera::compose(r, -(r * centre));
+    let f = (w as f64 / 2.0) / (30f64.to_radians()).tan();
+    let k = Intrinsics {
+        fx: f,
+        fy: f,
+        cx: w as f64 / 2.0,
+        cy: h as f64 / 2.0,
+    };
+    let n = w as usize * h as usize;
+    let mut depth = Vec::with_capacity(n);
+    let mut depth_conf = Vec::with_capacity(n);
+    let mut points = Vec::with_capacity(n);
+    for v in 0..h {
+        for u in 0..w {
+            let ray = c2w_r * k.unproject_to_camera(u as f64, v as f64, 1.0);
+            // Camera-frame z of the ray's hit with the world plane z = 3; rays nearly parallel
+            // to the plane are clamped far away.
+            let d = ((target.z - centre.z) / ray.z.max(0.05)).min(100.0);
+            let x = centre + d * ray;
+            let r2 =
+                ((u as f64 - k.cx) / w as f64).powi(2) + ((v as f64 - k.cy) / h as f64).powi(2);
+            depth.push(d as f32);
+            depth_conf.push((1.0 + 4.0 * (-4.0 * r2).exp()) as f32);
+            points.push([x.x as f32, x.y as f32, x.z as f32]);
+        }
+    }
+    let colors = if colors.len() == n {
+        colors
+    } else {
+        vec![[128, 128, 128]; n]
+    };
+    (
+        FramePrediction {
+            width: w as usize,
+            height: h as usize,
+            camera: Camera {
+                extrinsic,
+                intrinsics: k,
+            },
+            world_points_conf: Some(depth_conf.clone()),
+            depth,
+            depth_conf,
+            world_points: Some(points),
+        },
+        Photo {
+            source,
+            original_size,
+            window,
+            colors,
+        },
+    )
 }

@@ -7,13 +7,14 @@
 
 use anyhow::{Context, Result, ensure};
 
-use super::model::{ChunkModel, ChunkPredictions, EncodedFrames};
+use super::model::{ChunkModel, EncodedFrames};
 use crate::Gpu;
 use crate::model::Vggt;
 use crate::ops::Backend;
 use crate::ops::cpu::Cpu;
 use crate::ops::host::Host;
 use crate::partition::{Descriptors, Similarity};
+use crate::scene::{FramePrediction, Photo};
 
 /// Where frame images come from: `[3, H, W]` RGB in [0, 1], already preprocessed to the model
 /// input size (VGGT's crop mode: width 518, height a multiple of 14).
@@ -25,6 +26,11 @@ pub trait FrameSource {
     /// (H, W) of every frame.
     fn size(&self) -> (usize, usize);
     fn load(&self, frame: usize) -> Result<Vec<f32>>;
+    /// The photo of `frame`; frames given as tensors get a mid-grey stand-in.
+    fn photo(&self, frame: usize) -> Result<Photo> {
+        let (h, w) = self.size();
+        Ok(Photo::unnamed(frame, w, h))
+    }
 }
 
 /// Frames already in memory.
@@ -165,7 +171,7 @@ impl<B: Backend + MemoryProbe> ChunkModel for VggtChunkModel<B> {
         })
     }
 
-    fn run_chunk(&mut self, tokens: &EncodedFrames) -> Result<ChunkPredictions> {
+    fn run_chunk(&mut self, tokens: &EncodedFrames) -> Result<Vec<FramePrediction>> {
         let (h, w) = self.source.size();
         let b = &self.backend;
         let t = b.upload(&tokens.tokens, &[tokens.frames, tokens.patches, tokens.dim])?;
@@ -183,19 +189,18 @@ impl<B: Backend + MemoryProbe> ChunkModel for VggtChunkModel<B> {
             "pose encoding of {} values",
             pose.len()
         );
-        let (extrinsic, intrinsic) =
-            crate::geometry::pose::pose_encoding_to_extri_intri(&pose, h, w);
-        Ok(ChunkPredictions {
-            frames: s,
-            h,
-            w,
-            extrinsic,
-            intrinsic,
-            depth: b.download(&p.depth)?,
-            depth_conf: b.download(&p.depth_conf)?,
-            world_points: Some(b.download(&p.world_points)?),
-            world_points_conf: Some(b.download(&p.world_points_conf)?),
-        })
+        crate::scene::split_frames(
+            &pose,
+            &b.download(&p.depth)?,
+            &b.download(&p.depth_conf)?,
+            &b.download(&p.world_points)?,
+            &b.download(&p.world_points_conf)?,
+            (h, w),
+        )
+    }
+
+    fn photo(&self, i: usize) -> Result<Photo> {
+        self.source.photo(i)
     }
 
     fn similarity(&mut self, descriptors: Descriptors) -> Result<Similarity> {

@@ -15,8 +15,8 @@ use anyhow::{Result, bail};
 use glam::{DVec2, DVec3};
 
 use super::points::PointCloud;
-use super::scene::Reconstruction;
 use crate::geometry::camera;
+use crate::scene::Reconstruction;
 
 pub const PINHOLE_MODEL_ID: i32 = 1;
 
@@ -71,12 +71,12 @@ pub fn build_model(recon: &Reconstruction, pc: &PointCloud, tracks: bool) -> Res
     let mut model = ColmapModel::default();
     let mut seen = HashSet::new();
     let mut intr = Vec::new();
-    for (i, f) in recon.frames.iter().enumerate() {
-        let name = image_name(&f.source);
+    for (i, (f, photo)) in recon.iter().enumerate() {
+        let name = image_name(&photo.source);
         if name.is_empty() || name.contains(['\n', '\r', '\0']) {
             bail!(
                 "frame {i}: source {:?} cannot be a COLMAP image name",
-                f.source
+                photo.source
             );
         }
         if !seen.insert(name.clone()) {
@@ -84,19 +84,22 @@ pub fn build_model(recon: &Reconstruction, pc: &PointCloud, tracks: bool) -> Res
                 "frame {i}: two frames share the COLMAP image name {name:?} (names must be unique)"
             );
         }
-        let k = f.intrinsics_original()?.to_edge_convention();
+        let k = photo
+            .window
+            .intrinsics_to_original(&f.camera.intrinsics)
+            .to_edge_convention();
         intr.push(k);
         let id = i as u32 + 1;
         model.cameras.push(ColmapCamera {
             id,
-            width: f.original_size.0 as u64,
-            height: f.original_size.1 as u64,
+            width: photo.original_size.0 as u64,
+            height: photo.original_size.1 as u64,
             params: [k.fx, k.fy, k.cx, k.cy],
         });
         model.images.push(ColmapImage {
             id,
-            qvec: camera::rotation_to_quat_wxyz(camera::rotation(&f.extrinsic)),
-            tvec: camera::translation(&f.extrinsic).to_array(),
+            qvec: camera::rotation_to_quat_wxyz(camera::rotation(&f.camera.extrinsic)),
+            tvec: camera::translation(&f.camera.extrinsic).to_array(),
             camera_id: id,
             name,
             points2d: Vec::new(),
@@ -104,14 +107,14 @@ pub fn build_model(recon: &Reconstruction, pc: &PointCloud, tracks: bool) -> Res
     }
     for p in 0..pc.len() {
         let fi = pc.frame[p] as usize;
-        let f = &recon.frames[fi];
+        let (f, photo) = (&recon.frames[fi], &recon.photos[fi]);
         let (u, v) = pc.pixel[p];
         // Edge-convention original coordinates of the model pixel's centre = COLMAP's.
-        let obs = f
+        let obs = photo
             .window
             .model_to_original(DVec2::new(u as f64 + 0.5, v as f64 + 0.5));
         let x = DVec3::from_array(pc.xyz[p]);
-        let error = match camera::project(&intr[fi], &f.extrinsic, x) {
+        let error = match camera::project(&intr[fi], &f.camera.extrinsic, x) {
             Some((px, _)) => (px - obs).length(),
             None => f64::INFINITY,
         };

@@ -11,8 +11,8 @@ use glam::{DVec2, DVec3};
 use serde_json::{Value, json};
 
 use super::points::PointCloud;
-use super::scene::Reconstruction;
 use crate::geometry::camera;
+use crate::scene::{FramePrediction, Reconstruction};
 
 const ARRAY_BUFFER: u32 = 34962;
 const ELEMENT_ARRAY_BUFFER: u32 = 34963;
@@ -34,10 +34,7 @@ fn srgb_to_linear(c: u8) -> f32 {
 pub fn default_frustum_depth(recon: &Reconstruction, pc: &PointCloud) -> f64 {
     let mut lo = DVec3::splat(f64::INFINITY);
     let mut hi = DVec3::splat(f64::NEG_INFINITY);
-    let centres = recon
-        .frames
-        .iter()
-        .map(|f| camera::camera_center(&f.extrinsic));
+    let centres = recon.frames.iter().map(|f| f.camera.center());
     for p in pc.xyz.iter().map(|p| DVec3::from_array(*p)).chain(centres) {
         lo = lo.min(p);
         hi = hi.max(p);
@@ -51,21 +48,20 @@ pub fn default_frustum_depth(recon: &Reconstruction, pc: &PointCloud) -> f64 {
 }
 
 /// Frustum vertices of one frame in glTF axes: centre, then the four image corners at `depth`.
-pub fn frustum_vertices(f: &super::scene::Frame, depth: f64) -> anyhow::Result<[DVec3; 5]> {
-    let k = f.intrinsics()?;
-    let (w, h) = (f.model_size.0 as f64, f.model_size.1 as f64);
+pub fn frustum_vertices(f: &FramePrediction, depth: f64) -> [DVec3; 5] {
+    let (w, h) = (f.width as f64, f.height as f64);
     // Image corners in edge convention, moved to the index convention K uses.
     let corner = |x: f64, y: f64| {
         let c = DVec2::new(x - 0.5, y - 0.5);
-        camera::opencv_to_gltf(camera::unproject(&k, &f.extrinsic, c.x, c.y, depth))
+        camera::opencv_to_gltf(f.camera.unproject(c.x, c.y, depth))
     };
-    Ok([
-        camera::opencv_to_gltf(camera::camera_center(&f.extrinsic)),
+    [
+        camera::opencv_to_gltf(f.camera.center()),
         corner(0.0, 0.0),
         corner(w, 0.0),
         corner(w, h),
         corner(0.0, h),
-    ])
+    ]
 }
 
 struct Builder {
@@ -167,7 +163,7 @@ pub fn glb_bytes(
     let mut idx = Vec::with_capacity(16 * n);
     for (i, f) in recon.frames.iter().enumerate() {
         let base = pos.len() as u32;
-        for v in frustum_vertices(f, frustum_depth)? {
+        for v in frustum_vertices(f, frustum_depth) {
             pos.push([v.x as f32, v.y as f32, v.z as f32]);
             col.push(frustum_color(i, n));
         }

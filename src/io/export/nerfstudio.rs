@@ -7,18 +7,21 @@
 use anyhow::Result;
 use serde_json::{Value, json};
 
-use super::scene::Reconstruction;
 use crate::geometry::camera;
+use crate::scene::Reconstruction;
 
 pub fn transforms_json(recon: &Reconstruction, ply_file_path: Option<&str>) -> Result<Value> {
     let mut frames = Vec::with_capacity(recon.frames.len());
-    for f in &recon.frames {
-        let k = f.intrinsics_original()?.to_edge_convention();
+    for (f, p) in recon.iter() {
+        let k = p
+            .window
+            .intrinsics_to_original(&f.camera.intrinsics)
+            .to_edge_convention();
         frames.push(json!({
-            "file_path": f.source,
-            "transform_matrix": camera::camera_to_world_opengl(&f.extrinsic),
+            "file_path": p.source,
+            "transform_matrix": camera::camera_to_world_opengl(&f.camera.extrinsic),
             "fl_x": k.fx, "fl_y": k.fy, "cx": k.cx, "cy": k.cy,
-            "w": f.original_size.0, "h": f.original_size.1,
+            "w": p.original_size.0, "h": p.original_size.1,
             "k1": 0.0, "k2": 0.0, "p1": 0.0, "p2": 0.0,
         }));
     }

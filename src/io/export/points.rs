@@ -5,8 +5,8 @@ use anyhow::{Result, bail};
 use glam::DVec2;
 use rand::SeedableRng;
 
-use super::scene::Reconstruction;
 use crate::geometry::camera;
+use crate::scene::Reconstruction;
 
 /// Where world points come from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -110,8 +110,8 @@ pub fn select_points(recon: &Reconstruction, sel: &PointSelection) -> Result<Poi
     }
     // Candidates: (frame, pixel index, confidence).
     let mut cand: Vec<(u32, u32, f32)> = Vec::new();
-    for (fi, f) in recon.frames.iter().enumerate() {
-        let (w, h) = f.model_size;
+    for (fi, (f, photo)) in recon.iter().enumerate() {
+        let (w, h) = (f.width as u32, f.height as u32);
         let conf = match sel.source {
             PointSource::DepthUnprojection => &f.depth_conf,
             PointSource::PointHead => f.world_points_conf.as_ref().unwrap(),
@@ -121,7 +121,10 @@ pub fn select_points(recon: &Reconstruction, sel: &PointSelection) -> Result<Poi
                 let i = (v * w + u) as usize;
                 let d = f.depth[i];
                 let c = conf[i];
-                if !c.is_finite() || c <= MIN_CONF || !on_photo(&f.window, f.original_size, u, v) {
+                if !c.is_finite()
+                    || c <= MIN_CONF
+                    || !on_photo(&photo.window, photo.original_size, u, v)
+                {
                     continue;
                 }
                 if sel.source == PointSource::DepthUnprojection && !d.is_finite() {
@@ -166,29 +169,21 @@ pub fn select_points(recon: &Reconstruction, sel: &PointSelection) -> Result<Poi
         threshold,
         ..Default::default()
     };
-    let mut intr = Vec::with_capacity(recon.frames.len());
-    for f in &recon.frames {
-        intr.push(f.intrinsics()?);
-    }
     for (fi, i, c) in cand {
         let f = &recon.frames[fi as usize];
-        let w = f.model_size.0;
+        let w = f.width as u32;
         let (u, v) = (i % w, i / w);
         let x = match sel.source {
-            PointSource::DepthUnprojection => camera::unproject(
-                &intr[fi as usize],
-                &f.extrinsic,
-                u as f64,
-                v as f64,
-                f.depth[i as usize] as f64,
-            )
-            .to_array(),
+            PointSource::DepthUnprojection => f
+                .camera
+                .unproject(u as f64, v as f64, f.depth[i as usize] as f64)
+                .to_array(),
             PointSource::PointHead => {
                 f.world_points.as_ref().unwrap()[i as usize].map(|x| x as f64)
             }
         };
         pc.xyz.push(x);
-        pc.rgb.push(f.colors[i as usize]);
+        pc.rgb.push(recon.photos[fi as usize].colors[i as usize]);
         pc.conf.push(c);
         pc.frame.push(fi);
         pc.pixel.push((u, v));
