@@ -52,11 +52,15 @@ fn main() -> anyhow::Result<()> {
 /// The library's out-of-memory error names the budget; the flags that set and avoid it are the
 /// CLI's to name.
 fn with_memory_advice(e: anyhow::Error) -> anyhow::Error {
+    use davggt::gpu::GpuError;
+    let is_oom = |g: Option<&GpuError>| matches!(g, Some(GpuError::OutOfMemory { .. }));
     let oom = e.chain().any(|c| {
-        matches!(
-            c.downcast_ref::<davggt::gpu::GpuError>(),
-            Some(davggt::gpu::GpuError::OutOfMemory { .. })
-        )
+        is_oom(c.downcast_ref::<GpuError>())
+            || is_oom(
+                c.downcast_ref::<davggt::ops::OpError>()
+                    .and_then(|o| o.device_error())
+                    .and_then(|d| d.downcast_ref::<GpuError>()),
+            )
     });
     if oom {
         e.context(

@@ -518,7 +518,7 @@ use davggt::model::{Config, Vggt};
 use davggt::ops::Backend;
 use davggt::ops::cpu::Cpu;
 use davggt::pipeline::TokenDtype;
-use davggt::pipeline::vggt::{MemoryFrames, MemoryProbe, VggtChunkModel};
+use davggt::pipeline::{ChunkBackend, MemoryFrames, VggtChunkModel};
 
 const TH: usize = 28;
 const TW: usize = 42;
@@ -538,11 +538,11 @@ fn tiny_images_sized(n: usize, seed: u64, h: usize, w: usize) -> Vec<Vec<f32>> {
         .collect()
 }
 
-fn tiny_model<B: Backend + MemoryProbe>(b: B, images: Vec<Vec<f32>>) -> Option<VggtChunkModel<B>> {
+fn tiny_model<B: ChunkBackend>(b: B, images: Vec<Vec<f32>>) -> Option<VggtChunkModel<B>> {
     tiny_model_sized(b, images, TH, TW)
 }
 
-fn tiny_model_sized<B: Backend + MemoryProbe>(
+fn tiny_model_sized<B: ChunkBackend>(
     b: B,
     images: Vec<Vec<f32>>,
     h: usize,

@@ -8,8 +8,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use davggt::io::preprocess::{self, PreprocessMode, PreprocessOptions};
+use davggt::pipeline::FrameSource;
 use davggt::pipeline::sources::PreprocessedFrames;
-use davggt::pipeline::vggt::FrameSource;
 use serde_json::Value;
 
 fn samples() -> PathBuf {

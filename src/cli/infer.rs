@@ -1,7 +1,7 @@
 //! `davggt infer`: VGGT on a batch of frames, optionally dumping every output tensor.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
@@ -11,15 +11,12 @@ use davggt::ops::Backend;
 use davggt::partition::descriptors;
 
 use super::device::{Device, DeviceArgs};
+use super::model_args::ModelArgs;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Checkpoint (safetensors with the official key names).
-    #[arg(long)]
-    weights: Option<PathBuf>,
-    /// Model description (`vggt-golden-config/1`); default VGGT-1B.
-    #[arg(long)]
-    config: Option<PathBuf>,
+    #[command(flatten)]
+    model: ModelArgs,
     /// Image files or one directory of images (official preprocessing).
     #[arg(long, num_args = 1.., conflicts_with = "input_tensor")]
     images: Vec<PathBuf>,
@@ -32,9 +29,7 @@ pub struct Args {
     /// Dump every aggregator layer, not only those the heads read.
     #[arg(long)]
     dump_all_layers: bool,
-    /// Seeded random weights of the configured shapes instead of a checkpoint.
-    #[arg(long)]
-    random_weights: bool,
+    /// Seed of `--random-weights`.
     #[arg(long, default_value_t = 0)]
     seed: u64,
     #[command(flatten)]
@@ -45,8 +40,9 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let cfg = load_config(a.config.as_deref())?;
-    let weights = load_weights(a.weights.as_deref(), a.random_weights, a.seed, &cfg)?;
+    let cfg = a.model.config()?;
+    let file = a.model.weights_file()?;
+    let weights = a.model.weights(file.as_deref(), a.seed, &cfg)?;
     let images = if let Some(t) = &a.input_tensor {
         let t = tensorfile::read_one(t, "images")?;
         if t.data.iter().any(|v| !v.is_finite()) {
@@ -85,29 +81,6 @@ pub fn run(a: Args) -> Result<()> {
             r
         }
     }
-}
-
-/// `--config C.json`, else VGGT-1B (shared with `reconstruct`).
-pub(crate) fn load_config(path: Option<&Path>) -> Result<Config> {
-    match path {
-        Some(p) => Config::from_json_file(p),
-        None => Ok(Config::vggt_1b()),
-    }
-}
-
-/// `--weights W` or `--random-weights` (seeded), verified against `cfg`.
-pub(crate) fn load_weights(
-    path: Option<&Path>,
-    random: bool,
-    seed: u64,
-    cfg: &Config,
-) -> Result<Weights> {
-    Ok(match (path, random) {
-        (Some(_), true) => bail!("give either --weights or --random-weights, not both"),
-        (None, false) => bail!("--weights W.safetensors (or --random-weights) is required"),
-        (Some(p), false) => Weights::open(p, cfg)?,
-        (None, true) => Weights::random(cfg, seed),
-    })
 }
 
 fn go<B: Backend>(

@@ -10,6 +10,7 @@ pub mod device;
 pub mod infer;
 pub mod info;
 pub mod inspect;
+pub mod model_args;
 pub mod partition;
 pub mod preprocess;
 pub mod progress;

@@ -17,11 +17,11 @@ use serde_json::json;
 pub struct PoseWeighting {
     /// Softmax temperature γ of the pose propagation: each frame outside chunk 0 gets the
     /// softmax(s/γ)-weighted mean of chunk 0's camera centres (the authors' default: 0.001).
-    #[arg(long, default_value_t = 0.001)]
+    #[arg(long, default_value_t = PartitionConfig::default().gamma)]
     pub gamma: f64,
     /// Weight ε of the pose proximity in the re-chunking score δ − ε·exp(−d/τ) (the authors'
     /// default: 0.005).
-    #[arg(long, default_value_t = 0.005)]
+    #[arg(long, default_value_t = PartitionConfig::default().epsilon)]
     pub epsilon: f64,
     /// Absolute τ of the pose proximity; default (the authors'): the median pairwise distance
     /// of the pseudo camera centres.
@@ -47,12 +47,12 @@ struct PartitionArgs {
     #[arg(long, default_value = "descriptors")]
     descriptors_key: String,
     /// c: target frames per chunk (K = max(1, ⌊N/c⌋), or ⌈N/c⌉ with --k-rule ceil).
-    #[arg(long, default_value_t = 50)]
+    #[arg(long, default_value_t = PartitionConfig::default().chunk_size)]
     chunk_size: usize,
     /// Outer passes of the swap search (0 disables it).
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = PartitionConfig::default().iters)]
     iters: usize,
-    #[arg(long, default_value_t = 42)]
+    #[arg(long, default_value_t = PartitionConfig::default().seed)]
     seed: u64,
     #[arg(long, value_enum, default_value_t = MethodArg::Da)]
     method: MethodArg,

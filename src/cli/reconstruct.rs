@@ -14,41 +14,25 @@ use davggt::io::images;
 use davggt::io::preprocess::PreprocessOptions;
 use davggt::io::tensorfile::{self, TensorData};
 use davggt::model::{Config, Vggt, Weights};
-use davggt::ops::Backend;
 use davggt::ops::host::Host;
+use davggt::partition::PartitionConfig;
 use davggt::pipeline::sources::PreprocessedFrames;
-use davggt::pipeline::vggt::{FrameSource, MemoryProbe, VggtChunkModel};
 use davggt::pipeline::{self, AlignMode, Event, ReconstructOptions, Summary, TokenDtype};
+use davggt::pipeline::{ChunkBackend, FrameSource, VggtChunkModel};
 use davggt::scene::{FramePrediction, Reconstruction};
 
 use super::args::{ModeArg, PartitionArg, RngArg};
 use super::device::{Device, DeviceArgs};
-use super::infer::{load_config, load_weights};
+use super::model_args::ModelArgs;
 use super::progress::Bars;
-
-/// The environment variable naming the checkpoint when `--weights` is not given.
-pub const WEIGHTS_ENV: &str = "DAVGGT_WEIGHTS";
-
-const WEIGHTS_ADVICE: &str = "the official VGGT weights are `model.safetensors` of the Hugging \
-Face model `facebook/VGGT-1B` (https://huggingface.co/facebook/VGGT-1B, about 5.03 GB, f32; \
-non-commercial licence, CC BY-NC 4.0 per the model card; a commercial variant \
-`facebook/VGGT-1B-Commercial` is gated). Download it, then pass `--weights PATH` or set \
-DAVGGT_WEIGHTS=PATH (or run with `--random-weights` to try the pipeline without them)";
 
 #[derive(clap::Args)]
 pub struct Args {
     /// Image files and/or directories of images.
     #[arg(required = true, num_args = 1..)]
     images: Vec<String>,
-    /// Checkpoint (safetensors with the official key names); default $DAVGGT_WEIGHTS.
-    #[arg(long)]
-    weights: Option<PathBuf>,
-    /// Seeded random weights of the configured shapes instead of a checkpoint.
-    #[arg(long, conflicts_with = "weights")]
-    random_weights: bool,
-    /// Model description (`vggt-golden-config/1`); default VGGT-1B.
-    #[arg(long)]
-    config: Option<PathBuf>,
+    #[command(flatten)]
+    model: ModelArgs,
     /// Results directory.
     #[arg(long)]
     out: PathBuf,
@@ -58,11 +42,11 @@ pub struct Args {
     #[arg(long, value_enum, default_value_t = PartitionArg::Da)]
     partition: PartitionArg,
     /// Frames per chunk (c); K = ⌊N / c⌋ chunks.
-    #[arg(long, default_value_t = 50)]
+    #[arg(long, default_value_t = PartitionConfig::default().chunk_size)]
     chunk_size: usize,
     /// Seed of the partition, of the point subsampling and of `--random-weights` (the
     /// authors' default: 42).
-    #[arg(long, default_value_t = 42)]
+    #[arg(long, default_value_t = PartitionConfig::default().seed)]
     seed: u64,
     /// Generator of the initial random split. `numpy` is NumPy's legacy MT19937
     /// `RandomState(seed).permutation`, the authors' split exactly; with `--align authors` it
@@ -70,7 +54,7 @@ pub struct Args {
     #[arg(long, value_enum, default_value_t = RngArg::Chacha)]
     rng: RngArg,
     /// Outer passes of both swap searches; 0 disables them (the authors' default: 5).
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = PartitionConfig::default().iters)]
     iters: usize,
     #[command(flatten)]
     pose: super::partition::PoseWeighting,
@@ -138,26 +122,6 @@ enum RechunkArg {
 }
 
 /// The checkpoint to use, or the advice on where to get it.
-fn weights_path(a: &Args) -> Result<Option<PathBuf>> {
-    if a.random_weights {
-        return Ok(None);
-    }
-    let p = match &a.weights {
-        Some(p) => p.clone(),
-        None => match std::env::var_os(WEIGHTS_ENV) {
-            Some(p) if !p.is_empty() => PathBuf::from(p),
-            _ => bail!("no VGGT weights given: {WEIGHTS_ADVICE}"),
-        },
-    };
-    if !p.is_file() {
-        bail!(
-            "weights file {} does not exist (or is not a file): {WEIGHTS_ADVICE}",
-            p.display()
-        );
-    }
-    Ok(Some(p))
-}
-
 fn check_out_dir(out: &Path, overwrite: bool) -> Result<()> {
     if !out.exists() {
         return Ok(());
@@ -180,7 +144,7 @@ fn check_out_dir(out: &Path, overwrite: bool) -> Result<()> {
 
 pub fn run(a: Args) -> Result<()> {
     // Cheap checks first.
-    let weights_file = weights_path(&a)?;
+    let weights_file = a.model.weights_file()?;
     check_out_dir(&a.out, a.overwrite)?;
     if !(0.0..=100.0).contains(&a.conf_percentile) {
         bail!(
@@ -193,7 +157,7 @@ pub fn run(a: Args) -> Result<()> {
         size: a.size,
     };
     pre.validate()?;
-    let cfg = load_config(a.config.as_deref())?;
+    let cfg = a.model.config()?;
     let paths = images::discover(&a.images)?;
     if a.anchor >= paths.len() {
         bail!(
@@ -206,7 +170,7 @@ pub fn run(a: Args) -> Result<()> {
     let t0 = Instant::now();
     let frames = PreprocessedFrames::load(&paths, &pre)?;
     let t_pre = t0.elapsed().as_secs_f64();
-    let weights = load_weights(weights_file.as_deref(), a.random_weights, a.seed, &cfg)?;
+    let weights = a.model.weights(weights_file.as_deref(), a.seed, &cfg)?;
     let (recon, mut summary) = match a.device.open()? {
         Device::Cpu(host) => {
             let profiled = host.clone();
@@ -248,7 +212,7 @@ pub fn run(a: Args) -> Result<()> {
         Err(e) => {
             // The long run is done: its figures are still worth reading.
             eprint!("{}", summary.to_text());
-            let hint = if a.random_weights {
+            let hint = if a.model.random_weights {
                 " (random weights predict arbitrary cameras; a real checkpoint is needed for usable exports)"
             } else {
                 ""
@@ -285,7 +249,7 @@ pub fn run(a: Args) -> Result<()> {
     Ok(())
 }
 
-fn go<B: Backend + MemoryProbe>(
+fn go<B: ChunkBackend>(
     backend: B,
     a: &Args,
     cfg: &Config,

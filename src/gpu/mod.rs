@@ -1,6 +1,8 @@
-//! Layer 1: the compute core. Knows wgpu and WGSL, nothing about VGGT.
+//! The GPU backend: the wgpu device, tensors, allocator, WGSL kernels, and the [`crate::ops::Backend`]
+//! implementation over them. Knows wgpu and WGSL, nothing about VGGT.
 
 mod alloc;
+mod backend;
 mod context;
 pub mod kernels;
 mod pipeline;

@@ -1,21 +1,21 @@
 //! The operations VGGT is made of, behind one trait with three implementations: [`cpu::Cpu`]
 //! (plain host loops, the numerical reference every kernel and every model stage is checked
 //! against), [`host::Host`] (the native CPU backend: threaded, SIMD GEMMs, blocked attention,
-//! weights used in place) and [`crate::gpu::Gpu`] (the WGSL kernels). The model code in `model/` is written once,
-//! generic over [`Backend`].
+//! weights used in place) and the GPU's WGSL kernels (implemented in `gpu`, which builds on this
+//! layer). The model code in `model/` is written once, generic over [`Backend`].
 //!
 //! Layout conventions: row-major; "tokens" are `[batch, len, channels]`; images and feature maps
 //! are NCHW; Linear weights are PyTorch's `[out, in]`; Conv2d weights `[out, in, kh, kw]`;
 //! ConvTranspose2d weights `[in, out, k, k]`.
 
 pub mod cpu;
-mod gpu;
+mod error;
 pub mod host;
 pub mod shapes;
 
 use std::sync::Arc;
 
-pub type Result<T> = std::result::Result<T, crate::gpu::GpuError>;
+pub use error::{OpError, Result};
 
 /// Elementwise functions.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -122,6 +122,35 @@ impl MappedWeight<'_> {
                 .map(|c| half::bf16::from_le_bytes([c[0], c[1]]).to_f32())
                 .collect(),
         }
+    }
+}
+
+/// A backend's memory accounting, where it has any: device high-water marks (the GPU) and
+/// returning pooled buffers between stages (the GPU and the CPU backend).
+pub trait DeviceMemory {
+    /// Peak device bytes since the last reset, pooled buffers included.
+    fn peak_bytes(&self) -> Option<u64> {
+        None
+    }
+    /// Peak bytes held by live tensors since the last reset (without the idle pool).
+    fn peak_live_bytes(&self) -> Option<u64> {
+        None
+    }
+    fn reset_peak(&self) {}
+    /// Returns pooled buffers to the driver (or the allocator).
+    fn trim(&self) {}
+}
+
+impl DeviceMemory for cpu::Cpu {}
+
+/// Host memory is not device memory: the GPU figures stay empty, and the pool is trimmed
+/// between chunks so idle buffers do not pile up in RSS.
+impl DeviceMemory for host::Host {
+    fn reset_peak(&self) {
+        host::Host::reset_peak(self);
+    }
+    fn trim(&self) {
+        host::Host::trim(self);
     }
 }
 

@@ -1,11 +1,10 @@
 //! Shape checks shared by the two host backends, so the plain-loop reference and the fast path
 //! refuse the same inputs with the same messages.
 
-use super::{Result, Rope};
-use crate::gpu::GpuError;
+use super::{OpError, Result, Rope};
 
-pub fn err(op: &'static str, msg: String) -> GpuError {
-    GpuError::Shape { op, msg }
+pub fn err(op: &'static str, msg: String) -> OpError {
+    OpError::Shape { op, msg }
 }
 
 /// `(rows, last axis)` of a shape viewed as a matrix.

@@ -40,7 +40,9 @@ pub mod split;
 use std::time::Instant;
 
 pub use search::{Dense, Dissimilarity, Score, SearchStats};
-pub use similarity::{Descriptors, Similarity, descriptors, mean_pool, similarity_host};
+pub use similarity::{
+    Descriptors, Similarity, SimilarityBackend, descriptors, mean_pool, similarity_host,
+};
 
 /// Errors of the partitioner: bad input (with what was wrong) or a GPU failure.
 #[derive(Debug, thiserror::Error)]

@@ -94,6 +94,23 @@ pub fn mean_pool(tokens: &[f32], patches: usize, dim: usize) -> Vec<f32> {
     out
 }
 
+/// Where a backend computes the N×N similarity of the descriptors: on the host by default.
+pub trait SimilarityBackend {
+    fn similarity(&self, d: Descriptors) -> super::Result<Similarity> {
+        Ok(Similarity::from_descriptors(d))
+    }
+}
+
+impl SimilarityBackend for crate::ops::cpu::Cpu {}
+impl SimilarityBackend for crate::ops::host::Host {}
+
+// N×N dot products of 1024-wide descriptors: the tiled GPU Gram, not O(N²d) host work.
+impl SimilarityBackend for Gpu {
+    fn similarity(&self, d: Descriptors) -> super::Result<Similarity> {
+        Similarity::from_descriptors_gpu(self, d)
+    }
+}
+
 /// The cosine similarity `s_ij = ẑ_i · ẑ_j` as an N×N float32 matrix.
 #[derive(Debug, Clone)]
 pub struct Similarity {

@@ -9,7 +9,7 @@ use std::os::unix::fs::FileExt;
 use anyhow::{Context, Result, ensure};
 use half::f16;
 
-use super::model::EncodedFrames;
+use super::chunk_model::EncodedFrames;
 
 /// How tokens are stored on the host.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]

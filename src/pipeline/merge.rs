@@ -2,23 +2,11 @@
 //! holds the result and chunk 0, never every chunk.
 
 use anyhow::{Result, bail, ensure};
-use serde::Serialize;
 
+use super::options::AlignMode;
 use crate::geometry::align::{self, AnchorPair, DepthView, Sim3, Sim3FitOptions};
 use crate::geometry::camera::Camera;
 use crate::scene::{ChunkAlignment, Chunking, FramePrediction};
-
-/// How chunks are brought into chunk 0's world.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum AlignMode {
-    /// Robust confidence-weighted Sim(3) on the anchors' unprojected depth, applied to cameras,
-    /// depths and points alike.
-    Sim3,
-    /// The released code: T_k = A_r·A_k⁻¹ left-multiplied on camera-from-world matrices, depth
-    /// × the lower-median anchor-depth ratio, translations not rescaled (§11).
-    Authors,
-}
 
 fn view(p: &FramePrediction) -> DepthView<'_> {
     DepthView {

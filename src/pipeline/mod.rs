@@ -14,18 +14,20 @@
 //! [`synthetic::SyntheticModel`], a fake built from a known scene.
 
 pub mod cache;
+pub mod chunk_model;
 pub mod merge;
-pub mod model;
+pub mod options;
 pub mod progress;
 pub mod run;
 pub mod sources;
 pub mod summary;
 pub mod synthetic;
-pub mod vggt;
+pub mod vggt_chunk_model;
 
 pub use cache::{CacheStats, TokenCache, TokenDtype};
-pub use merge::AlignMode;
-pub use model::{ChunkModel, EncodedFrames};
+pub use chunk_model::{ChunkModel, EncodedFrames};
+pub use options::{AlignMode, PartitionMode, ReconstructOptions};
 pub use progress::{Event, Stage};
-pub use run::{PartitionMode, ReconstructOptions, reconstruct};
+pub use run::{reconstruct, select_anchors};
 pub use summary::Summary;
+pub use vggt_chunk_model::{ChunkBackend, FrameSource, MemoryFrames, VggtChunkModel};

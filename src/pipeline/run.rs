@@ -4,117 +4,15 @@ use std::collections::BTreeMap;
 use std::time::Instant;
 
 use anyhow::{Context, Result, ensure};
-use serde::Serialize;
 
-use super::cache::{TokenCache, TokenDtype};
-use super::merge::{AlignMode, Merger};
-use super::model::{ChunkModel, check_chunk};
+use super::cache::TokenCache;
+use super::chunk_model::{ChunkModel, check_chunk};
+use super::merge::Merger;
+use super::options::{PartitionMode, ReconstructOptions};
 use super::progress::{Event, Stage};
 use super::summary::Summary;
-use crate::geometry::align::Sim3FitOptions;
-use crate::partition::{self, Descriptors, KRule, Method, PartitionConfig, RngKind, Similarity};
-use crate::scene::{FramePrediction, Reconstruction, WorldFrame};
-
-/// How frames are split into chunks.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum PartitionMode {
-    /// DA-VGGT: balanced split + swap search, then pose-aware refinement of chunks 1..K−1.
-    Da,
-    /// The seeded balanced split alone.
-    Random,
-    /// Contiguous runs of frames.
-    Sequential,
-    /// Every K-th non-anchor frame.
-    Strided,
-    /// Balanced spherical k-means on the descriptors.
-    Kmeans,
-    /// One VGGT pass over all frames (the baseline that runs out of memory).
-    None,
-}
-
-impl PartitionMode {
-    pub fn name(self) -> &'static str {
-        match self {
-            PartitionMode::Da => "da",
-            PartitionMode::Random => "random",
-            PartitionMode::Sequential => "sequential",
-            PartitionMode::Strided => "strided",
-            PartitionMode::Kmeans => "kmeans",
-            PartitionMode::None => "none",
-        }
-    }
-}
-
-#[derive(Debug, Clone)]
-pub struct ReconstructOptions {
-    pub partition: PartitionMode,
-    /// c; K = max(1, ⌊N/c⌋) under the authors' rule.
-    pub chunk_size: usize,
-    pub k_rule: KRule,
-    pub seed: u64,
-    pub rng: RngKind,
-    /// Outer passes of both swap searches.
-    pub iters: usize,
-    /// Softmax temperature of the soft pose propagation (pseudo camera centres).
-    pub gamma: f64,
-    /// Weight of the pose-proximity term in the re-chunking score U′ = δ − εW.
-    pub epsilon: f64,
-    /// Absolute τ of W = exp(−d/τ); `None` = the median pairwise pseudo-centre distance.
-    pub tau: Option<f64>,
-    /// Re-search every chunk, chunk 0 included, in the pose-aware refinement (chunk 0 is then
-    /// run again when its frames changed) instead of freezing chunk 0 and its results.
-    pub rechunk_all: bool,
-    /// The primary anchor (position 0 of every chunk).
-    pub anchor: usize,
-    /// Anchors in total: the primary plus farthest-point picks on 1 − s, pooled in the Sim(3).
-    pub anchors: usize,
-    pub align: AlignMode,
-    pub fit: Sim3FitOptions,
-    /// Frames per `encode` call.
-    pub encode_batch: usize,
-    /// Host bytes of tokens kept in memory before spilling to a temporary file.
-    pub token_budget_bytes: u64,
-    /// f16 halves host memory; f32 makes `partition none` equal a direct VGGT call.
-    pub token_dtype: TokenDtype,
-}
-
-impl Default for ReconstructOptions {
-    fn default() -> Self {
-        ReconstructOptions {
-            partition: PartitionMode::Da,
-            chunk_size: 50,
-            k_rule: KRule::Floor,
-            seed: 42,
-            rng: RngKind::ChaCha,
-            iters: 5,
-            gamma: PartitionConfig::default().gamma,
-            epsilon: PartitionConfig::default().epsilon,
-            tau: PartitionConfig::default().tau,
-            rechunk_all: PartitionConfig::default().rechunk_all,
-            anchor: 0,
-            anchors: 1,
-            align: AlignMode::Sim3,
-            fit: Sim3FitOptions::default(),
-            encode_batch: 16,
-            token_budget_bytes: 8 << 30,
-            token_dtype: TokenDtype::F16,
-        }
-    }
-}
-
-impl ReconstructOptions {
-    /// Frames in the largest VGGT pass a run of `n` frames makes: every frame in one pass, or
-    /// the biggest of K = ⌊N/c⌋ balanced chunks (up to ⌈N/K⌉ frames) plus the anchors.
-    pub fn largest_pass(&self, n: usize) -> usize {
-        let k = partition::split::num_chunks(n, self.chunk_size.max(1), self.k_rule);
-        if self.partition == PartitionMode::None || k <= 1 {
-            n
-        } else {
-            (n.div_ceil(k) + self.anchors).min(n)
-        }
-    }
-}
+use crate::partition::{self, Descriptors, Method, PartitionConfig, Similarity};
+use crate::scene::{Chunking, FramePrediction, Reconstruction, WorldFrame};
 
 /// Farthest-point sampling on δ = 1 − s, seeded at the primary anchor (the authors'
 /// `select_anchors(..., "fps_sim")`): each next anchor maximises its least dissimilarity to the
@@ -156,26 +54,31 @@ fn with_extra_anchors(chunks: &[Vec<usize>], anchors: &[usize]) -> Vec<Vec<usize
         .collect()
 }
 
-struct Clock<'a> {
+/// The run's bookkeeping: the model, the stage clock and device peaks, the notes, and the
+/// progress callback every stage reports to.
+struct Run<'a> {
+    model: &'a mut dyn ChunkModel,
+    opts: &'a ReconstructOptions,
     seconds: BTreeMap<String, f64>,
     peaks: BTreeMap<String, u64>,
     live_peak: Option<u64>,
+    notes: Vec<String>,
     progress: &'a mut dyn FnMut(&Event),
 }
 
-impl Clock<'_> {
-    fn start(&mut self, model: &mut dyn ChunkModel, stage: Stage, total: u64) -> Instant {
-        model.reset_peak_gpu_bytes();
+impl Run<'_> {
+    fn start(&mut self, stage: Stage, total: u64) -> Instant {
+        self.model.reset_peak_gpu_bytes();
         (self.progress)(&Event::Started { stage, total });
         Instant::now()
     }
     /// The stage's device high-water mark (each stage is its own measurement window).
-    fn peak(&mut self, model: &dyn ChunkModel, stage: Stage) {
-        if let Some(b) = model.peak_gpu_bytes() {
+    fn peak(&mut self, stage: Stage) {
+        if let Some(b) = self.model.peak_gpu_bytes() {
             let e = self.peaks.entry(stage.name().to_string()).or_default();
             *e = (*e).max(b);
         }
-        if let Some(b) = model.peak_live_gpu_bytes() {
+        if let Some(b) = self.model.peak_live_gpu_bytes() {
             self.live_peak = Some(self.live_peak.unwrap_or(0).max(b));
         }
     }
@@ -187,10 +90,40 @@ impl Clock<'_> {
         *self.seconds.entry(stage.name().to_string()).or_default() += seconds;
         (self.progress)(&Event::Finished { stage, seconds });
     }
-    fn note(&mut self, notes: &mut Vec<String>, s: String) {
+    fn note(&mut self, s: String) {
         (self.progress)(&Event::Note(s.clone()));
-        notes.push(s);
+        self.notes.push(s);
     }
+    /// One chunk through the aggregator and heads from cached tokens, checked.
+    fn run_chunk(&mut self, cache: &TokenCache, frames: &[usize]) -> Result<Vec<FramePrediction>> {
+        let tokens = cache.gather(frames)?;
+        let p = self.model.run_chunk(&tokens)?;
+        check_chunk(&p, frames.len(), self.model.image_size())?;
+        // As the authors' `empty_cache`: each chunk starts from the weights alone.
+        self.model.release_device_memory();
+        Ok(p)
+    }
+}
+
+/// Every frame encoded: the token cache and one mean-pooled descriptor per frame.
+struct Encoded {
+    cache: TokenCache,
+    /// `[N, dim]`.
+    descriptors: Vec<f32>,
+}
+
+/// The chunks to run and what chose them.
+struct ChunkPlan {
+    single_pass: bool,
+    /// The chunks as run (anchors first).
+    chunks: Vec<Vec<usize>>,
+    /// The chunks after the first search, before the pose-aware refinement.
+    initial: Vec<Vec<usize>>,
+    anchors: Vec<usize>,
+    /// The similarity and the partition it gave, when the run partitioned.
+    partition: Option<(Similarity, partition::Plan)>,
+    objective: Option<f64>,
+    tau: Option<f64>,
 }
 
 /// Runs DA-VGGT over all of the model's frames. `progress` receives every stage event.
@@ -201,6 +134,27 @@ pub fn reconstruct(
 ) -> Result<(Reconstruction, Summary)> {
     let t_all = Instant::now();
     let n = model.frames();
+    check_options(opts, n)?;
+    let mut run = Run {
+        model,
+        opts,
+        seconds: BTreeMap::new(),
+        peaks: BTreeMap::new(),
+        live_peak: None,
+        notes: Vec::new(),
+        progress,
+    };
+    let encoded = encode(&mut run, n)?;
+    let mut plan = plan_chunks(&mut run, &encoded, n)?;
+    let mut p0 = reference_chunk(&mut run, &encoded.cache, &plan)?;
+    refine(&mut run, &mut plan, &p0)?;
+    let (frames, chunking) = other_chunks(&mut run, &encoded.cache, &plan, &mut p0, n)?;
+    let recon = assemble(&mut run, frames, chunking, &plan)?;
+    let summary = summarize(run, &plan, &encoded, &recon, n, t_all);
+    Ok((recon, summary))
+}
+
+fn check_options(opts: &ReconstructOptions, n: usize) -> Result<()> {
     ensure!(n >= 1, "no frames to reconstruct");
     ensure!(opts.chunk_size >= 1, "--chunk-size must be at least 1");
     ensure!(
@@ -213,28 +167,25 @@ pub fn reconstruct(
         opts.encode_batch >= 1,
         "the encode batch must be at least 1"
     );
-    let (h, w) = model.image_size();
-    let mut clock = Clock {
-        seconds: BTreeMap::new(),
-        peaks: BTreeMap::new(),
-        live_peak: None,
-        progress,
-    };
-    let mut notes = Vec::new();
+    Ok(())
+}
 
-    // 1. DINO over every frame; tokens to the cache, descriptors kept.
-    let t = clock.start(model, Stage::Encode, n as u64);
+/// 1. DINO over every frame in mini-batches: tokens to the cache, descriptors kept.
+fn encode(run: &mut Run, n: usize) -> Result<Encoded> {
+    let t = run.start(Stage::Encode, n as u64);
     let mut cache: Option<TokenCache> = None;
-    let mut desc: Vec<f32> = Vec::new();
+    let mut descriptors: Vec<f32> = Vec::new();
     let all: Vec<usize> = (0..n).collect();
-    for batch in all.chunks(opts.encode_batch) {
-        let enc = model
+    for batch in all.chunks(run.opts.encode_batch) {
+        let enc = run
+            .model
             .encode(batch)
             .with_context(|| format!("encoding frames {}..{}", batch[0], batch[batch.len() - 1]))?;
         ensure!(
             enc.patches > 0 && enc.dim > 0,
             "the encoder returned empty tokens"
         );
+        let opts = run.opts;
         let c = cache.get_or_insert_with(|| {
             TokenCache::with_dtype(
                 n,
@@ -247,21 +198,19 @@ pub fn reconstruct(
         c.put(batch, &enc)?;
         // As the authors' `empty_cache`: each batch starts from the weights alone, so the
         // device peak is one batch's, whatever N.
-        model.release_device_memory();
+        run.model.release_device_memory();
         // The descriptor is the mean over the patch tokens, from the exact (f32) tokens.
-        desc.extend(partition::mean_pool(&enc.tokens, enc.patches, enc.dim));
-        clock.advance(Stage::Encode, (batch[batch.len() - 1] + 1) as u64);
+        descriptors.extend(partition::mean_pool(&enc.tokens, enc.patches, enc.dim));
+        run.advance(Stage::Encode, (batch[batch.len() - 1] + 1) as u64);
     }
     let cache = cache.expect("n ≥ 1 frames were encoded");
-    let dim = desc.len() / n;
-    clock.peak(model, Stage::Encode);
-    clock.finish(Stage::Encode, t);
+    run.peak(Stage::Encode);
+    run.finish(Stage::Encode, t);
+    Ok(Encoded { cache, descriptors })
+}
 
-    // 2. Similarity and the phase-1 partition.
-    let t = clock.start(model, Stage::Partition, 1);
-    let k = partition::split::num_chunks(n, opts.chunk_size, opts.k_rule);
-    let single_pass = opts.partition == PartitionMode::None || k <= 1;
-    let cfg = PartitionConfig {
+fn partition_config(opts: &ReconstructOptions) -> PartitionConfig {
+    PartitionConfig {
         chunk_size: opts.chunk_size,
         iters: opts.iters,
         seed: opts.seed,
@@ -280,164 +229,216 @@ pub fn reconstruct(
         epsilon: opts.epsilon,
         tau: opts.tau,
         initial_split: None,
+    }
+}
+
+/// 2. Similarity and the phase-1 partition (or one pass over every frame).
+fn plan_chunks(run: &mut Run, encoded: &Encoded, n: usize) -> Result<ChunkPlan> {
+    let opts = run.opts;
+    let t = run.start(Stage::Partition, 1);
+    let k = partition::split::num_chunks(n, opts.chunk_size, opts.k_rule);
+    let single_pass = opts.partition == PartitionMode::None || k <= 1;
+    let mut plan = ChunkPlan {
+        single_pass,
+        chunks: Vec::new(),
+        initial: Vec::new(),
+        anchors: Vec::new(),
+        partition: None,
+        objective: None,
+        tau: None,
     };
-    let mut sim = None;
-    let mut plan_chunks: Vec<Vec<usize>>;
-    let mut objective = None;
-    let anchors: Vec<usize>;
-    if single_pass {
+    let plan_chunks = if single_pass {
         if opts.partition != PartitionMode::None {
-            clock.note(
-                &mut notes,
-                format!(
-                    "{n} frames make fewer than two chunks of {} (K = {k}): one VGGT pass over all frames, no partitioning",
-                    opts.chunk_size
-                ),
-            );
+            run.note(format!(
+                "{n} frames make fewer than two chunks of {} (K = {k}): one VGGT pass over all frames, no partitioning",
+                opts.chunk_size
+            ));
         }
         // Input order, the anchor first: with anchor 0 this is exactly a direct VGGT call.
         let mut c = vec![opts.anchor];
         c.extend((0..n).filter(|&f| f != opts.anchor));
-        plan_chunks = vec![c];
-        anchors = vec![opts.anchor];
+        plan.anchors = vec![opts.anchor];
+        vec![c]
     } else {
-        let s = model.similarity(Descriptors::new(desc, n, dim)?)?;
-        let (plan, report) = partition::partition(&s, &cfg)?;
-        objective = Some(report.objective);
-        anchors = select_anchors(&s, opts.anchor, opts.anchors);
-        plan_chunks = plan.chunks.clone();
-        sim = Some((s, plan));
+        let dim = encoded.descriptors.len() / n;
+        let s = run
+            .model
+            .similarity(Descriptors::new(encoded.descriptors.clone(), n, dim)?)?;
+        let (p, report) = partition::partition(&s, &partition_config(opts))?;
+        plan.objective = Some(report.objective);
+        plan.anchors = select_anchors(&s, opts.anchor, opts.anchors);
+        let chunks = p.chunks.clone();
+        plan.partition = Some((s, p));
+        chunks
+    };
+    if plan.anchors.len() < opts.anchors && !single_pass {
+        run.note(format!("only {} anchor(s) available", plan.anchors.len()));
     }
-    if anchors.len() < opts.anchors && !single_pass {
-        clock.note(
-            &mut notes,
-            format!("only {} anchor(s) available", anchors.len()),
-        );
-    }
-    let mut run_chunks = with_extra_anchors(&plan_chunks, &anchors);
-    let initial_chunks = run_chunks.clone();
-    clock.peak(model, Stage::Partition);
-    clock.finish(Stage::Partition, t);
+    plan.chunks = with_extra_anchors(&plan_chunks, &plan.anchors);
+    plan.initial = plan.chunks.clone();
+    run.peak(Stage::Partition);
+    run.finish(Stage::Partition, t);
     // The similarity's blocks are pooled; chunk runs should not carry them.
-    model.release_device_memory();
+    run.model.release_device_memory();
+    Ok(plan)
+}
 
-    // 3. The reference chunk.
-    let t = clock.start(model, Stage::ReferenceChunk, 1);
-    let mut p0 =
-        run_one(model, &cache, &run_chunks[0], (h, w)).context("running the reference chunk 0")?;
-    model.release_device_memory();
-    clock.peak(model, Stage::ReferenceChunk);
-    clock.finish(Stage::ReferenceChunk, t);
+/// 3. The reference chunk 0.
+fn reference_chunk(
+    run: &mut Run,
+    cache: &TokenCache,
+    plan: &ChunkPlan,
+) -> Result<Vec<FramePrediction>> {
+    let t = run.start(Stage::ReferenceChunk, 1);
+    let p0 = run
+        .run_chunk(cache, &plan.chunks[0])
+        .context("running the reference chunk 0")?;
+    run.peak(Stage::ReferenceChunk);
+    run.finish(Stage::ReferenceChunk, t);
+    Ok(p0)
+}
 
-    // 4. Soft pose propagation from chunk 0's camera centres and refinement of chunks 1..K−1
-    //    (or of all chunks with `rechunk_all`).
-    let mut tau = None;
-    if let Some((s, plan)) = &sim
-        && opts.partition == PartitionMode::Da
-    {
-        let t = clock.start(model, Stage::Refine, 1);
-        let centres: Vec<[f64; 3]> = plan.chunks[0]
-            .iter()
-            .map(|f| {
-                let j = run_chunks[0]
-                    .iter()
-                    .position(|g| g == f)
-                    .expect("in chunk 0");
-                p0[j].camera.center().to_array()
-            })
-            .collect();
-        let (refined, report) = partition::refine_with_positions(s, plan, &centres, &cfg)?;
-        ensure!(
-            opts.rechunk_all || refined.chunks[0] == plan.chunks[0],
-            "the refinement changed the frozen chunk 0"
-        );
-        objective = Some(report.objective);
-        tau = report.refine.as_ref().map(|r| r.tau);
-        plan_chunks = refined.chunks;
-        run_chunks = with_extra_anchors(&plan_chunks, &anchors);
-        clock.peak(model, Stage::Refine);
-        clock.finish(Stage::Refine, t);
+/// 4. Soft pose propagation from chunk 0's camera centres and refinement of chunks 1..K−1 (or
+///    of every chunk with `rechunk_all`); DA-VGGT only.
+fn refine(run: &mut Run, plan: &mut ChunkPlan, p0: &[FramePrediction]) -> Result<()> {
+    let opts = run.opts;
+    let Some((s, partition)) = &plan.partition else {
+        return Ok(());
+    };
+    if opts.partition != PartitionMode::Da {
+        return Ok(());
     }
+    let t = run.start(Stage::Refine, 1);
+    let centres: Vec<[f64; 3]> = partition.chunks[0]
+        .iter()
+        .map(|f| {
+            let j = plan.chunks[0]
+                .iter()
+                .position(|g| g == f)
+                .expect("in chunk 0");
+            p0[j].camera.center().to_array()
+        })
+        .collect();
+    let (refined, report) =
+        partition::refine_with_positions(s, partition, &centres, &partition_config(opts))?;
+    ensure!(
+        opts.rechunk_all || refined.chunks[0] == partition.chunks[0],
+        "the refinement changed the frozen chunk 0"
+    );
+    plan.objective = Some(report.objective);
+    plan.tau = report.refine.as_ref().map(|r| r.tau);
+    plan.chunks = with_extra_anchors(&refined.chunks, &plan.anchors);
+    run.peak(Stage::Refine);
+    run.finish(Stage::Refine, t);
+    Ok(())
+}
 
-    // 5. Every other chunk, merged into chunk 0's world as it finishes.
-    let kk = run_chunks.len();
-    let t = clock.start(model, Stage::Chunks, kk as u64);
-    if run_chunks[0] != initial_chunks[0] {
+/// 5. Every other chunk, merged into chunk 0's world as it finishes (chunk 0 again first when
+///    the refinement changed it).
+fn other_chunks(
+    run: &mut Run,
+    cache: &TokenCache,
+    plan: &ChunkPlan,
+    p0: &mut Vec<FramePrediction>,
+    n: usize,
+) -> Result<(Vec<FramePrediction>, Chunking)> {
+    let opts = run.opts;
+    let kk = plan.chunks.len();
+    let t = run.start(Stage::Chunks, kk as u64);
+    if plan.chunks[0] != plan.initial[0] {
         // Only with `rechunk_all`: the new chunk 0 is run again and becomes the reference, as the
         // authors' all-chunk path does. An unchanged chunk 0 would give the same bytes again.
-        p0 = run_one(model, &cache, &run_chunks[0], (h, w))
+        *p0 = run
+            .run_chunk(cache, &plan.chunks[0])
             .context("running the re-chunked reference chunk 0")?;
-        model.release_device_memory();
     }
-    clock.advance(Stage::Chunks, 1);
+    run.advance(Stage::Chunks, 1);
     let mut merge_s = 0.0;
     let tm = Instant::now();
-    let mut merger = Merger::new(n, &anchors, opts.align, opts.fit, &run_chunks[0], p0)?;
+    let mut merger = Merger::new(
+        n,
+        &plan.anchors,
+        opts.align,
+        opts.fit,
+        &plan.chunks[0],
+        std::mem::take(p0),
+    )?;
     merge_s += tm.elapsed().as_secs_f64();
-    for (ci, frames) in run_chunks.iter().enumerate().skip(1) {
-        let p = run_one(model, &cache, frames, (h, w))
+    for (ci, frames) in plan.chunks.iter().enumerate().skip(1) {
+        let p = run
+            .run_chunk(cache, frames)
             .with_context(|| format!("running chunk {ci}"))?;
-        model.release_device_memory();
         let tm = Instant::now();
         merger.add_chunk(ci, frames, &p)?;
         merge_s += tm.elapsed().as_secs_f64();
-        clock.advance(Stage::Chunks, ci as u64 + 1);
+        run.advance(Stage::Chunks, ci as u64 + 1);
     }
-    clock.peak(model, Stage::Chunks);
-    clock.finish(Stage::Chunks, t);
-    let t = clock.start(model, Stage::Merge, 1);
-    let (frames, mut chunking) = merger.finish()?;
-    chunking.similarity = sim.as_ref().map(|(s, _)| s.matrix().to_vec());
-    let photos = (0..n).map(|i| model.photo(i)).collect::<Result<Vec<_>>>()?;
+    run.peak(Stage::Chunks);
+    run.finish(Stage::Chunks, t);
+    let t = run.start(Stage::Merge, 1);
+    let merged = merger.finish()?;
+    run.finish(Stage::Merge, t);
+    // Alignment ran inside the chunk loop; report it as its own stage and keep Chunks honest.
+    *run.seconds.entry(Stage::Merge.name().into()).or_default() += merge_s;
+    if let Some(c) = run.seconds.get_mut(Stage::Chunks.name()) {
+        *c = (*c - merge_s).max(0.0);
+    }
+    Ok(merged)
+}
+
+/// The merged frames with their photos, in chunk 0's world.
+fn assemble(
+    run: &mut Run,
+    frames: Vec<FramePrediction>,
+    mut chunking: Chunking,
+    plan: &ChunkPlan,
+) -> Result<Reconstruction> {
+    chunking.similarity = plan.partition.as_ref().map(|(s, _)| s.matrix().to_vec());
+    let photos = (0..frames.len())
+        .map(|i| run.model.photo(i))
+        .collect::<Result<Vec<_>>>()?;
     let mut recon = Reconstruction::new(frames, photos);
     recon.world_frame = WorldFrame::Aligned(format!(
         "chunk 0's VGGT world: the camera of its first frame, the anchor frame {} (OpenCV axes: x right, y down, z forward), as VGGT predicts it; every other chunk aligned into it",
-        anchors[0]
+        plan.anchors[0]
     ));
     recon.chunking = chunking;
-    clock.finish(Stage::Merge, t);
-    // Alignment ran inside the chunk loop; report it as its own stage and keep Chunks honest.
-    *clock.seconds.entry(Stage::Merge.name().into()).or_default() += merge_s;
-    if let Some(c) = clock.seconds.get_mut(Stage::Chunks.name()) {
-        *c = (*c - merge_s).max(0.0);
-    }
+    Ok(recon)
+}
 
-    let chunk_sizes: Vec<usize> = run_chunks.iter().map(Vec::len).collect();
-    let summary = Summary {
+fn summarize(
+    run: Run,
+    plan: &ChunkPlan,
+    encoded: &Encoded,
+    recon: &Reconstruction,
+    n: usize,
+    t_all: Instant,
+) -> Summary {
+    let opts = run.opts;
+    let (h, w) = run.model.image_size();
+    let chunk_sizes: Vec<usize> = plan.chunks.iter().map(Vec::len).collect();
+    Summary {
         frames: n,
         image_size: [h, w],
-        chunk_count: kk,
-        initial_chunks,
-        chunks: run_chunks.clone(),
-        tau,
+        chunk_count: plan.chunks.len(),
+        initial_chunks: plan.initial.clone(),
+        chunks: plan.chunks.clone(),
+        tau: plan.tau,
         frame_slots: chunk_sizes.iter().sum(),
         chunk_sizes,
         partition: opts.partition,
         align: opts.align,
-        anchors: anchors.clone(),
+        anchors: plan.anchors.clone(),
         seed: opts.seed,
-        single_pass,
-        notes,
-        objective,
-        seconds: clock.seconds,
+        single_pass: plan.single_pass,
+        notes: run.notes,
+        objective: plan.objective,
+        seconds: run.seconds,
         total_seconds: t_all.elapsed().as_secs_f64(),
-        peak_gpu_bytes: clock.peaks.values().copied().max(),
-        peak_live_gpu_bytes: clock.live_peak,
-        stage_peak_gpu_bytes: clock.peaks,
-        token_cache: cache.stats(),
+        peak_gpu_bytes: run.peaks.values().copied().max(),
+        peak_live_gpu_bytes: run.live_peak,
+        stage_peak_gpu_bytes: run.peaks,
+        token_cache: encoded.cache.stats(),
         alignment: recon.chunking.alignment.clone(),
-    };
-    Ok((recon, summary))
-}
-
-fn run_one(
-    model: &mut dyn ChunkModel,
-    cache: &TokenCache,
-    frames: &[usize],
-    size: (usize, usize),
-) -> Result<Vec<FramePrediction>> {
-    let tokens = cache.gather(frames)?;
-    let p = model.run_chunk(&tokens)?;
-    check_chunk(&p, frames.len(), size)?;
-    Ok(p)
+    }
 }

@@ -1,6 +1,6 @@
 //! Frames for `davggt reconstruct`: the official preprocessing kept as u8 model-input pixels.
 //!
-//! [`super::vggt::FrameSource`] hands out one frame at a time as f32; holding N frames of f32
+//! [`super::vggt_chunk_model::FrameSource`] hands out one frame at a time as f32; holding N frames of f32
 //! (`load_and_preprocess`'s batch) would cost 4× the u8 pixels, and the u8 pixels are the
 //! colours the exports need anyway.
 
@@ -10,7 +10,7 @@ use std::sync::Arc;
 use anyhow::{Context, Result, bail};
 use rayon::prelude::*;
 
-use super::vggt::FrameSource;
+use super::vggt_chunk_model::FrameSource;
 use crate::io::preprocess::{self, FrameInfo, PreprocessOptions};
 use crate::scene::Photo;
 

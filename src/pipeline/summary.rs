@@ -5,8 +5,7 @@ use std::collections::BTreeMap;
 use serde::Serialize;
 
 use super::cache::CacheStats;
-use super::merge::AlignMode;
-use super::run::PartitionMode;
+use super::options::{AlignMode, PartitionMode};
 use crate::scene::ChunkAlignment;
 
 #[derive(Debug, Clone, PartialEq, Serialize)]

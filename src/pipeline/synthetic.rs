@@ -7,7 +7,7 @@ use nalgebra::{Rotation3, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::model::{ChunkModel, EncodedFrames};
+use super::chunk_model::{ChunkModel, EncodedFrames};
 use crate::geometry::align::{
     Extrinsic, Intrinsic, Sim3, extrinsic_from_row_major, extrinsic_to_row_major,
 };

@@ -21,8 +21,9 @@ use rayon::prelude::*;
 
 use super::cpu::{apply_unary, bilinear_tap, l2_normalize_into, mean1_into};
 use super::shapes::{self, err as shape_err, rows_cols};
-use super::{Backend, Binary, Epilogue, MappedWeight, QkNorm, Result, Rope, Unary, WeightDType};
-use crate::gpu::GpuError;
+use super::{
+    Backend, Binary, Epilogue, MappedWeight, OpError, QkNorm, Result, Rope, Unary, WeightDType,
+};
 pub use pool::HostMemoryStats;
 use pool::{BufferPool, PoolBuf};
 pub use tensor::HostTensor;
@@ -64,7 +65,7 @@ impl std::fmt::Debug for Host {
 const GRAIN: usize = 1 << 15;
 
 impl Host {
-    pub fn new(opts: HostOptions) -> std::result::Result<Host, GpuError> {
+    pub fn new(opts: HostOptions) -> crate::ops::Result<Host> {
         let threads = opts
             .threads
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
@@ -73,7 +74,7 @@ impl Host {
             .num_threads(threads)
             .thread_name(|i| format!("davggt-cpu-{i}"))
             .build()
-            .map_err(|e| GpuError::Validation(format!("starting {threads} CPU threads: {e}")))?;
+            .map_err(|e| OpError::Host(format!("starting {threads} CPU threads: {e}")))?;
         Ok(Host {
             threads,
             workers: Arc::new(workers),

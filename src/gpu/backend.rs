@@ -1,8 +1,33 @@
 //! [`Backend`] on the GPU: each method is one launcher in `gpu::kernels`.
 
-use super::{Backend, Binary, Epilogue, QkNorm, Result, Rope, Unary};
-use crate::gpu::kernels::{attention, conv, elementwise, layout, matmul, norm, reduce, resize};
-use crate::gpu::{DType, Gpu, Tensor};
+use super::kernels::{attention, conv, elementwise, layout, matmul, norm, reduce, resize};
+use super::{Gpu, GpuError, Tensor};
+use crate::ops::{Backend, Binary, DeviceMemory, Epilogue, OpError, QkNorm, Result, Rope, Unary};
+
+impl DeviceMemory for Gpu {
+    fn peak_bytes(&self) -> Option<u64> {
+        Some(self.memory().peak_device_bytes)
+    }
+    fn peak_live_bytes(&self) -> Option<u64> {
+        Some(self.memory().peak_live_bytes)
+    }
+    fn reset_peak(&self) {
+        self.alloc.reset_peaks();
+    }
+    fn trim(&self) {
+        self.alloc.trim();
+    }
+}
+
+/// Shape errors keep their kind; every other GPU error is the device's.
+impl From<GpuError> for OpError {
+    fn from(e: GpuError) -> Self {
+        match e {
+            GpuError::Shape { op, msg } => OpError::Shape { op, msg },
+            e => OpError::Device(Box::new(e)),
+        }
+    }
+}
 
 impl Backend for Gpu {
     type T = Tensor;
@@ -11,23 +36,23 @@ impl Backend for Gpu {
         format!("{} ({:?})", self.info.name, self.info.backend)
     }
     fn upload(&self, data: &[f32], shape: &[usize]) -> Result<Tensor> {
-        Tensor::from_f32(self, data, shape)
+        Ok(Tensor::from_f32(self, data, shape)?)
     }
     fn upload_weight(&self, data: &[f32], shape: &[usize]) -> Result<Tensor> {
         if self.weights_f16() {
-            Tensor::from_f32_as_f16(self, data, shape)
+            Ok(Tensor::from_f32_as_f16(self, data, shape)?)
         } else {
-            Tensor::from_f32(self, data, shape)
+            Ok(Tensor::from_f32(self, data, shape)?)
         }
     }
     fn download(&self, t: &Tensor) -> Result<Vec<f32>> {
-        t.to_vec(self)
+        Ok(t.to_vec(self)?)
     }
     fn shape(&self, t: &Tensor) -> Vec<usize> {
         t.shape().to_vec()
     }
     fn reshape(&self, t: &Tensor, shape: &[usize]) -> Result<Tensor> {
-        t.reshape(shape)
+        Ok(t.reshape(shape)?)
     }
     fn linear(
         &self,
@@ -36,7 +61,7 @@ impl Backend for Gpu {
         b: Option<&Tensor>,
         e: Epilogue<'_, Tensor>,
     ) -> Result<Tensor> {
-        matmul::linear(self, x, w, b, e)
+        Ok(matmul::linear(self, x, w, b, e)?)
     }
     fn layer_norm(
         &self,
@@ -45,19 +70,19 @@ impl Backend for Gpu {
         b: Option<&Tensor>,
         eps: f32,
     ) -> Result<Tensor> {
-        norm::layer_norm(self, x, w, b, eps)
+        Ok(norm::layer_norm(self, x, w, b, eps)?)
     }
     fn unary(&self, x: &Tensor, op: Unary) -> Result<Tensor> {
-        elementwise::unary(self, x, op)
+        Ok(elementwise::unary(self, x, op)?)
     }
     fn binary(&self, a: &Tensor, b: &Tensor, op: Binary) -> Result<Tensor> {
-        elementwise::binary(self, a, b, op)
+        Ok(elementwise::binary(self, a, b, op)?)
     }
     fn add_broadcast(&self, x: &Tensor, e: &Tensor) -> Result<Tensor> {
-        elementwise::add_broadcast(self, x, e)
+        Ok(elementwise::add_broadcast(self, x, e)?)
     }
     fn affine(&self, x: &Tensor, a: f32, b: f32) -> Result<Tensor> {
-        elementwise::affine(self, x, a, b)
+        Ok(elementwise::affine(self, x, a, b)?)
     }
     fn attention(
         &self,
@@ -66,7 +91,7 @@ impl Backend for Gpu {
         qk: Option<QkNorm<'_, Tensor>>,
         rope: Option<&Rope>,
     ) -> Result<Tensor> {
-        attention::attention(self, qkv, heads, qk, rope)
+        Ok(attention::attention(self, qkv, heads, qk, rope)?)
     }
     fn conv2d(
         &self,
@@ -76,39 +101,36 @@ impl Backend for Gpu {
         stride: usize,
         padding: usize,
     ) -> Result<Tensor> {
-        conv::conv2d(self, x, w, b, stride, padding)
+        Ok(conv::conv2d(self, x, w, b, stride, padding)?)
     }
     fn conv_transpose2d(&self, x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
-        conv::conv_transpose2d(self, x, w, b)
+        Ok(conv::conv_transpose2d(self, x, w, b)?)
     }
     fn resize_bilinear(&self, x: &Tensor, h: usize, w: usize) -> Result<Tensor> {
-        resize::resize_bilinear(self, x, h, w)
+        Ok(resize::resize_bilinear(self, x, h, w)?)
     }
     fn transpose12(&self, x: &Tensor) -> Result<Tensor> {
-        layout::transpose12(self, x)
+        Ok(layout::transpose12(self, x)?)
     }
     fn narrow1(&self, x: &Tensor, start: usize, len: usize) -> Result<Tensor> {
-        layout::narrow1(self, x, start, len)
+        Ok(layout::narrow1(self, x, start, len)?)
     }
     fn cat1(&self, parts: &[&Tensor]) -> Result<Tensor> {
-        layout::cat1(self, parts)
+        Ok(layout::cat1(self, parts)?)
     }
     fn cat_last(&self, parts: &[&Tensor]) -> Result<Tensor> {
-        layout::cat_last(self, parts)
+        Ok(layout::cat_last(self, parts)?)
     }
     fn narrow_last(&self, x: &Tensor, start: usize, len: usize) -> Result<Tensor> {
-        layout::narrow_last(self, x, start, len)
+        Ok(layout::narrow_last(self, x, start, len)?)
     }
     fn mean1(&self, x: &Tensor) -> Result<Tensor> {
-        reduce::mean1(self, x)
+        Ok(reduce::mean1(self, x)?)
     }
     fn l2_normalize(&self, x: &Tensor) -> Result<Tensor> {
-        reduce::l2_normalize(self, x)
+        Ok(reduce::l2_normalize(self, x)?)
     }
     fn gram(&self, x: &Tensor) -> Result<Tensor> {
-        reduce::gram(self, x)
+        Ok(reduce::gram(self, x)?)
     }
 }
-
-#[allow(dead_code)]
-fn _dtype_used(_: DType) {}

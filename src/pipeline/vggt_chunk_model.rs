@@ -7,13 +7,10 @@
 
 use anyhow::{Context, Result, ensure};
 
-use super::model::{ChunkModel, EncodedFrames};
-use crate::Gpu;
+use super::chunk_model::{ChunkModel, EncodedFrames};
 use crate::model::Vggt;
-use crate::ops::Backend;
-use crate::ops::cpu::Cpu;
-use crate::ops::host::Host;
-use crate::partition::{Descriptors, Similarity};
+use crate::ops::{Backend, DeviceMemory};
+use crate::partition::{Descriptors, Similarity, SimilarityBackend};
 use crate::scene::{FramePrediction, Photo};
 
 /// Where frame images come from: `[3, H, W]` RGB in [0, 1], already preprocessed to the model
@@ -63,59 +60,11 @@ impl FrameSource for MemoryFrames {
     }
 }
 
-/// Device memory accounting where the backend has it.
-pub trait MemoryProbe {
-    fn peak_bytes(&self) -> Option<u64>;
-    fn peak_live_bytes(&self) -> Option<u64> {
-        None
-    }
-    fn reset_peak(&self);
-    fn trim(&self) {}
-    /// The N×N similarity, on the device where there is one.
-    fn similarity(&self, d: Descriptors) -> Result<Similarity> {
-        Ok(Similarity::from_descriptors(d))
-    }
-}
+/// What a backend needs to run chunks: the operations, its memory accounting and the
+/// descriptor similarity (on the device where there is one).
+pub trait ChunkBackend: Backend + DeviceMemory + SimilarityBackend {}
 
-impl MemoryProbe for Gpu {
-    fn peak_bytes(&self) -> Option<u64> {
-        Some(self.memory().peak_device_bytes)
-    }
-    fn peak_live_bytes(&self) -> Option<u64> {
-        Some(self.memory().peak_live_bytes)
-    }
-    fn reset_peak(&self) {
-        self.alloc.reset_peaks();
-    }
-    fn trim(&self) {
-        self.alloc.trim();
-    }
-    // N×N dot products of 1024-wide descriptors: the tiled GPU Gram, not O(N²d) host work.
-    fn similarity(&self, d: Descriptors) -> Result<Similarity> {
-        Ok(Similarity::from_descriptors_gpu(self, d)?)
-    }
-}
-
-impl MemoryProbe for Cpu {
-    fn peak_bytes(&self) -> Option<u64> {
-        None
-    }
-    fn reset_peak(&self) {}
-}
-
-/// Host memory is not device memory: the GPU figures stay empty, and the pool is trimmed
-/// between chunks so idle buffers do not pile up in RSS.
-impl MemoryProbe for Host {
-    fn peak_bytes(&self) -> Option<u64> {
-        None
-    }
-    fn reset_peak(&self) {
-        Host::reset_peak(self);
-    }
-    fn trim(&self) {
-        Host::trim(self);
-    }
-}
+impl<T: Backend + DeviceMemory + SimilarityBackend> ChunkBackend for T {}
 
 pub struct VggtChunkModel<B: Backend> {
     pub backend: B,
@@ -123,7 +72,7 @@ pub struct VggtChunkModel<B: Backend> {
     pub source: Box<dyn FrameSource>,
 }
 
-impl<B: Backend + MemoryProbe> VggtChunkModel<B> {
+impl<B: ChunkBackend> VggtChunkModel<B> {
     pub fn new(backend: B, model: Vggt<B>, source: Box<dyn FrameSource>) -> Result<Self> {
         let (h, w) = source.size();
         let p = model.cfg.patch_size();
@@ -139,7 +88,7 @@ impl<B: Backend + MemoryProbe> VggtChunkModel<B> {
     }
 }
 
-impl<B: Backend + MemoryProbe> ChunkModel for VggtChunkModel<B> {
+impl<B: ChunkBackend> ChunkModel for VggtChunkModel<B> {
     fn frames(&self) -> usize {
         self.source.len()
     }
@@ -204,7 +153,7 @@ impl<B: Backend + MemoryProbe> ChunkModel for VggtChunkModel<B> {
     }
 
     fn similarity(&mut self, descriptors: Descriptors) -> Result<Similarity> {
-        self.backend.similarity(descriptors)
+        Ok(self.backend.similarity(descriptors)?)
     }
 
     fn peak_gpu_bytes(&self) -> Option<u64> {

@@ -1,0 +1,123 @@
+//! What a reconstruction run can be asked to do, with every default in one place.
+
+use serde::Serialize;
+
+use super::cache::TokenDtype;
+use crate::geometry::align::Sim3FitOptions;
+use crate::partition::{self, KRule, PartitionConfig, RngKind};
+
+/// How chunks are brought into chunk 0's world.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AlignMode {
+    /// Robust confidence-weighted Sim(3) on the anchors' unprojected depth, applied to cameras,
+    /// depths and points alike.
+    Sim3,
+    /// The released code: T_k = A_r·A_k⁻¹ left-multiplied on camera-from-world matrices, depth
+    /// × the lower-median anchor-depth ratio, translations not rescaled (§11).
+    Authors,
+}
+
+/// How frames are split into chunks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PartitionMode {
+    /// DA-VGGT: balanced split + swap search, then pose-aware refinement of chunks 1..K−1.
+    Da,
+    /// The seeded balanced split alone.
+    Random,
+    /// Contiguous runs of frames.
+    Sequential,
+    /// Every K-th non-anchor frame.
+    Strided,
+    /// Balanced spherical k-means on the descriptors.
+    Kmeans,
+    /// One VGGT pass over all frames (the baseline that runs out of memory).
+    None,
+}
+
+impl PartitionMode {
+    pub fn name(self) -> &'static str {
+        match self {
+            PartitionMode::Da => "da",
+            PartitionMode::Random => "random",
+            PartitionMode::Sequential => "sequential",
+            PartitionMode::Strided => "strided",
+            PartitionMode::Kmeans => "kmeans",
+            PartitionMode::None => "none",
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct ReconstructOptions {
+    pub partition: PartitionMode,
+    /// c; K = max(1, ⌊N/c⌋) under the authors' rule.
+    pub chunk_size: usize,
+    pub k_rule: KRule,
+    pub seed: u64,
+    pub rng: RngKind,
+    /// Outer passes of both swap searches.
+    pub iters: usize,
+    /// Softmax temperature of the soft pose propagation (pseudo camera centres).
+    pub gamma: f64,
+    /// Weight of the pose-proximity term in the re-chunking score U′ = δ − εW.
+    pub epsilon: f64,
+    /// Absolute τ of W = exp(−d/τ); `None` = the median pairwise pseudo-centre distance.
+    pub tau: Option<f64>,
+    /// Re-search every chunk, chunk 0 included, in the pose-aware refinement (chunk 0 is then
+    /// run again when its frames changed) instead of freezing chunk 0 and its results.
+    pub rechunk_all: bool,
+    /// The primary anchor (position 0 of every chunk).
+    pub anchor: usize,
+    /// Anchors in total: the primary plus farthest-point picks on 1 − s, pooled in the Sim(3).
+    pub anchors: usize,
+    pub align: AlignMode,
+    pub fit: Sim3FitOptions,
+    /// Frames per `encode` call.
+    pub encode_batch: usize,
+    /// Host bytes of tokens kept in memory before spilling to a temporary file.
+    pub token_budget_bytes: u64,
+    /// f16 halves host memory; f32 makes `partition none` equal a direct VGGT call.
+    pub token_dtype: TokenDtype,
+}
+
+impl Default for ReconstructOptions {
+    /// The partitioner's defaults (the authors'), a 16-frame encode batch and an 8 GiB f16 token
+    /// cache.
+    fn default() -> Self {
+        let p = PartitionConfig::default();
+        ReconstructOptions {
+            partition: PartitionMode::Da,
+            chunk_size: p.chunk_size,
+            k_rule: p.k_rule,
+            seed: p.seed,
+            rng: p.rng,
+            iters: p.iters,
+            gamma: p.gamma,
+            epsilon: p.epsilon,
+            tau: p.tau,
+            rechunk_all: p.rechunk_all,
+            anchor: p.anchor,
+            anchors: 1,
+            align: AlignMode::Sim3,
+            fit: Sim3FitOptions::default(),
+            encode_batch: 16,
+            token_budget_bytes: 8 << 30,
+            token_dtype: TokenDtype::F16,
+        }
+    }
+}
+
+impl ReconstructOptions {
+    /// Frames in the largest VGGT pass a run of `n` frames makes: every frame in one pass, or
+    /// the biggest of K = ⌊N/c⌋ balanced chunks (up to ⌈N/K⌉ frames) plus the anchors.
+    pub fn largest_pass(&self, n: usize) -> usize {
+        let k = partition::split::num_chunks(n, self.chunk_size.max(1), self.k_rule);
+        if self.partition == PartitionMode::None || k <= 1 {
+            n
+        } else {
+            (n.div_ceil(k) + self.anchors).min(n)
+        }
+    }
+}
