@@ -12,6 +12,19 @@ pub use crate::geometry::camera::{Camera, FrameWindow, Intrinsics, Mat3x4};
 use crate::geometry::{camera, pose};
 use crate::model::HostOutputs;
 
+/// A model input size, named so neither order is assumed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ImageSize {
+    pub width: usize,
+    pub height: usize,
+}
+
+impl ImageSize {
+    pub fn pixels(&self) -> usize {
+        self.width * self.height
+    }
+}
+
 /// One frame's predictions at the model input.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FramePrediction {

@@ -144,7 +144,7 @@ fn views(r: &Reconstruction) -> Vec<Frame<'_>> {
         .collect()
 }
 
-/// Independent unprojection: VGGT §8, integer pixel indices, `X = Rᵀ(x_cam − t)`.
+/// Independent unprojection, as VGGT's: integer pixel indices, `X = Rᵀ(x_cam − t)`.
 fn unproject_here(f: &Frame, u: u32, v: u32, d: f64) -> Vector3<f64> {
     let k = f.intrinsic;
     let xc = Vector3::new(
@@ -726,7 +726,7 @@ fn colmap_without_tracks_has_empty_point_lines() {
     assert!(!m.pts.is_empty() && m.pts.iter().all(|p| p.track.is_empty()));
 }
 
-/// The synthetic-scene test of the issue: random cameras and depth → export → read COLMAP back →
+/// A synthetic scene end to end: random cameras and depth → export → read COLMAP back →
 /// project every written point with its written camera → the original-photo pixel it came from.
 #[test]
 fn synthetic_scene_points_project_back_to_original_pixels() {

@@ -480,7 +480,7 @@ impl ChunkModel for Broken {
     fn frames(&self) -> usize {
         self.0.frames()
     }
-    fn image_size(&self) -> (usize, usize) {
+    fn image_size(&self) -> davggt::scene::ImageSize {
         self.0.image_size()
     }
     fn encode(&mut self, frames: &[usize]) -> anyhow::Result<EncodedFrames> {

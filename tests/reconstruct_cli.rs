@@ -349,7 +349,13 @@ fn frame_source_matches_official_batch_padding() {
         let src = PreprocessedFrames::load(&paths, &opts).unwrap();
         let [s, _, h, w] = batch.shape;
         assert_eq!(src.len(), s);
-        assert_eq!(src.size(), (h, w));
+        assert_eq!(
+            src.size(),
+            davggt::scene::ImageSize {
+                width: w,
+                height: h
+            }
+        );
         assert_eq!(src.infos(), &batch.frames[..]);
         let plane = 3 * h * w;
         for i in 0..s {

@@ -259,7 +259,8 @@ fn go<B: ChunkBackend>(
 ) -> Result<(Reconstruction, Summary)> {
     let mut model = Vggt::new(&backend, cfg, weights)?;
     model.opts.max_tensor_bytes = limit;
-    let (h, w) = frames.size();
+    let size = frames.size();
+    let (h, w) = (size.height, size.width);
     let n = frames.len();
     let opts = ReconstructOptions {
         partition: a.partition.into(),

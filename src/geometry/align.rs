@@ -9,8 +9,8 @@
 //!   the reference chunk, pixel by pixel, and a robust confidence-weighted Umeyama fit gives
 //!   x_ref = s·R·x_k + t, applied to cameras, depths and points alike.
 //! - The authors' released arithmetic ([`authors_pose_transform`], [`authors_apply_pose`],
-//!   [`authors_depth_scale`]), kept for reproduction with its quirks (da-vggt-algorithm.md §11).
-//!   Where it departs from the paper (§16): the paper aligns by SE(3) only, with no scale
+//!   [`authors_depth_scale`]), kept for reproduction with its quirks.
+//!   Where it departs from the paper: the paper aligns by SE(3) only, with no scale
 //!   harmonisation; the released code also multiplies each chunk's depth by σ_k (the lower median
 //!   of anchor-depth ratios, prediction to prediction) but leaves the camera translations at the
 //!   chunk's own scale, and it left-multiplies T_k on camera-from-world matrices, which is a

@@ -1,7 +1,7 @@
 //! Camera conventions for exports: camera-to-world, quaternions, OpenCV ↔ OpenGL axes, projection,
 //! and the mapping of intrinsics from the model's input back to the original photo.
 //!
-//! Conventions (VGGT, `vggt-architecture.md` §5 and §8):
+//! Conventions (VGGT's own):
 //! - An extrinsic is camera-from-world `[R | t]` in OpenCV axes (x right, y down, z forward):
 //!   `x_cam = R·x_world + t`; the camera centre is `−Rᵀt`.
 //! - Intrinsics are `[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`, zero skew. VGGT's `K` is at the model

@@ -1,6 +1,6 @@
 //! The official `load_and_preprocess_images` (crop / pad), with a Pillow-exact bicubic resampler.
 //!
-//! Per image (architecture notes §2.1): decode as Pillow does ([`images::decode`]), resize with
+//! Per image: decode as Pillow does ([`images::decode`]), resize with
 //! Pillow BICUBIC to a width of `size` (crop) or a longest side of `size` (pad), the other side
 //! `round_half_even(side · size / other / 14) · 14`; crop mode keeps the centred `size` rows of a
 //! portrait, pad mode pads to `size × size` with white; a batch of mixed shapes is padded to the

@@ -296,7 +296,6 @@ pub struct Entry {
 pub struct WeightFile {
     pub path: PathBuf,
     mmap: Arc<Mmap>,
-    data_start: usize,
     pub entries: BTreeMap<String, Entry>,
 }
 
@@ -361,13 +360,8 @@ impl WeightFile {
         Ok(WeightFile {
             path: path.to_path_buf(),
             mmap: Arc::new(mmap),
-            data_start,
             entries,
         })
-    }
-
-    pub fn header_bytes(&self) -> usize {
-        self.data_start
     }
 
     /// One tensor's bytes in place, with their storage type.

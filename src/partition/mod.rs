@@ -1,7 +1,7 @@
 //! DA-VGGT partitioning: descriptors, dissimilarity, balanced swap search, refinement.
 //!
 //! This decides which frames VGGT sees together. It follows the authors' released code
-//! (`da_partitioning --rechunk_remaining_only`, see `shared/docs/da-vggt-algorithm.md` §2–§9)
+//! (`da_partitioning --rechunk_remaining_only`; `docs/pipeline.md` states it step by step)
 //! and reproduces its results bit for bit from the same similarity and initial split.
 //!
 //! # Using it
@@ -177,7 +177,7 @@ pub struct Diversity {
     pub per_chunk: Vec<f64>,
 }
 
-/// The refinement's own figures (§7–§9).
+/// The refinement's own figures.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
 pub struct RefineReport {
     pub tau: f64,

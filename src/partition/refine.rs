@@ -1,4 +1,4 @@
-//! Soft pose propagation (§7), spatial weights (§8) and the combined score of the re-chunking (§9).
+//! Soft pose propagation, spatial weights and the combined score of the re-chunking.
 
 use super::search::{Dense, delta_of};
 use super::{PartitionError, Similarity};

@@ -1,4 +1,4 @@
-//! The pairwise best-swap local search (§5), with the authors' exact semantics and arithmetic.
+//! The pairwise best-swap local search, with the authors' exact semantics and arithmetic.
 //!
 //! Exactness: every quantity is formed with the same float64 operations in the same order as
 //! `_utility_2opt_local_search`: `u_k(i)` starts as a left-to-right sum over the chunk's list

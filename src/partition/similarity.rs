@@ -1,4 +1,4 @@
-//! Frame descriptors and the N×N cosine similarity (§2 of the algorithm notes).
+//! Frame descriptors and the N×N cosine similarity.
 //!
 //! The similarity is kept as the authors keep it: an N×N float32 matrix, row-major. The search
 //! turns it into δ = 1 − max(s, 0) in float64 on the fly, so only 4·N² bytes are ever stored.

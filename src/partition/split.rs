@@ -1,4 +1,4 @@
-//! Initial splits (§3), anchor insertion (§4) and the ablation baselines (§12).
+//! Initial splits, anchor insertion and the ablation baselines.
 
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::{Rng, SeedableRng};

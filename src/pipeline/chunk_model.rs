@@ -3,7 +3,7 @@
 use anyhow::{Result, ensure};
 
 use crate::partition::{Descriptors, Similarity};
-use crate::scene::{FramePrediction, Photo};
+use crate::scene::{FramePrediction, ImageSize, Photo};
 
 /// Normalised DINO patch tokens of a batch of frames, `[frames, patches, dim]` row-major f32,
 /// exactly what the aggregator consumes.
@@ -17,7 +17,8 @@ pub struct EncodedFrames {
 
 /// Checks a chunk's predictions against its frames and the input size, so the merge can index
 /// without panicking.
-pub fn check_chunk(p: &[FramePrediction], frames: usize, (h, w): (usize, usize)) -> Result<()> {
+pub fn check_chunk(p: &[FramePrediction], frames: usize, size: ImageSize) -> Result<()> {
+    let (h, w) = (size.height, size.width);
     ensure!(
         p.len() == frames,
         "the model returned {} frames for a chunk of {frames}",
@@ -41,8 +42,8 @@ pub fn check_chunk(p: &[FramePrediction], frames: usize, (h, w): (usize, usize))
 pub trait ChunkModel {
     /// Number of input frames.
     fn frames(&self) -> usize;
-    /// The model input size (H, W) every frame is preprocessed to.
-    fn image_size(&self) -> (usize, usize);
+    /// The model input size every frame is preprocessed to.
+    fn image_size(&self) -> ImageSize;
     /// DINO on the given frames (one mini-batch).
     fn encode(&mut self, frames: &[usize]) -> Result<EncodedFrames>;
     /// Aggregator + camera + depth (+ point) heads from cached tokens `[S, Np, C]` of the chunk's
@@ -51,8 +52,8 @@ pub trait ChunkModel {
     /// The photo frame `i` came from; a frame without one gets a mid-grey stand-in named by its
     /// index.
     fn photo(&self, i: usize) -> Result<Photo> {
-        let (h, w) = self.image_size();
-        Ok(Photo::unnamed(i, w, h))
+        let s = self.image_size();
+        Ok(Photo::unnamed(i, s.width, s.height))
     }
     /// The N×N cosine similarity of the descriptors (the host by default; a GPU model may
     /// override it).

@@ -1,7 +1,7 @@
 //! `reconstruct`: token cache, chunk scheduling, alignment, merge.
 //!
-//! The whole DA-VGGT story (da-vggt-algorithm.md §1, §6–§11) over a [`ChunkModel`], the small
-//! interface a chunk run needs from the model:
+//! The whole DA-VGGT method over a [`ChunkModel`], the small interface a chunk run needs from the
+//! model (`docs/pipeline.md` has the method step by step):
 //! 1. encode every frame in mini-batches → [`TokenCache`] (f16 on the host, spilling to a
 //!    temporary file past a budget) and one mean-pooled descriptor per frame;
 //! 2. similarity → partition (phase 1) → the reference chunk 0 → soft pose propagation from its
@@ -10,8 +10,8 @@
 //! 4. alignment of each chunk to chunk 0 ([`AlignMode`]) and the merge, ordered by input frame,
 //!    the anchors' outputs taken from chunk 0.
 //!
-//! The real model plugs in through [`vggt::VggtChunkModel`]; tests use
-//! [`synthetic::SyntheticModel`], a fake built from a known scene.
+//! The real model plugs in through [`VggtChunkModel`]; tests use `synthetic::SyntheticModel`, a
+//! fake built from a known scene.
 
 pub mod cache;
 pub mod chunk_model;

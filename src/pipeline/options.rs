@@ -14,7 +14,7 @@ pub enum AlignMode {
     /// depths and points alike.
     Sim3,
     /// The released code: T_k = A_r·A_k⁻¹ left-multiplied on camera-from-world matrices, depth
-    /// × the lower-median anchor-depth ratio, translations not rescaled (§11).
+    /// × the lower-median anchor-depth ratio, translations not rescaled.
     Authors,
 }
 

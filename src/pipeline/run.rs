@@ -415,7 +415,8 @@ fn summarize(
     t_all: Instant,
 ) -> Summary {
     let opts = run.opts;
-    let (h, w) = run.model.image_size();
+    let size = run.model.image_size();
+    let (h, w) = (size.height, size.width);
     let chunk_sizes: Vec<usize> = plan.chunks.iter().map(Vec::len).collect();
     Summary {
         frames: n,

@@ -12,7 +12,7 @@ use rayon::prelude::*;
 
 use super::vggt_chunk_model::FrameSource;
 use crate::io::preprocess::{self, FrameInfo, PreprocessOptions};
-use crate::scene::Photo;
+use crate::scene::{ImageSize, Photo};
 
 /// Every frame preprocessed and padded to the batch's largest H and W with white, exactly as
 /// [`preprocess::load_and_preprocess`] pads a mixed-size batch (top/left get ⌊Δ/2⌋).
@@ -94,8 +94,11 @@ impl FrameSource for PreprocessedFrames {
         self.pixels.len()
     }
 
-    fn size(&self) -> (usize, usize) {
-        (self.h, self.w)
+    fn size(&self) -> ImageSize {
+        ImageSize {
+            width: self.w,
+            height: self.h,
+        }
     }
 
     /// `[3, H, W]` in [0, 1]: `u8 / 255` as the official loader.
@@ -133,7 +136,7 @@ impl<T: FrameSource + ?Sized> FrameSource for Arc<T> {
     fn len(&self) -> usize {
         (**self).len()
     }
-    fn size(&self) -> (usize, usize) {
+    fn size(&self) -> ImageSize {
         (**self).size()
     }
     fn load(&self, frame: usize) -> Result<Vec<f32>> {

@@ -12,7 +12,7 @@ use crate::geometry::align::{
     Extrinsic, Intrinsic, Sim3, extrinsic_from_row_major, extrinsic_to_row_major,
 };
 use crate::geometry::camera::{self, Camera, FrameWindow, Intrinsics};
-use crate::scene::{FramePrediction, Photo};
+use crate::scene::{FramePrediction, ImageSize, Photo};
 
 /// Ground truth: cameras on a loop around the origin, smooth positive depth maps.
 #[derive(Debug, Clone)]
@@ -170,8 +170,11 @@ impl ChunkModel for SyntheticModel {
         self.scene.frames
     }
 
-    fn image_size(&self) -> (usize, usize) {
-        (self.scene.h, self.scene.w)
+    fn image_size(&self) -> ImageSize {
+        ImageSize {
+            width: self.scene.w,
+            height: self.scene.h,
+        }
     }
 
     fn encode(&mut self, frames: &[usize]) -> Result<EncodedFrames> {

@@ -11,7 +11,7 @@ use super::chunk_model::{ChunkModel, EncodedFrames};
 use crate::model::Vggt;
 use crate::ops::{Backend, DeviceMemory};
 use crate::partition::{Descriptors, Similarity, SimilarityBackend};
-use crate::scene::{FramePrediction, Photo};
+use crate::scene::{FramePrediction, ImageSize, Photo};
 
 /// Where frame images come from: `[3, H, W]` RGB in [0, 1], already preprocessed to the model
 /// input size (VGGT's crop mode: width 518, height a multiple of 14).
@@ -20,13 +20,13 @@ pub trait FrameSource {
     fn is_empty(&self) -> bool {
         self.len() == 0
     }
-    /// (H, W) of every frame.
-    fn size(&self) -> (usize, usize);
+    /// The size of every frame.
+    fn size(&self) -> ImageSize;
     fn load(&self, frame: usize) -> Result<Vec<f32>>;
     /// The photo of `frame`; frames given as tensors get a mid-grey stand-in.
     fn photo(&self, frame: usize) -> Result<Photo> {
-        let (h, w) = self.size();
-        Ok(Photo::unnamed(frame, w, h))
+        let s = self.size();
+        Ok(Photo::unnamed(frame, s.width, s.height))
     }
 }
 
@@ -41,8 +41,11 @@ impl FrameSource for MemoryFrames {
     fn len(&self) -> usize {
         self.images.len()
     }
-    fn size(&self) -> (usize, usize) {
-        (self.h, self.w)
+    fn size(&self) -> ImageSize {
+        ImageSize {
+            width: self.w,
+            height: self.h,
+        }
     }
     fn load(&self, frame: usize) -> Result<Vec<f32>> {
         let img = self
@@ -74,7 +77,10 @@ pub struct VggtChunkModel<B: Backend> {
 
 impl<B: ChunkBackend> VggtChunkModel<B> {
     pub fn new(backend: B, model: Vggt<B>, source: Box<dyn FrameSource>) -> Result<Self> {
-        let (h, w) = source.size();
+        let ImageSize {
+            width: w,
+            height: h,
+        } = source.size();
         let p = model.cfg.patch_size();
         ensure!(
             h > 0 && w > 0 && h % p == 0 && w % p == 0,
@@ -93,12 +99,15 @@ impl<B: ChunkBackend> ChunkModel for VggtChunkModel<B> {
         self.source.len()
     }
 
-    fn image_size(&self) -> (usize, usize) {
+    fn image_size(&self) -> ImageSize {
         self.source.size()
     }
 
     fn encode(&mut self, frames: &[usize]) -> Result<EncodedFrames> {
-        let (h, w) = self.source.size();
+        let ImageSize {
+            width: w,
+            height: h,
+        } = self.source.size();
         let mut images = Vec::with_capacity(frames.len() * 3 * h * w);
         for &f in frames {
             images.extend(self.source.load(f)?);
@@ -121,7 +130,10 @@ impl<B: ChunkBackend> ChunkModel for VggtChunkModel<B> {
     }
 
     fn run_chunk(&mut self, tokens: &EncodedFrames) -> Result<Vec<FramePrediction>> {
-        let (h, w) = self.source.size();
+        let ImageSize {
+            width: w,
+            height: h,
+        } = self.source.size();
         let b = &self.backend;
         let t = b.upload(&tokens.tokens, &[tokens.frames, tokens.patches, tokens.dim])?;
         let p = self.model.forward_from_tokens(b, &t, h, w)?;
