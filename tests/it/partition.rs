@@ -1,6 +1,5 @@
 //! The partitioner against the authors' own results (shared/fixtures/partition), plus
 //! invariants on random instances and the edge cases.
-mod common;
 
 use std::path::Path;
 
@@ -10,6 +9,8 @@ use davggt::partition::{
     Similarity, split,
 };
 use serde_json::Value;
+
+use crate::common;
 
 fn rel(a: f64, b: f64) -> f64 {
     (a - b).abs() / b.abs().max(1e-300)
@@ -64,11 +65,8 @@ fn load_set(dir: &Path, name: &str) -> Set {
         .chunks_exact(3)
         .map(|r| [r[0] as f64, r[1] as f64, r[2] as f64])
         .collect();
-    let runs: Value =
-        serde_json::from_slice(&std::fs::read(dir.join(format!("{name}.runs.json"))).unwrap())
-            .unwrap();
-    let all: Value =
-        serde_json::from_slice(&std::fs::read(dir.join("reference.json")).unwrap()).unwrap();
+    let runs = common::json(&dir.join(format!("{name}.runs.json")));
+    let all = common::json(&dir.join("reference.json"));
     let reference = all["sets"][name].clone();
     let want_sums = reference["similarity_row_sums_first8"].as_array().unwrap();
     for (i, w) in want_sums.iter().enumerate() {

@@ -4,14 +4,13 @@
 //! backends. The run uses the CLI's defaults for every setting the authors' script exposes, so a
 //! default that drifted from theirs fails here too.
 
-mod common;
-
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use safetensors::{Dtype, SafeTensors};
 use serde_json::Value;
+
+use crate::common;
 
 struct Fixture {
     images: PathBuf,
@@ -24,15 +23,15 @@ struct Fixture {
 
 fn fixture() -> Option<Fixture> {
     let p = common::fixtures("pipeline")?;
-    let tiny = common::fixtures("vggt-tiny")?;
-    let read = |f: &str| std::fs::read(p.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
+    let (config, weights) = common::tiny()?;
+    let tensors = p.join("expected.safetensors");
     Some(Fixture {
         images: p.join("images"),
-        config: tiny.join("config.json"),
-        weights: tiny.join("weights.safetensors"),
-        expected: serde_json::from_slice(&read("expected.json")).unwrap(),
-        tolerances: serde_json::from_slice(&read("tolerances.json")).unwrap(),
-        tensors: read("expected.safetensors"),
+        config,
+        weights,
+        expected: common::json(&p.join("expected.json")),
+        tolerances: common::json(&p.join("tolerances.json")),
+        tensors: std::fs::read(&tensors).unwrap_or_else(|e| panic!("{}: {e}", tensors.display())),
     })
 }
 
@@ -91,7 +90,7 @@ fn worst_ratio(actual: &[f64], expected: &[f64], atol: f64, rtol: f64) -> (f64, 
 fn run(fx: &Fixture, out: &Path, cpu: bool, extra: &[&str]) -> (Value, Tensors) {
     let chunk_size = fx.expected["chunk_size"].as_u64().unwrap().to_string();
     let dump = out.with_extension("safetensors");
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_davggt"));
+    let mut cmd = common::davggt_cmd();
     cmd.arg("reconstruct")
         .arg(&fx.images)
         .arg("--config")
@@ -104,12 +103,7 @@ fn run(fx: &Fixture, out: &Path, cpu: bool, extra: &[&str]) -> (Value, Tensors) 
         .arg(&dump)
         .args(["--align", "authors", "--rng", "numpy", "--chunk-size"])
         .arg(&chunk_size)
-        .args(["--no-progress", "--json"])
-        .env_remove("DAVGGT_WEIGHTS")
-        .env(
-            "XDG_RUNTIME_DIR",
-            std::env::var("XDG_RUNTIME_DIR").unwrap_or("/tmp".into()),
-        );
+        .args(["--no-progress", "--json"]);
     cmd.args(["--device", if cpu { "cpu" } else { "gpu" }]);
     cmd.args(extra);
     let o = cmd.output().expect("running davggt");
@@ -119,8 +113,7 @@ fn run(fx: &Fixture, out: &Path, cpu: bool, extra: &[&str]) -> (Value, Tensors) 
         String::from_utf8_lossy(&o.stderr)
     );
     let summary: Value = serde_json::from_slice(&o.stdout).expect("--json prints the summary");
-    let written: Value =
-        serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    let written = common::json(&out.join("summary.json"));
     assert_eq!(written["chunks"], summary["chunks"]);
     assert_eq!(written["initial_chunks"], summary["initial_chunks"]);
     let bytes = std::fs::read(&dump).unwrap();

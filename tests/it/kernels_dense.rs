@@ -14,12 +14,13 @@
 //!   and the output averages values in [-1, 1]; exp2 with the scale folded into q differs from
 //!   the reference's exp by a few ulp of the score. Measured worst ≈ 3e-7 absolute: atol 2e-6,
 //!   rtol 2e-5 (≈ 16 and 160 ulp of an O(1) value).
-mod common;
 
 use davggt::gpu::kernels::attention::{Route, attention_via};
 use davggt::gpu::{AdapterClass, DType, Gpu, GpuOptions, Tensor};
 use davggt::ops::cpu::{Cpu, CpuTensor};
 use davggt::ops::{Backend, Binary, Epilogue, QkNorm, Rope, Unary};
+
+use crate::common;
 
 fn gpu_class(class: AdapterClass) -> Option<Gpu> {
     common::gpu_with(GpuOptions {

@@ -1,8 +1,6 @@
 //! Image loading and the official preprocessing against `../shared/fixtures/preprocess/`, plus
 //! discovery order, decoding rules and every bad input's error.
 
-mod common;
-
 use std::path::{Path, PathBuf};
 
 use davggt::io::images::{self, composite_over_white};
@@ -11,6 +9,8 @@ use davggt::io::preprocess::{
     resample::resize_bicubic,
 };
 use davggt::io::tensorfile;
+
+use crate::common;
 
 const FILES: [&str; 5] = [
     "images/kitchen_00.png",
@@ -83,8 +83,7 @@ fn single_image_shapes_and_windows_match_fixture() {
     let Some(dir) = common::fixtures("preprocess") else {
         return;
     };
-    let json: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(dir.join("preprocess.json")).unwrap()).unwrap();
+    let json = common::json(&dir.join("preprocess.json"));
     for mode in [PreprocessMode::Crop, PreprocessMode::Pad] {
         let want = fixture_batch(&dir, mode);
         let (bh, bw) = (want.shape[2], want.shape[3]);
@@ -602,7 +601,7 @@ fn cli_dump_round_trips_and_writes_nothing_on_error() {
     write_png(&dir.path().join("2.png"), grey(30, 40, 250));
     let out = dir.path().join("batch.safetensors");
     let run = |args: &[&str]| {
-        std::process::Command::new(env!("CARGO_BIN_EXE_davggt"))
+        common::davggt_cmd()
             .arg("preprocess")
             .args(args)
             .output()

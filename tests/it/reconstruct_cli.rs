@@ -1,36 +1,19 @@
 //! `davggt reconstruct` end to end: the built binary on the tiny fixture model over the sample
 //! photos, and the frame source against the official preprocessing.
 
-mod common;
-
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
 use davggt::io::preprocess::{self, PreprocessMode, PreprocessOptions};
 use davggt::pipeline::sources::{PreprocessedFrames, window_of};
 use davggt::pipeline::vggt::FrameSource;
 use serde_json::Value;
 
+use crate::common::readers::read_npy;
+use crate::common::{self, davggt, davggt_cmd, json, tiny, tree};
+
 fn samples() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/sample")
-}
-
-fn tiny() -> Option<(PathBuf, PathBuf)> {
-    let f = common::fixtures("vggt-tiny")?;
-    Some((f.join("config.json"), f.join("weights.safetensors")))
-}
-
-fn davggt(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_davggt"))
-        .args(args)
-        .env_remove("DAVGGT_WEIGHTS")
-        .env(
-            "XDG_RUNTIME_DIR",
-            std::env::var("XDG_RUNTIME_DIR").unwrap_or("/tmp".into()),
-        )
-        .output()
-        .expect("running davggt")
 }
 
 /// `reconstruct` with the tiny model on the CPU backend at 56 px, plus `extra`.
@@ -58,31 +41,6 @@ fn ok(o: &Output) -> String {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "davggt failed: {err}");
     String::from_utf8_lossy(&o.stdout).into_owned()
-}
-
-fn json(p: &Path) -> Value {
-    serde_json::from_slice(&std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display())))
-        .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
-}
-
-/// Every file under `dir`, relative path → bytes.
-fn tree(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    fn walk(base: &Path, d: &Path, out: &mut BTreeMap<PathBuf, Vec<u8>>) {
-        for e in std::fs::read_dir(d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                walk(base, &p, out);
-            } else {
-                out.insert(
-                    p.strip_prefix(base).unwrap().to_path_buf(),
-                    std::fs::read(&p).unwrap(),
-                );
-            }
-        }
-    }
-    let mut out = BTreeMap::new();
-    walk(dir, dir, &mut out);
-    out
 }
 
 #[test]
@@ -285,7 +243,7 @@ fn missing_weights_file_is_named() {
     assert!(err.contains(&missing.display().to_string()), "{err}");
     assert!(err.contains("facebook/VGGT-1B"), "{err}");
     // The same through the environment variable.
-    let o = Command::new(env!("CARGO_BIN_EXE_davggt"))
+    let o = davggt_cmd()
         .args(["reconstruct", &img, "--out", &out.display().to_string()])
         .env("DAVGGT_WEIGHTS", &missing)
         .output()
@@ -442,16 +400,6 @@ fn gpu_memory_budget_stops_one_pass_but_not_chunks() {
     assert!(out.join("cameras.json").exists());
 }
 
-/// A `.npy` file's f32 values (the header is skipped; `tests/exports.rs` checks the format).
-fn npy_values(p: &Path) -> Vec<f32> {
-    let b = std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-    let header = 10 + u16::from_le_bytes([b[8], b[9]]) as usize;
-    b[header..]
-        .chunks_exact(4)
-        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-        .collect()
-}
-
 fn matrix_values(v: &Value) -> Vec<f32> {
     v.as_array()
         .unwrap()
@@ -510,8 +458,8 @@ fn cpu_backend_exports_match_the_gpu_route() {
             let name = format!("{dir}/{i:04}.npy");
             common::assert_close(
                 &name,
-                &npy_values(&cpu.join(&name)),
-                &npy_values(&gpu.join(&name)),
+                &read_npy(&cpu.join(&name)).1,
+                &read_npy(&gpu.join(&name)).1,
                 atol,
                 1e-5,
             );

@@ -1,7 +1,8 @@
 //! The compute core: device, tensors, allocator accounting, bindings.
-mod common;
 
 use davggt::gpu::{DType, Tensor};
+
+use crate::common;
 
 #[test]
 fn upload_download_roundtrip_and_views() {

@@ -1,9 +1,14 @@
-//! Shared test helpers: finding `../shared/fixtures`, getting a GPU, comparing tensors.
-#![allow(dead_code)]
+//! Shared test helpers: finding `../shared/fixtures`, getting a GPU, running the built binary,
+//! reading results back, comparing tensors.
 
-use std::path::PathBuf;
+pub mod readers;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
 
 use davggt::{Gpu, GpuOptions};
+use serde_json::Value;
 
 fn in_ci() -> bool {
     std::env::var("CI")
@@ -34,7 +39,12 @@ pub fn fixtures(sub: &str) -> Option<PathBuf> {
     None
 }
 
-/// A headless GPU (lavapipe on CI). Missing: a loud skip, or a failure under `CI=true`.
+/// The tiny fixture model: `(config.json, weights.safetensors)`.
+pub fn tiny() -> Option<(PathBuf, PathBuf)> {
+    let f = fixtures("vggt-tiny")?;
+    Some((f.join("config.json"), f.join("weights.safetensors")))
+}
+
 /// The native CPU backend on two threads (a pool of more threads than tasks is also tested).
 pub fn host() -> davggt::ops::host::Host {
     davggt::ops::host::Host::new(davggt::ops::host::HostOptions {
@@ -44,6 +54,7 @@ pub fn host() -> davggt::ops::host::Host {
     .unwrap()
 }
 
+/// A headless GPU (lavapipe on CI). Missing: a loud skip, or a failure under `CI=true`.
 pub fn gpu() -> Option<Gpu> {
     gpu_with(GpuOptions::default())
 }
@@ -57,6 +68,57 @@ pub fn gpu_with(opts: GpuOptions) -> Option<Gpu> {
         }
         Err(e) => panic!("no GPU adapter under CI=true: {e}"),
     }
+}
+
+/// The built `davggt` binary, with no weights from the caller's environment (a run must name
+/// them) and a runtime directory for the Vulkan loader.
+pub fn davggt_cmd() -> Command {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_davggt"));
+    cmd.env_remove("DAVGGT_WEIGHTS").env(
+        "XDG_RUNTIME_DIR",
+        std::env::var("XDG_RUNTIME_DIR").unwrap_or("/tmp".into()),
+    );
+    cmd
+}
+
+/// `davggt args…`, run to completion.
+pub fn davggt(args: &[&str]) -> Output {
+    davggt_cmd().args(args).output().expect("running davggt")
+}
+
+/// A JSON file, parsed; a missing or malformed file panics with its path.
+pub fn json(p: &Path) -> Value {
+    serde_json::from_slice(&std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display())))
+        .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+/// Every file under `dir`, relative path → bytes.
+pub fn tree(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    fn walk(base: &Path, d: &Path, out: &mut BTreeMap<PathBuf, Vec<u8>>) {
+        for e in std::fs::read_dir(d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                walk(base, &p, out);
+            } else {
+                out.insert(
+                    p.strip_prefix(base).unwrap().to_path_buf(),
+                    std::fs::read(&p).unwrap(),
+                );
+            }
+        }
+    }
+    let mut out = BTreeMap::new();
+    walk(dir, dir, &mut out);
+    out
+}
+
+/// The largest `|a − b|` over two equally long slices.
+pub fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
 }
 
 /// Worst-case comparison in numpy.allclose form: returns the largest

@@ -13,11 +13,12 @@
 //!   f32, so its blend fraction is off by up to half an ulp of the coordinate (≤ 2⁻²⁴·2^⌈log₂ in⌉),
 //!   times a tap difference of up to 2 for data in [−1, 1], on each of the two axes.
 //! - layout copies: bit-exact.
-mod common;
 
 use davggt::GpuOptions;
 use davggt::gpu::AdapterClass;
 use davggt::ops::{Backend, cpu::Cpu};
+
+use crate::common;
 
 fn cpu() -> Cpu {
     Cpu

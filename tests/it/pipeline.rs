@@ -1,8 +1,6 @@
 //! The reconstruct pipeline over a fake ChunkModel built from a synthetic scene (known cameras
 //! and depth, returned in each chunk's own world at a random per-chunk scale, as VGGT does).
 
-mod common;
-
 use davggt::geometry::align::{
     camera_center, extrinsic_from_row_major, rotation_angle_deg, unproject_depth_map,
 };
@@ -11,6 +9,8 @@ use davggt::pipeline::{
     AlignMode, ChunkModel, ChunkPredictions, EncodedFrames, Event, PartitionMode,
     ReconstructOptions, Reconstruction, Stage, Summary, TokenCache, reconstruct,
 };
+
+use crate::common;
 
 const H: usize = 5;
 const W: usize = 7;
@@ -498,9 +498,9 @@ fn tiny_model_sized<B: Backend + MemoryProbe>(
     h: usize,
     w: usize,
 ) -> Option<VggtChunkModel<B>> {
-    let dir = common::fixtures("vggt-tiny")?;
-    let cfg = Config::from_json_file(&dir.join("config.json")).unwrap();
-    let model = Vggt::load(&b, &cfg, &dir.join("weights.safetensors")).unwrap();
+    let (config, weights) = common::tiny()?;
+    let cfg = Config::from_json_file(&config).unwrap();
+    let model = Vggt::load(&b, &cfg, &weights).unwrap();
     let frames = MemoryFrames { h, w, images };
     Some(VggtChunkModel::new(b, model, Box::new(frames)).unwrap())
 }
@@ -514,14 +514,6 @@ fn direct(m: &VggtChunkModel<Cpu>, images: &[Vec<f32>]) -> (Vec<f32>, Vec<f32>, 
     let p = m.model.forward(b, &x).unwrap();
     let h = p.read_back(b).unwrap();
     (h.extrinsic, h.depth, h.world_points)
-}
-
-fn max_abs(a: &[f32], b: &[f32]) -> f32 {
-    assert_eq!(a.len(), b.len());
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f32::max)
 }
 
 #[test]
@@ -547,7 +539,10 @@ fn tiny_vggt_partition_none_equals_a_direct_call() {
         ..o
     };
     let (r, _) = reconstruct(&mut m, &o, &mut |_| {}).unwrap();
-    let (de, dd) = (max_abs(&r.extrinsic, &e), max_abs(&r.depth, &d));
+    let (de, dd) = (
+        common::max_abs_diff(&r.extrinsic, &e),
+        common::max_abs_diff(&r.depth, &d),
+    );
     eprintln!("f16 token cache vs direct call: extrinsic {de:.2e}, depth {dd:.2e} max abs");
     assert!(de > 0.0 || dd > 0.0, "f16 rounding should show");
     assert!(de < 1e-2 && dd < 5e-2, "extrinsic {de}, depth {dd}");

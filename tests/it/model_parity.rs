@@ -1,8 +1,6 @@
 //! Stage-by-stage parity of the VGGT forward pass with the official model on the tiny fixture
 //! (`shared/fixtures/vggt-tiny`), on the CPU reference backend and on the GPU backend.
 
-mod common;
-
 use std::collections::HashMap;
 
 use davggt::io::tensorfile::{self, HostTensor};
@@ -10,6 +8,8 @@ use davggt::model::vggt::descriptors;
 use davggt::model::{Config, Taps, Vggt};
 use davggt::ops::Backend;
 use davggt::ops::cpu::Cpu;
+
+use crate::common;
 
 struct Fixture {
     cfg: Config,
@@ -24,9 +24,7 @@ fn fixture() -> Option<Fixture> {
     let cfg = Config::from_json_file(&dir.join("config.json")).unwrap();
     let (expected, _) = tensorfile::read(&dir.join("expected.safetensors")).unwrap();
     let (intermediates, _) = tensorfile::read(&dir.join("intermediates.safetensors")).unwrap();
-    let tol: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("tolerances.json")).unwrap())
-            .unwrap();
+    let tol = common::json(&dir.join("tolerances.json"));
     Some(Fixture {
         cfg,
         expected,
@@ -237,7 +235,7 @@ fn infer_cli_dump_matches_the_fixture() {
     let Some(fx) = fixture() else { return };
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("dump.safetensors");
-    let status = std::process::Command::new(env!("CARGO_BIN_EXE_davggt"))
+    let status = common::davggt_cmd()
         .args(["infer", "--device", "cpu", "--weights"])
         .arg(fx.dir.join("weights.safetensors"))
         .arg("--config")

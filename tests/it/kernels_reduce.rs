@@ -1,12 +1,13 @@
 //! mean1, l2_normalize and gram on the GPU against their CPU twins, on odd shapes, on split
 //! bindings, and the similarity at d = 1024, N = 3000.
-mod common;
 
 use davggt::GpuOptions;
 use davggt::gpu::kernels::reduce;
 use davggt::ops::Backend;
 use davggt::ops::cpu::{Cpu, CpuTensor};
 use davggt::partition::{self, Descriptors, Similarity};
+
+use crate::common;
 
 fn cpu_run(
     f: impl Fn(&Cpu, &CpuTensor) -> davggt::ops::Result<CpuTensor>,

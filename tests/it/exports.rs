@@ -1,7 +1,7 @@
 //! Exports round trips: every format written by `export_all` is read back by an independent reader
-//! here (PLY, COLMAP text and binary, .npy, 16-bit PNG through `image`, GLB through `gltf`) and
-//! checked against the synthetic predictions it came from, with the conventions recomputed here
-//! from first principles rather than through the library's helpers.
+//! (PLY, COLMAP text and binary and .npy in `common::readers`, 16-bit PNG through `image`, GLB
+//! through `gltf`) and checked against the synthetic predictions it came from, with the
+//! conventions recomputed here from first principles rather than through the library's helpers.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -12,6 +12,9 @@ use davggt::io::export::{
 use nalgebra::{Matrix3, Matrix4, Quaternion, UnitQuaternion, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+
+use crate::common::readers::{read_colmap_bin, read_colmap_text, read_npy, read_ply};
+use crate::common::{json, tree};
 
 // ---------------------------------------------------------------------------------------------
 // Synthetic scene
@@ -248,294 +251,6 @@ fn export(
     (t, out, s)
 }
 
-// ---------------------------------------------------------------------------------------------
-// Readers
-// ---------------------------------------------------------------------------------------------
-
-struct PlyVertex {
-    xyz: [f32; 3],
-    rgb: [u8; 3],
-    conf: f32,
-}
-
-fn read_ply(path: &Path) -> Vec<PlyVertex> {
-    let bytes = std::fs::read(path).unwrap();
-    let end = b"end_header\n";
-    let hdr_end = bytes.windows(end.len()).position(|w| w == end).unwrap() + end.len();
-    let header = std::str::from_utf8(&bytes[..hdr_end]).unwrap();
-    let mut lines = header.lines();
-    assert_eq!(lines.next(), Some("ply"));
-    assert_eq!(lines.next(), Some("format binary_little_endian 1.0"));
-    let mut count = None;
-    let mut props = Vec::new();
-    for l in lines {
-        let w: Vec<&str> = l.split_whitespace().collect();
-        match w.as_slice() {
-            ["element", "vertex", n] => count = Some(n.parse::<usize>().unwrap()),
-            ["element", other, ..] => panic!("unexpected element {other}"),
-            ["property", ty, name] => props.push((ty.to_string(), name.to_string())),
-            _ => {}
-        }
-    }
-    let expect: Vec<(String, String)> = [
-        ("float", "x"),
-        ("float", "y"),
-        ("float", "z"),
-        ("uchar", "red"),
-        ("uchar", "green"),
-        ("uchar", "blue"),
-        ("float", "confidence"),
-    ]
-    .iter()
-    .map(|(a, b)| (a.to_string(), b.to_string()))
-    .collect();
-    assert_eq!(props, expect);
-    let n = count.unwrap();
-    let body = &bytes[hdr_end..];
-    assert_eq!(body.len(), n * 19, "PLY body size");
-    let f32_at = |o: usize| f32::from_le_bytes(body[o..o + 4].try_into().unwrap());
-    (0..n)
-        .map(|i| {
-            let o = i * 19;
-            PlyVertex {
-                xyz: [f32_at(o), f32_at(o + 4), f32_at(o + 8)],
-                rgb: [body[o + 12], body[o + 13], body[o + 14]],
-                conf: f32_at(o + 15),
-            }
-        })
-        .collect()
-}
-
-#[derive(Debug, PartialEq)]
-struct CCam {
-    id: u32,
-    model: String,
-    w: u64,
-    h: u64,
-    params: Vec<f64>,
-}
-
-#[derive(Debug, PartialEq)]
-struct CImg {
-    id: u32,
-    q: [f64; 4],
-    t: [f64; 3],
-    cam: u32,
-    name: String,
-    pts: Vec<(f64, f64, i64)>,
-}
-
-#[derive(Debug, PartialEq)]
-struct CPt {
-    id: u64,
-    xyz: [f64; 3],
-    rgb: [u8; 3],
-    err: f64,
-    track: Vec<(u32, u32)>,
-}
-
-#[derive(Debug, PartialEq)]
-struct CModel {
-    cams: Vec<CCam>,
-    imgs: Vec<CImg>,
-    pts: Vec<CPt>,
-}
-
-fn data_lines(text: &str) -> Vec<&str> {
-    text.lines().filter(|l| !l.starts_with('#')).collect()
-}
-
-fn read_colmap_text(dir: &Path) -> CModel {
-    let cams = data_lines(&std::fs::read_to_string(dir.join("cameras.txt")).unwrap())
-        .into_iter()
-        .filter(|l| !l.trim().is_empty())
-        .map(|l| {
-            let w: Vec<&str> = l.split_whitespace().collect();
-            CCam {
-                id: w[0].parse().unwrap(),
-                model: w[1].to_string(),
-                w: w[2].parse().unwrap(),
-                h: w[3].parse().unwrap(),
-                params: w[4..].iter().map(|x| x.parse().unwrap()).collect(),
-            }
-        })
-        .collect();
-    // Two lines per image; the second may be empty and must not be skipped.
-    let images_txt = std::fs::read_to_string(dir.join("images.txt")).unwrap();
-    let il = data_lines(&images_txt);
-    assert_eq!(il.len() % 2, 0, "images.txt needs two lines per image");
-    let imgs = il
-        .chunks(2)
-        .map(|c| {
-            let w: Vec<&str> = c[0].split_whitespace().collect();
-            assert_eq!(w.len(), 10, "image line {:?}", c[0]);
-            let f = |i: usize| w[i].parse::<f64>().unwrap();
-            let p: Vec<&str> = c[1].split_whitespace().collect();
-            assert_eq!(p.len() % 3, 0);
-            CImg {
-                id: w[0].parse().unwrap(),
-                q: [f(1), f(2), f(3), f(4)],
-                t: [f(5), f(6), f(7)],
-                cam: w[8].parse().unwrap(),
-                name: w[9].to_string(),
-                pts: p
-                    .chunks(3)
-                    .map(|t| {
-                        (
-                            t[0].parse().unwrap(),
-                            t[1].parse().unwrap(),
-                            t[2].parse().unwrap(),
-                        )
-                    })
-                    .collect(),
-            }
-        })
-        .collect();
-    let pts = data_lines(&std::fs::read_to_string(dir.join("points3D.txt")).unwrap())
-        .into_iter()
-        .filter(|l| !l.trim().is_empty())
-        .map(|l| {
-            let w: Vec<&str> = l.split_whitespace().collect();
-            let f = |i: usize| w[i].parse::<f64>().unwrap();
-            let b = |i: usize| w[i].parse::<u8>().unwrap();
-            assert_eq!((w.len() - 8) % 2, 0);
-            CPt {
-                id: w[0].parse().unwrap(),
-                xyz: [f(1), f(2), f(3)],
-                rgb: [b(4), b(5), b(6)],
-                err: f(7),
-                track: w[8..]
-                    .chunks(2)
-                    .map(|t| (t[0].parse().unwrap(), t[1].parse().unwrap()))
-                    .collect(),
-            }
-        })
-        .collect();
-    CModel { cams, imgs, pts }
-}
-
-struct Cursor<'a>(&'a [u8]);
-impl Cursor<'_> {
-    fn take(&mut self, n: usize) -> &[u8] {
-        let (a, b) = self.0.split_at(n);
-        self.0 = b;
-        a
-    }
-    fn u64(&mut self) -> u64 {
-        u64::from_le_bytes(self.take(8).try_into().unwrap())
-    }
-    fn i64(&mut self) -> i64 {
-        i64::from_le_bytes(self.take(8).try_into().unwrap())
-    }
-    fn i32(&mut self) -> i32 {
-        i32::from_le_bytes(self.take(4).try_into().unwrap())
-    }
-    fn f64(&mut self) -> f64 {
-        f64::from_le_bytes(self.take(8).try_into().unwrap())
-    }
-    fn u8(&mut self) -> u8 {
-        self.take(1)[0]
-    }
-}
-
-/// COLMAP's binary layout, as `read_write_model.py` reads it.
-fn read_colmap_bin(dir: &Path) -> CModel {
-    let cb = std::fs::read(dir.join("cameras.bin")).unwrap();
-    let mut c = Cursor(&cb);
-    let cams = (0..c.u64())
-        .map(|_| {
-            let id = c.i32() as u32;
-            let model = c.i32();
-            assert_eq!(model, 1, "PINHOLE model id");
-            CCam {
-                id,
-                model: "PINHOLE".into(),
-                w: c.u64(),
-                h: c.u64(),
-                params: (0..4).map(|_| c.f64()).collect(),
-            }
-        })
-        .collect();
-    assert!(c.0.is_empty());
-    let ib = std::fs::read(dir.join("images.bin")).unwrap();
-    let mut c = Cursor(&ib);
-    let imgs = (0..c.u64())
-        .map(|_| {
-            let id = c.i32() as u32;
-            let q = [c.f64(), c.f64(), c.f64(), c.f64()];
-            let t = [c.f64(), c.f64(), c.f64()];
-            let cam = c.i32() as u32;
-            let mut name = Vec::new();
-            loop {
-                let b = c.u8();
-                if b == 0 {
-                    break;
-                }
-                name.push(b);
-            }
-            let n = c.u64();
-            let pts = (0..n).map(|_| (c.f64(), c.f64(), c.i64())).collect();
-            CImg {
-                id,
-                q,
-                t,
-                cam,
-                name: String::from_utf8(name).unwrap(),
-                pts,
-            }
-        })
-        .collect();
-    assert!(c.0.is_empty());
-    let pb = std::fs::read(dir.join("points3D.bin")).unwrap();
-    let mut c = Cursor(&pb);
-    let pts = (0..c.u64())
-        .map(|_| {
-            let id = c.u64();
-            let xyz = [c.f64(), c.f64(), c.f64()];
-            let rgb = [c.u8(), c.u8(), c.u8()];
-            let err = c.f64();
-            let n = c.u64();
-            let track = (0..n).map(|_| (c.i32() as u32, c.i32() as u32)).collect();
-            CPt {
-                id,
-                xyz,
-                rgb,
-                err,
-                track,
-            }
-        })
-        .collect();
-    assert!(c.0.is_empty());
-    CModel { cams, imgs, pts }
-}
-
-fn read_npy(path: &Path) -> (Vec<usize>, Vec<f32>) {
-    let b = std::fs::read(path).unwrap();
-    assert_eq!(&b[..8], b"\x93NUMPY\x01\x00");
-    let hl = u16::from_le_bytes([b[8], b[9]]) as usize;
-    assert_eq!((10 + hl) % 64, 0, "npy header alignment");
-    let h = std::str::from_utf8(&b[10..10 + hl]).unwrap();
-    assert!(h.ends_with('\n'));
-    assert!(
-        h.contains("'descr': '<f4'") && h.contains("'fortran_order': False"),
-        "{h}"
-    );
-    let s = &h[h.find("'shape': (").unwrap() + 10..];
-    let s = &s[..s.find(')').unwrap()];
-    let shape: Vec<usize> = s
-        .split(',')
-        .map(str::trim)
-        .filter(|x| !x.is_empty())
-        .map(|x| x.parse().unwrap())
-        .collect();
-    let data: Vec<f32> = b[10 + hl..]
-        .chunks(4)
-        .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
-        .collect();
-    assert_eq!(data.len(), shape.iter().product::<usize>());
-    (shape, data)
-}
-
 fn quat_to_r(q: [f64; 4]) -> Matrix3<f64> {
     let uq = UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]));
     *uq.to_rotation_matrix().matrix()
@@ -765,8 +480,7 @@ fn synthetic_scene_points_project_back_to_original_pixels() {
 fn transforms_json_is_opengl_inverse_of_extrinsic() {
     let (recon, _) = scene(5);
     let (_t, out, _) = export(&recon, &ExportOptions::default());
-    let doc: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("transforms.json")).unwrap()).unwrap();
+    let doc = json(&out.join("transforms.json"));
     let cm = read_colmap_text(&out.join("sparse/0"));
     assert_eq!(doc["camera_model"], "OPENCV");
     assert_eq!(doc["ply_file_path"], "points.ply");
@@ -807,8 +521,7 @@ fn depth_and_conf_maps_round_trip() {
     // A non-finite depth must not break the maps (written as 0 in the PNG, kept in the .npy).
     recon.frames[3].depth[5] = f32::NAN;
     let (_t, out, _) = export(&recon, &ExportOptions::default());
-    let cams: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("cameras.json")).unwrap()).unwrap();
+    let cams = json(&out.join("cameras.json"));
     for (i, f) in recon.frames.iter().enumerate() {
         let (w, h) = f.model_size;
         for (dir, data, key) in [
@@ -853,8 +566,7 @@ fn depth_and_conf_maps_round_trip() {
 fn cameras_json_states_frames_windows_and_conventions() {
     let (recon, preps) = scene(7);
     let (_t, out, _) = export(&recon, &ExportOptions::default());
-    let doc: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("cameras.json")).unwrap()).unwrap();
+    let doc = json(&out.join("cameras.json"));
     assert!(doc["world_frame"].as_str().unwrap().contains("frame 0"));
     assert!(doc["units"].as_str().unwrap().contains("arbitrary"));
     assert!(
@@ -1131,19 +843,7 @@ fn bad_output_dirs_give_clear_errors_and_leave_nothing() {
     assert!(out.join("cameras.json").exists());
     let mut written: Vec<PathBuf> = s.files.clone();
     written.sort();
-    let mut found = Vec::new();
-    let mut stack = vec![out.clone()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                found.push(p.strip_prefix(&out).unwrap().to_path_buf());
-            }
-        }
-    }
-    found.sort();
+    let found: Vec<PathBuf> = tree(&out).into_keys().collect();
     assert_eq!(
         found, written,
         "exactly the summarised files, no temporaries"

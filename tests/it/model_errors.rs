@@ -1,8 +1,6 @@
 //! Frame-order semantics, odd input sizes, frame-batch invariance and clear errors, on the tiny
 //! fixture's model (CPU reference backend, and the GPU backend when one is present).
 
-mod common;
-
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
@@ -10,6 +8,8 @@ use davggt::io::tensorfile::{self, HostTensor};
 use davggt::model::{Config, HostPredictions, Vggt, Weights};
 use davggt::ops::Backend;
 use davggt::ops::cpu::Cpu;
+
+use crate::common;
 
 struct Tiny {
     cfg: Config,
@@ -46,13 +46,6 @@ fn reorder(data: &[f32], shape: &[usize], order: &[usize]) -> Vec<f32> {
 fn frame(v: &[f32], frames: usize, f: usize) -> &[f32] {
     let per = v.len() / frames;
     &v[f * per..(f + 1) * per]
-}
-
-fn max_diff(a: &[f32], b: &[f32]) -> f32 {
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f32::max)
 }
 
 fn check_permutation<B: Backend>(b: &B, t: &Tiny, label: &str) {
@@ -100,7 +93,7 @@ fn check_permutation<B: Backend>(b: &B, t: &Tiny, label: &str) {
             ),
         ];
         for (name, a, e) in pairs {
-            worst = worst.max(max_diff(&a, &e));
+            worst = worst.max(common::max_abs_diff(&a, &e));
             common::assert_close(
                 &format!("{label} swap {name} frame {f}"),
                 &a,
@@ -122,11 +115,11 @@ fn check_permutation<B: Backend>(b: &B, t: &Tiny, label: &str) {
     eprintln!("{label}: swapping frames 1 and 2 permutes outputs (max |Δ| {worst:e})");
     // A different reference frame changes the world frame: frame 2 first.
     let moved = run(b, &m, &reorder(&t.images.data, sh, &[2, 0, 1]), sh);
-    let d = max_diff(
+    let d = common::max_abs_diff(
         frame(&moved.world_points, s, 0),
         frame(&base.world_points, s, 2),
     );
-    let e = max_diff(frame(&moved.extrinsic, s, 1), frame(&base.extrinsic, s, 0));
+    let e = common::max_abs_diff(frame(&moved.extrinsic, s, 1), frame(&base.extrinsic, s, 0));
     eprintln!(
         "{label}: moving frame 2 to position 0 changes world points by {d}, extrinsics by {e}"
     );
@@ -401,7 +394,7 @@ fn full_size_layout_is_accepted_and_inspected() {
     assert_eq!(file.entries.len(), 1797);
     let m = compare(&file, &specs);
     assert!(m.is_empty(), "{m}");
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_davggt"))
+    let out = common::davggt_cmd()
         .arg("inspect")
         .arg(&path)
         .output()
@@ -414,7 +407,7 @@ fn full_size_layout_is_accepted_and_inspected() {
     assert!(stdout.contains("matches VGGT-1B: yes"), "{stdout}");
     // The tiny checkpoint is not VGGT-1B, and inspect lists why.
     let Some(t) = tiny() else { return };
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_davggt"))
+    let out = common::davggt_cmd()
         .arg("inspect")
         .arg(t.dir.join("weights.safetensors"))
         .output()

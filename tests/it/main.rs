@@ -1,0 +1,18 @@
+//! The single integration-test binary: wgpu and the rest are linked once, not once per test file.
+
+mod common;
+
+mod align;
+mod authors_pipeline;
+mod exports;
+mod gpu_core;
+mod kernels_dense;
+mod kernels_reduce;
+mod kernels_spatial;
+mod model_errors;
+mod model_parity;
+mod partition;
+mod pipeline;
+mod preprocess;
+mod reconstruct_cli;
+mod shaders_validate;
