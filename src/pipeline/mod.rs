@@ -20,6 +20,7 @@ pub mod progress;
 pub mod run;
 pub mod sources;
 pub mod summary;
+#[cfg(feature = "testing")]
 pub mod synthetic;
 pub mod vggt;
 

@@ -146,6 +146,7 @@ impl Frame {
 /// camera turned by 0.1 rad per frame about the plane's point `(0, 0, 3)`; horizontal field of view
 /// 60°, principal point `(W/2, H/2)`, confidence highest at the image centre. Frame 0's extrinsic is
 /// the identity, as VGGT's.
+#[cfg(feature = "testing")]
 pub fn synthetic_frame(
     index: usize,
     source: String,
