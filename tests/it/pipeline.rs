@@ -1,8 +1,6 @@
 //! The reconstruct pipeline over a fake ChunkModel built from a synthetic scene (known cameras
 //! and depth, returned in each chunk's own world at a random per-chunk scale, as VGGT does).
 
-mod common;
-
 use davggt::geometry::align::{
     Extrinsic, Intrinsic, camera_from_nalgebra, extrinsic_from_row_major, rotation_angle_deg,
 };
@@ -60,6 +58,8 @@ fn world_points(p: &[FramePrediction]) -> Vec<f32> {
         .flat_map(|f| f.world_points.as_ref().unwrap().iter().flatten().copied())
         .collect()
 }
+
+use crate::common;
 
 const H: usize = 5;
 const W: usize = 7;
@@ -548,9 +548,9 @@ fn tiny_model_sized<B: ChunkBackend>(
     h: usize,
     w: usize,
 ) -> Option<VggtChunkModel<B>> {
-    let dir = common::fixtures("vggt-tiny")?;
-    let cfg = Config::from_json_file(&dir.join("config.json")).unwrap();
-    let model = Vggt::load(&b, &cfg, &dir.join("weights.safetensors")).unwrap();
+    let (config, weights) = common::tiny()?;
+    let cfg = Config::from_json_file(&config).unwrap();
+    let model = Vggt::load(&b, &cfg, &weights).unwrap();
     let frames = MemoryFrames { h, w, images };
     Some(VggtChunkModel::new(b, model, Box::new(frames)).unwrap())
 }
@@ -564,14 +564,6 @@ fn direct(m: &VggtChunkModel<Cpu>, images: &[Vec<f32>]) -> (Vec<f32>, Vec<f32>, 
     let p = m.model.forward(b, &x).unwrap();
     let frames = davggt::scene::frame_predictions(&p.read_back(b).unwrap()).unwrap();
     (extrinsics(&frames), depths(&frames), world_points(&frames))
-}
-
-fn max_abs(a: &[f32], b: &[f32]) -> f32 {
-    assert_eq!(a.len(), b.len());
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f32::max)
 }
 
 #[test]
@@ -598,8 +590,8 @@ fn tiny_vggt_partition_none_equals_a_direct_call() {
     };
     let (r, _) = reconstruct(&mut m, &o, &mut |_| {}).unwrap();
     let (de, dd) = (
-        max_abs(&extrinsics(&r.frames), &e),
-        max_abs(&depths(&r.frames), &d),
+        common::max_abs_diff(&extrinsics(&r.frames), &e),
+        common::max_abs_diff(&depths(&r.frames), &d),
     );
     eprintln!("f16 token cache vs direct call: extrinsic {de:.2e}, depth {dd:.2e} max abs");
     assert!(de > 0.0 || dd > 0.0, "f16 rounding should show");
