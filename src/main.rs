@@ -37,6 +37,8 @@ fn main() -> anyhow::Result<()> {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
+    #[cfg(unix)]
+    clean_up_on_interrupt();
     let result = match cli.command {
         Command::Info(a) => cli::info::run(a),
         Command::Inspect(a) => cli::inspect::run(a),
@@ -47,6 +49,24 @@ fn main() -> anyhow::Result<()> {
         Command::Bench(a) => cli::bench::run(a),
     };
     result.map_err(with_memory_advice)
+}
+
+/// SIGINT and SIGTERM remove what the run is writing (staging folders, temporary files, the
+/// output's lock) and exit with the shell's code for the signal (130, 143). A SIGKILL cannot be
+/// caught: the next run to the same output reclaims what it left.
+#[cfg(unix)]
+fn clean_up_on_interrupt() {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    let Ok(mut signals) = signal_hook::iterator::Signals::new([SIGINT, SIGTERM]) else {
+        return;
+    };
+    std::thread::spawn(move || {
+        if let Some(sig) = signals.forever().next() {
+            davggt::io::atomic::remove_in_progress();
+            eprintln!("interrupted: its temporary files and staging folders were removed");
+            std::process::exit(128 + sig);
+        }
+    });
 }
 
 /// The library's out-of-memory error names the budget; the flags that set and avoid it are the

@@ -122,6 +122,28 @@ enum RechunkArg {
 }
 
 /// The checkpoint to use, or the advice on where to get it.
+/// Debug builds only, for the interruption tests: `DAVGGT_TEST_EXPORT_PAUSE_MS=N` pauses the
+/// export N ms after its first file, announcing it on stderr, so a test can signal the process
+/// while the staging folder exists.
+fn test_pause() -> impl FnMut(&Path) {
+    let pause_ms: Option<u64> = if cfg!(debug_assertions) {
+        std::env::var("DAVGGT_TEST_EXPORT_PAUSE_MS")
+            .ok()
+            .and_then(|v| v.parse().ok())
+    } else {
+        None
+    };
+    let mut first = true;
+    move |file: &Path| {
+        if let Some(ms) = pause_ms
+            && std::mem::take(&mut first)
+        {
+            eprintln!("test hook: export paused after {}", file.display());
+            std::thread::sleep(std::time::Duration::from_millis(ms));
+        }
+    }
+}
+
 fn check_out_dir(out: &Path, overwrite: bool) -> Result<()> {
     if !out.exists() {
         return Ok(());
@@ -207,7 +229,7 @@ pub fn run(a: Args) -> Result<()> {
         overwrite: a.overwrite,
         ..ExportOptions::default()
     };
-    let written = match export::export_all(&recon, &a.out, &opts) {
+    let written = match export::export_all_with(&recon, &a.out, &opts, &mut test_pause()) {
         Ok(w) => w,
         Err(e) => {
             // The long run is done: its figures are still worth reading.
@@ -223,6 +245,9 @@ pub fn run(a: Args) -> Result<()> {
             )));
         }
     };
+    for r in &written.reclaimed {
+        eprintln!("note: removed {r}, left beside the output by an interrupted run");
+    }
     if let (Some(path), Some(tensors)) = (&a.dump, dump) {
         let mut meta = std::collections::BTreeMap::new();
         meta.insert("generator".into(), "davggt reconstruct".into());

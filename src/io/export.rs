@@ -90,6 +90,8 @@ pub struct ExportSummary {
     pub points: usize,
     /// The confidence threshold applied to the points (a percentile resolved to a value).
     pub conf_threshold: Option<f32>,
+    /// Staging folders an interrupted (killed) earlier run left beside `out_dir`, removed.
+    pub reclaimed: Vec<String>,
 }
 
 /// Mean, median and percentiles of the finite values; `null` when there are none (JSON has no NaN).
@@ -168,21 +170,20 @@ pub fn export_all(
     out_dir: &Path,
     opts: &ExportOptions,
 ) -> Result<ExportSummary> {
+    export_all_with(recon, out_dir, opts, &mut |_| {})
+}
+
+/// As [`export_all`], calling `written` with each file's path (relative to the results) once it
+/// is staged.
+pub fn export_all_with(
+    recon: &Reconstruction,
+    out_dir: &Path,
+    opts: &ExportOptions,
+    written: &mut dyn FnMut(&Path),
+) -> Result<ExportSummary> {
     recon.validate()?;
-    if out_dir.exists() {
-        if !out_dir.is_dir() {
-            bail!("output {} exists and is not a directory", out_dir.display());
-        }
-        let non_empty = std::fs::read_dir(out_dir)
-            .with_context(|| format!("reading {}", out_dir.display()))?
-            .next()
-            .is_some();
-        if non_empty && !opts.overwrite {
-            bail!(
-                "output directory {} exists and is not empty (pass overwrite to replace it)",
-                out_dir.display()
-            );
-        }
+    if out_dir.exists() && !out_dir.is_dir() {
+        bail!("output {} exists and is not a directory", out_dir.display());
     }
     let parent = match out_dir.parent() {
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
@@ -195,17 +196,35 @@ pub fn export_all(
         .into_owned();
     std::fs::create_dir_all(&parent)
         .with_context(|| format!("creating the parent of {}", out_dir.display()))?;
+    // Taking the lock first reclaims what a killed run left (and puts back results it had moved
+    // aside), so the checks below see the output as it really is.
+    let (_lock, reclaimed) = atomic::OutputLock::acquire(&parent, &leaf)?;
+    if out_dir.exists() {
+        let non_empty = std::fs::read_dir(out_dir)
+            .with_context(|| format!("reading {}", out_dir.display()))?
+            .next()
+            .is_some();
+        if non_empty && !opts.overwrite {
+            bail!(
+                "output directory {} exists and is not empty (pass overwrite to replace it)",
+                out_dir.display()
+            );
+        }
+    }
     let staging = tempfile::Builder::new()
         .prefix(&format!(".{leaf}.partial-"))
         .tempdir_in(&parent)
         .with_context(|| format!("creating a staging directory in {}", parent.display()))?;
+    let registered = atomic::InProgress::new(staging.path());
 
-    let summary = write_into(recon, staging.path(), opts)?;
+    let summary = write_into_with(recon, staging.path(), opts, written)?;
     commit_dir(staging.path(), out_dir, &parent, &leaf)?;
+    drop(registered);
     // The staging path no longer exists; nothing left to clean.
     let _ = staging.keep();
     Ok(ExportSummary {
         out_dir: out_dir.to_path_buf(),
+        reclaimed,
         ..summary
     })
 }
@@ -221,7 +240,9 @@ fn commit_dir(staging: &Path, out_dir: &Path, parent: &Path, leaf: &str) -> Resu
         .prefix(&format!(".{leaf}.old-"))
         .tempdir_in(parent)
         .with_context(|| format!("creating a directory in {}", parent.display()))?;
-    let old_path = old.path().join("d");
+    // Not registered for removal on interruption: until the new results are in place this is
+    // the only copy of the old ones (a later run's lock puts it back).
+    let old_path = old.path().join(atomic::MOVED_ASIDE);
     std::fs::rename(out_dir, &old_path)
         .with_context(|| format!("moving the old {} aside", out_dir.display()))?;
     if let Err(e) = std::fs::rename(staging, out_dir) {
@@ -238,9 +259,19 @@ pub fn write_into(
     dir: &Path,
     opts: &ExportOptions,
 ) -> Result<ExportSummary> {
+    write_into_with(recon, dir, opts, &mut |_| {})
+}
+
+fn write_into_with(
+    recon: &Reconstruction,
+    dir: &Path,
+    opts: &ExportOptions,
+    written: &mut dyn FnMut(&Path),
+) -> Result<ExportSummary> {
     let mut files = Vec::new();
     let mut put = |rel: &str, bytes: &[u8]| -> Result<()> {
         atomic::write_bytes(&dir.join(rel), bytes)?;
+        written(Path::new(rel));
         files.push(PathBuf::from(rel));
         Ok(())
     };
@@ -339,5 +370,6 @@ pub fn write_into(
         frames: recon.frames.len(),
         points: pc.len(),
         conf_threshold: pc.threshold,
+        reclaimed: Vec::new(),
     })
 }

@@ -647,6 +647,9 @@ mod tests {
         let path =
             Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/reference/vggt-1b-keys.tsv");
         let Ok(text) = std::fs::read_to_string(&path) else {
+            // A user's clone may lack the shared reference; CI must not.
+            let ci = std::env::var("CI").is_ok_and(|v| v == "true" || v == "1");
+            assert!(!ci, "{} is missing (CI=true requires it)", path.display());
             eprintln!("SKIPPED: {} not found", path.display());
             return;
         };

@@ -6,6 +6,7 @@ mod align;
 mod authors_pipeline;
 mod exports;
 mod gpu_core;
+mod interrupts;
 mod kernels_dense;
 mod kernels_reduce;
 mod kernels_spatial;
