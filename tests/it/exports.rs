@@ -4,7 +4,7 @@
 //! conventions recomputed here from first principles rather than through the library's helpers.
 
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use davggt::io::export::{self, ConfFilter, ExportOptions, PointSource};
 use davggt::scene::{Camera, FramePrediction, FrameWindow, Intrinsics, Photo, Reconstruction};
@@ -13,7 +13,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::common::readers::{read_colmap_bin, read_colmap_text, read_npy, read_ply};
-use crate::common::{json, tree};
+use crate::common::{json, listing, tree};
 
 // ---------------------------------------------------------------------------------------------
 // Synthetic scene
@@ -845,15 +845,6 @@ fn min_depth_masks_near_zero_depth() {
         },
     );
     gltf::import(out.join("scene.glb")).expect("cameras-only glb imports");
-}
-
-fn listing(dir: &Path) -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .collect();
-    v.sort();
-    v
 }
 
 #[test]

@@ -14,16 +14,6 @@ fn samples() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/sample")
 }
 
-/// The names in `dir`, sorted (hidden ones included).
-fn listing(dir: &Path) -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .collect();
-    v.sort();
-    v
-}
-
 /// `reconstruct` with the tiny model into `out`, paused for a minute after the export's first
 /// file when `pause`; returns the child once it is paused (its staging folder exists).
 fn start(out: &Path, pause: bool) -> Option<Child> {
@@ -72,7 +62,7 @@ fn signal(child: &Child, sig: i32) {
 }
 
 fn staged(parent: &Path) -> Vec<String> {
-    listing(parent)
+    common::listing(parent)
         .into_iter()
         .filter(|n| n.starts_with(".out."))
         .collect()
@@ -96,9 +86,9 @@ fn sigint_and_sigterm_during_the_export_leave_nothing() {
         let status = child.wait().unwrap();
         assert_eq!(status.code(), Some(code), "signal {sig}");
         assert!(
-            listing(t.path()).is_empty(),
+            common::listing(t.path()).is_empty(),
             "signal {sig} left {:?}",
-            listing(t.path())
+            common::listing(t.path())
         );
     }
 }
@@ -135,7 +125,7 @@ fn a_killed_run_is_reclaimed_by_the_next_and_a_live_one_is_not() {
     let err = String::from_utf8_lossy(&next.stderr);
     assert!(next.status.success(), "{err}");
     assert!(err.contains("note: removed .out.partial-"), "{err}");
-    assert_eq!(listing(t.path()), vec!["out"]);
+    assert_eq!(common::listing(t.path()), vec!["out"]);
     assert!(out.join("cameras.json").is_file());
 }
 
@@ -155,5 +145,5 @@ fn results_set_aside_by_a_killed_run_are_put_back() {
         b"old"
     );
     drop(lock);
-    assert_eq!(listing(t.path()), vec!["r"]);
+    assert_eq!(common::listing(t.path()), vec!["r"]);
 }

@@ -174,3 +174,13 @@ pub fn rand_vec(n: usize, seed: u64) -> Vec<f32> {
         })
         .collect()
 }
+
+/// The names in `dir`, sorted (hidden ones included).
+pub fn listing(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
