@@ -125,7 +125,7 @@ enum RechunkArg {
 /// Debug builds only, for the interruption tests: `DAVGGT_TEST_EXPORT_PAUSE_MS=N` pauses the
 /// export N ms after its first file, announcing it on stderr, so a test can signal the process
 /// while the staging folder exists.
-fn test_pause() -> impl FnMut(&Path) {
+fn test_pause() -> impl FnMut(&Path) -> Result<()> {
     let pause_ms: Option<u64> = if cfg!(debug_assertions) {
         std::env::var("DAVGGT_TEST_EXPORT_PAUSE_MS")
             .ok()
@@ -141,6 +141,7 @@ fn test_pause() -> impl FnMut(&Path) {
             eprintln!("test hook: export paused after {}", file.display());
             std::thread::sleep(std::time::Duration::from_millis(ms));
         }
+        Ok(())
     }
 }
 
@@ -245,6 +246,10 @@ pub fn run(a: Args) -> Result<()> {
             )));
         }
     };
+    for n in &written.notes {
+        eprintln!("note: {n}");
+    }
+    summary.notes.extend(written.notes.iter().cloned());
     for r in &written.reclaimed {
         eprintln!("note: removed {r}, left beside the output by an interrupted run");
     }

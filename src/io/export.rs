@@ -92,6 +92,8 @@ pub struct ExportSummary {
     pub conf_threshold: Option<f32>,
     /// Staging folders an interrupted (killed) earlier run left beside `out_dir`, removed.
     pub reclaimed: Vec<String>,
+    /// What the user should know about the files (e.g. a name one format had to change).
+    pub notes: Vec<String>,
 }
 
 /// Mean, median and percentiles of the finite values; `null` when there are none (JSON has no NaN).
@@ -170,16 +172,16 @@ pub fn export_all(
     out_dir: &Path,
     opts: &ExportOptions,
 ) -> Result<ExportSummary> {
-    export_all_with(recon, out_dir, opts, &mut |_| {})
+    export_all_with(recon, out_dir, opts, &mut |_| Ok(()))
 }
 
 /// As [`export_all`], calling `written` with each file's path (relative to the results) once it
-/// is staged.
+/// is staged: for progress, or to cancel (an error stops the export and nothing is written).
 pub fn export_all_with(
     recon: &Reconstruction,
     out_dir: &Path,
     opts: &ExportOptions,
-    written: &mut dyn FnMut(&Path),
+    written: &mut dyn FnMut(&Path) -> Result<()>,
 ) -> Result<ExportSummary> {
     recon.validate()?;
     if out_dir.exists() && !out_dir.is_dir() {
@@ -259,19 +261,20 @@ pub fn write_into(
     dir: &Path,
     opts: &ExportOptions,
 ) -> Result<ExportSummary> {
-    write_into_with(recon, dir, opts, &mut |_| {})
+    write_into_with(recon, dir, opts, &mut |_| Ok(()))
 }
 
 fn write_into_with(
     recon: &Reconstruction,
     dir: &Path,
     opts: &ExportOptions,
-    written: &mut dyn FnMut(&Path),
+    written: &mut dyn FnMut(&Path) -> Result<()>,
 ) -> Result<ExportSummary> {
     let mut files = Vec::new();
+    let mut notes = Vec::new();
     let mut put = |rel: &str, bytes: &[u8]| -> Result<()> {
         atomic::write_bytes(&dir.join(rel), bytes)?;
-        written(Path::new(rel));
+        written(Path::new(rel))?;
         files.push(PathBuf::from(rel));
         Ok(())
     };
@@ -338,7 +341,7 @@ fn write_into_with(
     if opts.colmap_text || opts.colmap_binary {
         let model = colmap::build_model(recon, &pc, opts.colmap_tracks)?;
         if opts.colmap_text {
-            colmap::check_text_names(&model)?;
+            notes.extend(colmap::text_name_notes(&model));
             put(
                 "sparse/0/cameras.txt",
                 colmap::cameras_txt(&model).as_bytes(),
@@ -371,5 +374,6 @@ fn write_into_with(
         points: pc.len(),
         conf_threshold: pc.threshold,
         reclaimed: Vec::new(),
+        notes,
     })
 }

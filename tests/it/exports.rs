@@ -4,7 +4,7 @@
 //! conventions recomputed here from first principles rather than through the library's helpers.
 
 use std::collections::HashMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use davggt::io::export::{self, ConfFilter, ExportOptions, PointSource};
 use davggt::scene::{Camera, FramePrediction, FrameWindow, Intrinsics, Photo, Reconstruction};
@@ -907,12 +907,20 @@ fn bad_output_dirs_give_clear_errors_and_leave_nothing() {
 #[test]
 fn failures_after_writing_began_leave_no_partial_results() {
     let t = tmp();
-    // Duplicate COLMAP names fail after the depth maps were already staged.
-    let (mut recon, _) = scene(15);
-    recon.photos[1].source = "elsewhere/img_0.jpg".into();
+    // A failure after three files were staged (here the caller cancelling).
+    let (recon, _) = scene(15);
     let out = t.path().join("results");
-    let e = export::export_all(&recon, &out, &ExportOptions::default()).unwrap_err();
-    assert!(format!("{e:#}").contains("img_0.jpg"), "{e:#}");
+    let cancel_after = |n: usize| {
+        let mut seen = 0;
+        move |p: &Path| {
+            seen += 1;
+            anyhow::ensure!(seen < n, "cancelled after {}", p.display());
+            Ok(())
+        }
+    };
+    let opts = ExportOptions::default();
+    let e = export::export_all_with(&recon, &out, &opts, &mut cancel_after(3)).unwrap_err();
+    assert!(format!("{e:#}").contains("cancelled after"), "{e:#}");
     assert!(listing(t.path()).is_empty(), "{:?}", listing(t.path()));
 
     // Failing into an existing directory with overwrite keeps the old contents.
@@ -922,7 +930,7 @@ fn failures_after_writing_began_leave_no_partial_results() {
         overwrite: true,
         ..Default::default()
     };
-    assert!(export::export_all(&recon, &out, &opts).is_err());
+    assert!(export::export_all_with(&recon, &out, &opts, &mut cancel_after(3)).is_err());
     assert_eq!(listing(&out), vec!["old.txt"]);
     assert_eq!(listing(t.path()), vec!["results"]);
 
@@ -1023,23 +1031,60 @@ fn synthetic_frames_export_a_consistent_plane() {
 }
 
 #[test]
-fn colmap_text_refuses_names_with_spaces() {
+fn colmap_text_renames_names_with_spaces_and_the_binary_keeps_them() {
     let (mut recon, _) = scene(18);
     recon.photos[2].source = "photos/IMG 0002.jpg".into();
+    // A name the renaming would produce is taken already.
+    recon.photos[1].source = "photos/IMG_0002.jpg".into();
     let t = tmp();
     let out = t.path().join("r");
-    let e = export::export_all(&recon, &out, &ExportOptions::default()).unwrap_err();
-    assert!(format!("{e:#}").contains("IMG 0002.jpg"), "{e:#}");
-    assert!(listing(t.path()).is_empty());
-    // The binary model holds any name.
     let opts = ExportOptions {
-        colmap_text: false,
         colmap_binary: true,
         ..Default::default()
     };
-    export::export_all(&recon, &out, &opts).unwrap();
+    let s = export::export_all(&recon, &out, &opts).unwrap();
+    let text = read_colmap_text(&out.join("sparse/0"));
+    assert_eq!(text.imgs[1].name, "IMG_0002.jpg");
+    assert_eq!(text.imgs[2].name, "IMG_0002_2.jpg");
     assert_eq!(
         read_colmap_bin(&out.join("sparse/0")).imgs[2].name,
         "IMG 0002.jpg"
     );
+    assert_eq!(
+        json(&out.join("cameras.json"))["frames"][2]["source"],
+        "photos/IMG 0002.jpg"
+    );
+    assert_eq!(s.notes.len(), 1, "{:?}", s.notes);
+    assert!(s.notes[0].contains("IMG 0002.jpg") && s.notes[0].contains("IMG_0002_2.jpg"));
+}
+
+#[test]
+fn frames_sharing_a_file_name_get_their_folders_in_colmap() {
+    let (mut recon, _) = scene(19);
+    recon.photos[0].source = "shoot/camA/view_0.png".into();
+    recon.photos[1].source = "shoot/camB/view_0.png".into();
+    recon.photos[2].source = "shoot/camB/other.png".into();
+    recon.photos[3].source = "shoot/camB/other.png".into();
+    let t = tmp();
+    let out = t.path().join("r");
+    let opts = ExportOptions {
+        colmap_binary: true,
+        ..Default::default()
+    };
+    export::export_all(&recon, &out, &opts).unwrap();
+    for m in [
+        read_colmap_text(&out.join("sparse/0")),
+        read_colmap_bin(&out.join("sparse/0")),
+    ] {
+        let names: Vec<&str> = m.imgs.iter().map(|i| i.name.as_str()).collect();
+        assert_eq!(
+            &names[..4],
+            [
+                "camA/view_0.png",
+                "camB/view_0.png",
+                "camB/other.png",
+                "camB/other_2.png"
+            ]
+        );
+    }
 }

@@ -9,7 +9,7 @@ use davggt::pipeline::FrameSource;
 use davggt::pipeline::sources::PreprocessedFrames;
 use serde_json::Value;
 
-use crate::common::readers::read_npy;
+use crate::common::readers::{self, read_npy};
 use crate::common::{self, davggt, davggt_cmd, json, tiny, tree};
 
 fn samples() -> PathBuf {
@@ -477,4 +477,55 @@ fn cpu_backend_exports_match_the_gpu_route() {
             );
         }
     }
+}
+
+/// Photo names one export format cannot hold never fail the run: a space in a name, and the same
+/// file name in two folders.
+#[test]
+fn awkward_photo_names_are_exported_with_a_note() {
+    let tmp = tempfile::tempdir().unwrap();
+    let photos = tmp.path().join("photos");
+    for (i, rel) in [
+        "camA/IMG 0001.png",
+        "camB/IMG 0001.png",
+        "camB/view_2.png",
+        "camB/view_3.png",
+    ]
+    .iter()
+    .enumerate()
+    {
+        let dst = photos.join(rel);
+        std::fs::create_dir_all(dst.parent().unwrap()).unwrap();
+        std::fs::copy(samples().join(format!("view_{i}.png")), dst).unwrap();
+    }
+    let out = tmp.path().join("out");
+    let Some(o) = tiny_run(
+        &photos.join("*").join("*.png"),
+        &out,
+        &["--device", "cpu", "--partition", "none", "--colmap-binary"],
+    ) else {
+        return;
+    };
+    ok(&o);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("note: COLMAP's text model names"), "{err}");
+    let text = readers::read_colmap_text(&out.join("sparse/0"));
+    let bin = readers::read_colmap_bin(&out.join("sparse/0"));
+    let names = |m: &readers::CModel| m.imgs.iter().map(|i| i.name.clone()).collect::<Vec<_>>();
+    assert_eq!(
+        names(&bin)[..2],
+        [
+            "camA/IMG 0001.png".to_string(),
+            "camB/IMG 0001.png".to_string()
+        ]
+    );
+    assert_eq!(
+        names(&text)[..2],
+        [
+            "camA/IMG_0001.png".to_string(),
+            "camB/IMG_0001.png".to_string()
+        ]
+    );
+    let summary = json(&out.join("summary.json"));
+    assert!(summary["notes"].as_array().unwrap().len() >= 2, "{summary}");
 }

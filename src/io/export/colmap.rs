@@ -66,22 +66,106 @@ pub fn image_name(source: &str) -> String {
         .unwrap_or_else(|| source.to_string())
 }
 
+/// One unique COLMAP image name per source: its file name, or, where file names clash (the same
+/// name in two folders), its path below the sources' common folder, as COLMAP accepts under one
+/// image path (`camA/view_0.png`). Sources given twice get `_2`, `_3`… before the extension.
+pub fn image_names(sources: &[&str]) -> Vec<String> {
+    let base: Vec<String> = sources.iter().map(|s| image_name(s)).collect();
+    let mut count = std::collections::HashMap::new();
+    for b in &base {
+        *count.entry(b.as_str()).or_insert(0usize) += 1;
+    }
+    let parts: Vec<Vec<String>> = sources
+        .iter()
+        .map(|s| {
+            std::path::Path::new(s)
+                .components()
+                .map(|c| c.as_os_str().to_string_lossy().into_owned())
+                .collect()
+        })
+        .collect();
+    // Folders every source shares (the file name itself never counts).
+    let common = (0..)
+        .take_while(|&k| parts.iter().all(|p| p.len() > k + 1 && p[k] == parts[0][k]))
+        .count();
+    let names: Vec<String> = base
+        .iter()
+        .zip(&parts)
+        .map(|(b, p)| {
+            if count[b.as_str()] > 1 {
+                p[common..].join("/")
+            } else {
+                b.clone()
+            }
+        })
+        .collect();
+    unique(names)
+}
+
+/// `names` with later repeats renamed `stem_2.ext`, `stem_3.ext`…, skipping names in use.
+fn unique(names: Vec<String>) -> Vec<String> {
+    let mut used: HashSet<String> = HashSet::new();
+    let taken: HashSet<String> = names.iter().cloned().collect();
+    names
+        .into_iter()
+        .map(|n| {
+            if used.insert(n.clone()) {
+                return n;
+            }
+            let (stem, ext) = match n.rfind('.') {
+                Some(i) if i > 0 && !n[i..].contains('/') => (&n[..i], &n[i..]),
+                _ => (n.as_str(), ""),
+            };
+            let mut k = 2;
+            loop {
+                let c = format!("{stem}_{k}{ext}");
+                if !taken.contains(&c) && used.insert(c.clone()) {
+                    return c;
+                }
+                k += 1;
+            }
+        })
+        .collect()
+}
+
+/// Names `images.txt` can hold: COLMAP's text readers (C++ and `read_write_model.py`) split its
+/// lines on whitespace, so each whitespace character becomes `_` (and a clash that makes gets a
+/// suffix). The binary model keeps the names as they are.
+pub fn text_names(m: &ColmapModel) -> Vec<String> {
+    unique(
+        m.images
+            .iter()
+            .map(|i| i.name.replace(char::is_whitespace, "_"))
+            .collect(),
+    )
+}
+
+/// What the text model names differently from the binary one, for the user to read.
+pub fn text_name_notes(m: &ColmapModel) -> Vec<String> {
+    m.images
+        .iter()
+        .zip(text_names(m))
+        .filter(|(i, t)| i.name != *t)
+        .map(|(i, t)| {
+            format!(
+                "COLMAP's text model names {:?} as {t:?} (its format splits names on whitespace); images.bin and cameras.json keep the original",
+                i.name
+            )
+        })
+        .collect()
+}
+
 /// Builds the model; with `tracks` false the images carry no 2D points and the points no tracks.
 pub fn build_model(recon: &Reconstruction, pc: &PointCloud, tracks: bool) -> Result<ColmapModel> {
     let mut model = ColmapModel::default();
-    let mut seen = HashSet::new();
     let mut intr = Vec::new();
-    for (i, (f, photo)) in recon.iter().enumerate() {
-        let name = image_name(&photo.source);
+    let sources: Vec<&str> = recon.photos.iter().map(|p| p.source.as_str()).collect();
+    let names = image_names(&sources);
+    for (i, ((f, photo), name)) in recon.iter().zip(names).enumerate() {
         if name.is_empty() || name.contains(['\n', '\r', '\0']) {
             bail!(
                 "frame {i}: source {:?} cannot be a COLMAP image name",
                 photo.source
-            );
-        }
-        if !seen.insert(name.clone()) {
-            bail!(
-                "frame {i}: two frames share the COLMAP image name {name:?} (names must be unique)"
             );
         }
         let k = photo
@@ -137,23 +221,6 @@ pub fn build_model(recon: &Reconstruction, pc: &PointCloud, tracks: bool) -> Res
     Ok(model)
 }
 
-/// COLMAP's text readers (C++ and `read_write_model.py`) split `images.txt` on spaces, so a name
-/// with whitespace would be read back truncated: refuse it rather than write a broken model.
-pub fn check_text_names(m: &ColmapModel) -> Result<()> {
-    if let Some(im) = m
-        .images
-        .iter()
-        .find(|i| i.name.contains(char::is_whitespace))
-    {
-        bail!(
-            "COLMAP's text format cannot hold the image name {:?} (it contains whitespace); \
-             rename the photo or export only the binary model",
-            im.name
-        );
-    }
-    Ok(())
-}
-
 pub fn cameras_txt(m: &ColmapModel) -> String {
     let mut s = String::from(
         "# Camera list with one line of data per camera:\n\
@@ -187,13 +254,13 @@ pub fn images_txt(m: &ColmapModel) -> String {
         "# Number of images: {}, mean observations per image: {mean_obs}",
         m.images.len()
     );
-    for im in &m.images {
+    for (im, name) in m.images.iter().zip(text_names(m)) {
         let [qw, qx, qy, qz] = im.qvec;
         let [tx, ty, tz] = im.tvec;
         let _ = writeln!(
             s,
-            "{} {qw} {qx} {qy} {qz} {tx} {ty} {tz} {} {}",
-            im.id, im.camera_id, im.name
+            "{} {qw} {qx} {qy} {qz} {tx} {ty} {tz} {} {name}",
+            im.id, im.camera_id
         );
         let line: Vec<String> = im
             .points2d
