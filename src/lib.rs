@@ -10,6 +10,7 @@
 //! 6. [`io`]: image loading and preprocessing; exports.
 //! 7. [`pipeline`]: `reconstruct`, the whole story.
 
+pub mod bench;
 pub mod geometry;
 pub mod gpu;
 pub mod io;

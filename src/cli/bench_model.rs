@@ -1,6 +1,5 @@
-//! `davggt bench model [--device auto|gpu|cpu] [--threads N] [--f16-weights]`: seconds,
-//! GFLOP/s and peak bytes per VGGT stage (GPU: live device bytes; CPU: live tensor bytes, and
-//! the process's peak RSS per frame count), VGGT-1B with seeded random weights at 518×392.
+//! `davggt bench model [--device auto|gpu|cpu] [--threads N] [--f16-weights]`:
+//! [`davggt::bench::model`], VGGT-1B with seeded random weights, stage by stage.
 //!
 //! Environment: `DAVGGT_BENCH_FRAMES` (comma list, default `1`; e.g. `1,4`),
 //! `DAVGGT_BENCH_SIZE=HxW` (default `392x518`),
@@ -10,261 +9,42 @@
 //! reference backend), `DAVGGT_PROFILE=1` (GPU: a per-kernel time table after each stage;
 //! every launch then waits for the previous one, so stage times grow a little).
 
-use std::time::Instant;
-
 use anyhow::Result;
-use davggt::model::{Config, Taps, Vggt, flops};
-use davggt::ops::Backend;
-use davggt::ops::cpu::Cpu;
+use davggt::bench::model::{self, ModelOptions};
 
 use super::device::{Device, DeviceArgs};
 
-/// The official PyTorch model on this machine's CPU (2 threads, f32), seconds per frame at
-/// 518×392: encoder, alternating blocks, each DPT head.
-const OFFICIAL_CPU_PER_FRAME: [(&str, f64); 4] = [
-    ("encoder", 2.8),
-    ("aggregator", 6.1),
-    ("depth head", 1.4),
-    ("point head", 1.4),
-];
-
-struct Hooks<'a> {
-    sync: &'a dyn Fn() -> Result<()>,
-    reset_peak: &'a dyn Fn(),
-    peak: &'a dyn Fn() -> Option<u64>,
-    /// The per-kernel table since the last call (DAVGGT_PROFILE=1), then reset.
-    profile: &'a dyn Fn() -> Option<String>,
-}
-
-/// The official model's whole forward on the same CPU at 518×392, by frame count (8 frames: an
-/// upper bound).
-const OFFICIAL_CPU_TOTAL: [(usize, f64); 3] = [(1, 11.8), (4, 49.3), (8, 143.0)];
-
-/// The process's peak resident set (Linux `VmHWM`), in bytes.
-pub fn peak_rss_bytes() -> Option<u64> {
-    let s = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
-    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kb * 1024)
-}
-
-/// Restarts the peak-RSS counter at the current RSS (Linux; a no-op elsewhere).
-pub fn reset_peak_rss() {
-    let _ = std::fs::write("/proc/self/clear_refs", "5");
-}
-
 pub fn run(device: &DeviceArgs) -> Result<()> {
-    let frames: Vec<usize> = std::env::var("DAVGGT_BENCH_FRAMES")
-        .unwrap_or_else(|_| "1".into())
-        .split(',')
-        .map(|s| s.trim().parse())
-        .collect::<std::result::Result<_, _>>()
-        .map_err(|e| anyhow::anyhow!("DAVGGT_BENCH_FRAMES: {e}"))?;
+    let defaults = ModelOptions::default();
+    let frames = match std::env::var("DAVGGT_BENCH_FRAMES") {
+        Ok(v) => {
+            model::parse_frames(&v).map_err(|e| anyhow::anyhow!("DAVGGT_BENCH_FRAMES: {e}"))?
+        }
+        Err(_) => defaults.frames,
+    };
+    let size = match std::env::var("DAVGGT_BENCH_SIZE") {
+        Ok(v) => {
+            model::parse_size(&v).map_err(|e| anyhow::anyhow!("DAVGGT_BENCH_SIZE={v}: {e}"))?
+        }
+        Err(_) => defaults.size,
+    };
+    let repeat = std::env::var("DAVGGT_BENCH_REPEAT")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(defaults.repeat);
+    let opts = ModelOptions {
+        frames,
+        size,
+        repeat,
+    };
     let flag = |k: &str| std::env::var(k).is_ok_and(|v| v == "1");
     if flag("DAVGGT_BENCH_REFERENCE") {
-        let h = Hooks {
-            sync: &|| Ok(()),
-            reset_peak: &|| {},
-            peak: &|| None,
-            profile: &|| None,
-        };
-        return bench(&Cpu, &h, &frames);
+        return model::reference(&opts);
     }
     let mut device = device.clone();
     device.f16_weights |= flag("DAVGGT_BENCH_F16");
-    let gpu = match device.open()? {
-        Device::Gpu(g) => g,
-        Device::Cpu(host) => {
-            let (h2, h3, h4) = (host.clone(), host.clone(), host.clone());
-            let h = Hooks {
-                sync: &|| Ok(()),
-                reset_peak: &move || h2.reset_peak(),
-                peak: &move || Some(h3.memory().peak_live_bytes),
-                profile: &move || h4.profile_report(),
-            };
-            return bench(&host, &h, &frames);
-        }
-    };
-    let g2 = gpu.clone();
-    let g3 = gpu.clone();
-    let g4 = gpu.clone();
-    let g5 = gpu.clone();
-    let h = Hooks {
-        sync: &move || Ok(g2.sync()?),
-        reset_peak: &move || g3.alloc.reset_peaks(),
-        peak: &move || Some(g4.memory().peak_live_bytes),
-        profile: &move || {
-            let p = g5.profile()?;
-            g5.reset_profile();
-            Some(p.report())
-        },
-    };
-    bench(&gpu, &h, &frames)
-}
-
-/// `DAVGGT_BENCH_SIZE=HxW` (default 392x518, the size); multiples of 14.
-fn size() -> Result<(usize, usize)> {
-    let v = std::env::var("DAVGGT_BENCH_SIZE").unwrap_or_else(|_| "392x518".into());
-    let bad = || anyhow::anyhow!("DAVGGT_BENCH_SIZE={v}: expected HxW, multiples of 14");
-    let (a, b) = v.split_once('x').ok_or_else(bad)?;
-    let (h, w): (usize, usize) = (
-        a.trim().parse().map_err(|_| bad())?,
-        b.trim().parse().map_err(|_| bad())?,
-    );
-    if h == 0 || w == 0 || h % 14 != 0 || w % 14 != 0 {
-        return Err(bad());
+    match device.open()? {
+        Device::Gpu(g) => model::gpu(&g, &opts),
+        Device::Cpu(host) => model::host(&host, &opts),
     }
-    Ok((h, w))
-}
-
-fn bench<B: Backend>(b: &B, hk: &Hooks<'_>, frames: &[usize]) -> Result<()> {
-    let cfg = Config::vggt_1b();
-    println!("backend: {}", b.name());
-    let t = Instant::now();
-    let model = Vggt::random(b, &cfg, 0)?;
-    (hk.sync)()?;
-    println!(
-        "VGGT-1B random weights (seed 0) built and uploaded in {:.1} s; weights resident: {}",
-        t.elapsed().as_secs_f64(),
-        (hk.peak)().map_or("n/a".into(), |p| format!("{:.2} GB", p as f64 / 1e9))
-    );
-    // Warm-up on a small input so shader compilation is not timed.
-    let (h, w) = size()?;
-    let official_size = (h, w) == (392, 518);
-    {
-        let x = b.upload(&vec![0.5; 3 * 28 * 42], &[1, 3, 28, 42])?;
-        let t = Instant::now();
-        let _ = model.forward(b, &x)?;
-        (hk.sync)()?;
-        let _ = (hk.profile)();
-        println!(
-            "warm-up (1 frame 28×42, compiles kernels): {:.1} s",
-            t.elapsed().as_secs_f64()
-        );
-    }
-    let repeat: usize = std::env::var("DAVGGT_BENCH_REPEAT")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(1)
-        .max(1);
-    let runs: Vec<(usize, usize)> = frames
-        .iter()
-        .flat_map(|&s| (0..repeat).map(move |r| (s, r)))
-        .collect();
-    for &(s, run) in &runs {
-        let data: Vec<f32> = (0..s * 3 * h * w)
-            .map(|i| ((i * 2654435761) % 1000) as f32 / 1000.0)
-            .collect();
-        let x = b.upload(&data, &[s, 3, h, w])?;
-        drop(data);
-        (hk.sync)()?;
-        reset_peak_rss();
-        let (ph, pw) = (h / 14, w / 14);
-        let mut rows: Vec<(&str, f64, f64, Option<u64>)> = Vec::new();
-        let mut stage =
-            |name: &'static str, fl: f64, f: &mut dyn FnMut() -> Result<()>| -> Result<()> {
-                (hk.reset_peak)();
-                let t = Instant::now();
-                f()?;
-                (hk.sync)()?;
-                let secs = t.elapsed().as_secs_f64();
-                // Printed as it happens: a full-size stage takes minutes on lavapipe.
-                eprintln!("  [{s} frame(s)] {name}: {secs:.2} s");
-                if let Some(table) = (hk.profile)() {
-                    eprintln!("{table}");
-                }
-                rows.push((name, secs, fl, (hk.peak)()));
-                Ok(())
-            };
-        let mut tokens = None;
-        stage("encoder", flops::encoder(&cfg, s, h, w), &mut || {
-            tokens = Some(model.encode_frames(b, &x)?);
-            Ok(())
-        })?;
-        let tokens = tokens.unwrap();
-        let keep = cfg.layers_needed();
-        let mut layers = Vec::new();
-        stage("aggregator", flops::aggregator(&cfg, s, h, w), &mut || {
-            layers = model
-                .aggregator
-                .forward(b, &tokens, ph, pw, &keep, &mut Taps::off())?;
-            Ok(())
-        })?;
-        let layer = |i: usize| &layers.iter().find(|(j, _)| *j == i).unwrap().1;
-        stage("camera head", flops::camera(&cfg, s), &mut || {
-            model
-                .camera
-                .forward(b, layer(cfg.aggregator.depth - 1), &mut Taps::off())?;
-            Ok(())
-        })?;
-        let ps = cfg.aggregator.patch_start_idx();
-        for (name, head) in [("depth head", &model.depth), ("point head", &model.point)] {
-            let l = head.cfg.intermediate_layer_idx;
-            stage(name, flops::dpt(&head.cfg, s, h, w), &mut || {
-                head.forward(
-                    b,
-                    &[layer(l[0]), layer(l[1]), layer(l[2]), layer(l[3])],
-                    ps,
-                    h,
-                    w,
-                    &mut Taps::off(),
-                )?;
-                Ok(())
-            })?;
-        }
-        println!(
-            "\n{s} frame(s) of {w}×{h} (W×H){}:",
-            if repeat > 1 {
-                format!(", run {} of {repeat}", run + 1)
-            } else {
-                String::new()
-            }
-        );
-        if let Some(rss) = peak_rss_bytes() {
-            println!("  peak RSS over these stages: {rss} bytes");
-        }
-        println!(
-            "  {:<12} {:>9} {:>10} {:>9} {:>12} {:>14}",
-            "stage", "seconds", "GFLOP", "GFLOP/s", "peak bytes", "vs official CPU"
-        );
-        let mut total = 0.0;
-        for (name, secs, fl, peak) in &rows {
-            total += secs;
-            // The official times are for 518×392 only.
-            let official = OFFICIAL_CPU_PER_FRAME
-                .iter()
-                .filter(|_| official_size)
-                .find(|(n, _)| n == name)
-                .map(|(_, t)| t * s as f64);
-            println!(
-                "  {:<12} {:>9.3} {:>10.1} {:>9.2} {:>12} {:>14}",
-                name,
-                secs,
-                fl / 1e9,
-                fl / 1e9 / secs,
-                peak.map_or("n/a".into(), |p| p.to_string()),
-                official.map_or("-".into(), |o| format!("{:.2}× ({o:.1} s)", secs / o)),
-            );
-        }
-        let official_total = OFFICIAL_CPU_TOTAL
-            .iter()
-            .find(|(n, _)| *n == s && official_size)
-            .map(|(_, t)| *t);
-        println!(
-            "  frames/s: {:.3} (sum of stage times {:.3} s)",
-            s as f64 / total,
-            total
-        );
-        if let Some(official_total) = official_total {
-            println!(
-                "  {:<12} {:>9.3}   (official CPU {official_total:.1} s: ratio {:.2}×)",
-                "total",
-                total,
-                total / official_total
-            );
-        } else {
-            println!("  {:<12} {:>9.3}", "total", total);
-        }
-    }
-    Ok(())
 }

@@ -1,7 +1,6 @@
 //! One module per subcommand: its clap arguments and its `run`.
 
 pub mod bench;
-pub mod bench_host;
 pub mod bench_kernels;
 pub mod bench_model;
 pub mod bench_partition;

@@ -3,10 +3,9 @@
 
 use std::time::Instant;
 
-use davggt::ops::host::Host;
-use davggt::ops::{Backend, Epilogue, QkNorm, Rope};
-
-use super::bench_kernels::rand;
+use super::rand;
+use crate::ops::host::{Host, HostOptions};
+use crate::ops::{Backend, Epilogue, QkNorm, Rope};
 
 /// Best of three after a warm-up run (the warm-up pays the first touch of pooled buffers).
 fn best(mut f: impl FnMut()) -> f64 {
@@ -27,13 +26,14 @@ fn line(what: &str, secs: f64, flop: f64) {
     );
 }
 
+/// The ops on `host`, the linears also with f16 weights on a second backend of as many threads.
 pub fn run(host: &Host) -> anyhow::Result<()> {
     println!("backend: {}", host.name());
     let shapes: Vec<(usize, usize, usize)> = [1041usize, 4164]
         .iter()
         .flat_map(|&m| [(m, 1024, 3072), (m, 1024, 4096), (m, 4096, 1024)])
         .collect();
-    let h16 = Host::new(davggt::ops::host::HostOptions {
+    let h16 = Host::new(HostOptions {
         threads: Some(host.threads()),
         weights_f16: true,
         ..Default::default()
@@ -56,7 +56,7 @@ pub fn run(host: &Host) -> anyhow::Result<()> {
             );
         }
         let secs = best(|| {
-            let _ = davggt::ops::cpu::matmul_nt(&xs, &ws, m, k, n);
+            let _ = crate::ops::cpu::matmul_nt(&xs, &ws, m, k, n);
         });
         line(
             &format!("sgemm (matrixmultiply) {m:>5} x {k:>4} -> {n:>4}"),

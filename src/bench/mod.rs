@@ -1,0 +1,21 @@
+//! The benchmarks behind `davggt bench` and `cargo bench`, so that both run the same code. They
+//! print their tables to stdout; what to run is passed in as options (the callers read the
+//! `DAVGGT_BENCH_*` variables), so nothing here depends on the environment or the command line.
+
+pub mod host;
+pub mod kernels;
+pub mod model;
+pub mod partition;
+
+/// Deterministic inputs in [-1, 1) (xorshift), the same on every run and every machine.
+fn rand(n: usize, seed: u64) -> Vec<f32> {
+    let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    (0..n)
+        .map(|_| {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        })
+        .collect()
+}
