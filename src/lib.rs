@@ -12,6 +12,7 @@
 //! 7. [`io`]: image loading and preprocessing; exports.
 //! 8. [`pipeline`]: `reconstruct`, the whole method, reporting progress as events.
 
+pub mod bench;
 pub mod geometry;
 pub mod gpu;
 pub mod io;

@@ -2,7 +2,6 @@
 
 pub mod args;
 pub mod bench;
-pub mod bench_host;
 pub mod bench_kernels;
 pub mod bench_model;
 pub mod bench_partition;
