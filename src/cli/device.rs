@@ -72,6 +72,9 @@ pub fn gpu_options(gpu_memory: Option<&str>) -> Result<GpuOptions> {
         .map(davggt::gpu::parse_bytes)
         .transpose()
         .map_err(|e| anyhow::anyhow!("{flag}: {e}"))?;
+    if memory_budget == Some(0) {
+        anyhow::bail!("{flag} 0 would allow no GPU memory at all; leave it out for no limit");
+    }
     Ok(GpuOptions {
         adapter: adapter_from_env(),
         memory_budget,

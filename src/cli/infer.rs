@@ -34,8 +34,8 @@ pub struct Args {
     seed: u64,
     #[command(flatten)]
     device: DeviceArgs,
-    /// Frames per DINO / DPT batch.
-    #[arg(long, default_value_t = 8)]
+    /// Frames per DINO / DPT batch (at least 1).
+    #[arg(long, default_value_t = 8, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
     frames_chunk: usize,
 }
 
@@ -44,11 +44,7 @@ pub fn run(a: Args) -> Result<()> {
     let file = a.model.weights_file()?;
     let weights = a.model.weights(file.as_deref(), a.seed, &cfg)?;
     let images = if let Some(t) = &a.input_tensor {
-        let t = tensorfile::read_one(t, "images")?;
-        if t.data.iter().any(|v| !v.is_finite()) {
-            bail!("the input tensor `images` holds non-finite values");
-        }
-        t
+        tensorfile::read_images(t)?
     } else if !a.images.is_empty() {
         // The same loader `preprocess` and `reconstruct` use: the official crop mode at 518.
         let inputs: Vec<String> = a.images.iter().map(|p| p.display().to_string()).collect();
@@ -94,8 +90,8 @@ fn go<B: Backend>(
     let t0 = Instant::now();
     let mut model = Vggt::new(b, cfg, weights)?;
     model.opts.keep_all_layers = a.dump_all_layers;
-    model.opts.dino_chunk = a.frames_chunk.max(1);
-    model.opts.dpt_chunk = a.frames_chunk.max(1);
+    model.opts.dino_chunk = a.frames_chunk;
+    model.opts.dpt_chunk = a.frames_chunk;
     model.opts.max_tensor_bytes = limit;
     let (s, h, w) = model.check_images(&images.shape)?;
     eprintln!(

@@ -56,6 +56,7 @@ pub fn run(a: Args) -> Result<()> {
         }
     } else {
         println!("matches {label}: no\n{m}");
+        anyhow::bail!("{} does not match {label}", a.weights.display());
     }
     Ok(())
 }

@@ -145,6 +145,40 @@ fn test_pause() -> impl FnMut(&Path) -> Result<()> {
     }
 }
 
+/// Whether `path` can be created: its nearest existing ancestor must be a folder this user may
+/// write in. Checked before the model runs, so a typo costs nothing.
+fn check_creatable(path: &Path, flag: &str) -> Result<()> {
+    let abs = std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
+    let mut anc = abs.parent();
+    while let Some(p) = anc {
+        if p.exists() {
+            if !p.is_dir() {
+                bail!(
+                    "{flag} {}: cannot be created, {} is a file",
+                    path.display(),
+                    p.display()
+                );
+            }
+            #[cfg(unix)]
+            {
+                use std::os::unix::ffi::OsStrExt;
+                let c = std::ffi::CString::new(p.as_os_str().as_bytes())?;
+                // SAFETY: a NUL-terminated path; access only reads it.
+                if unsafe { libc::access(c.as_ptr(), libc::W_OK | libc::X_OK) } != 0 {
+                    bail!(
+                        "{flag} {}: cannot be created, {} is not writable",
+                        path.display(),
+                        p.display()
+                    );
+                }
+            }
+            return Ok(());
+        }
+        anc = p.parent();
+    }
+    Ok(())
+}
+
 fn check_out_dir(out: &Path, overwrite: bool) -> Result<()> {
     if !out.exists() {
         return Ok(());
@@ -169,6 +203,13 @@ pub fn run(a: Args) -> Result<()> {
     // Cheap checks first.
     let weights_file = a.model.weights_file()?;
     check_out_dir(&a.out, a.overwrite)?;
+    check_creatable(&a.out, "--out")?;
+    if let Some(d) = &a.dump {
+        if d.is_dir() {
+            bail!("--dump {} is a folder; give a file path", d.display());
+        }
+        check_creatable(d, "--dump")?;
+    }
     if !(0.0..=100.0).contains(&a.conf_percentile) {
         bail!(
             "--conf-percentile {} is not within 0–100",

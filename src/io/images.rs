@@ -221,6 +221,11 @@ fn to_rgb(samples: &[u8], channels: usize, composite: bool) -> Vec<u8> {
     out
 }
 
+/// The most pixels an image may have: Pillow's own limit (twice `MAX_IMAGE_PIXELS`, where it
+/// raises `DecompressionBombError`), so the official loader refuses the same images. A small
+/// compressed file can hold a huge image; this is checked from the header, before decoding.
+pub const MAX_PIXELS: u64 = 2 * 89_478_485;
+
 /// Decodes an image file into Pillow-equivalent 8-bit RGB (see the module documentation).
 pub fn decode(path: &Path) -> Result<RgbImage> {
     let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
@@ -236,6 +241,15 @@ pub fn decode_bytes(bytes: &[u8], path: &Path) -> Result<RgbImage> {
     let Some(format) = reader.format() else {
         bail!("{name} is not a recognised image file (expected JPEG, PNG, WebP, BMP or TIFF)");
     };
+    let header = ImageReader::with_format(Cursor::new(bytes), format).into_dimensions();
+    if let Ok((w, h)) = header
+        && w as u64 * h as u64 > MAX_PIXELS
+    {
+        bail!(
+            "{name} is {w}×{h} = {} pixels, more than the {MAX_PIXELS} an image may have (Pillow's limit, which the official loader shares); downscale it first",
+            w as u64 * h as u64
+        );
+    }
     let jpeg = format == ImageFormat::Jpeg;
     // A decoder bug must not take the whole batch down with a panic: report it as this file's
     // error instead.

@@ -72,6 +72,16 @@ impl PreprocessOptions {
                 self.size
             );
         }
+        // A model input is at most size × size pixels; past the image limit it could not even
+        // be held as a picture (and VGGT was trained at 518).
+        let largest = (images::MAX_PIXELS as f64).sqrt() as usize / PATCH_SIZE * PATCH_SIZE;
+        if self.size > largest {
+            bail!(
+                "size {} is too large: a {0}×{0} model input exceeds the {} pixels an image may have (at most {largest}; VGGT was trained at 518)",
+                self.size,
+                images::MAX_PIXELS
+            );
+        }
         Ok(())
     }
 }
@@ -232,9 +242,21 @@ pub fn preprocess_image(
     }
     let [rw, rh] = resized_size(w, h, opts);
     if rw < PATCH_SIZE || rh < PATCH_SIZE {
+        // The short side rounds (half to even) to at least one patch once size·short/long > 7.
+        let need = (7 * w.max(h) / w.min(h) + 1).div_ceil(PATCH_SIZE) * PATCH_SIZE;
+        let pad = PreprocessOptions {
+            mode: PreprocessMode::Pad,
+            ..*opts
+        };
+        let [pw, ph] = resized_size(w, h, &pad);
+        let hint = if opts.mode == PreprocessMode::Crop && pw >= PATCH_SIZE && ph >= PATCH_SIZE {
+            format!("try --mode pad, or --size {need} or more")
+        } else {
+            format!("it needs --size {need} or more")
+        };
         bail!(
             "{} is {w}×{h}: too elongated, it would be resized to {rw}×{rh}, less than one \
-             {PATCH_SIZE}-pixel patch across (try a larger --size or --mode pad)",
+             {PATCH_SIZE}-pixel patch across ({hint})",
             path.display()
         );
     }

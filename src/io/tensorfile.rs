@@ -95,6 +95,54 @@ pub fn read_one(path: &Path, name: &str) -> Result<HostTensor> {
     }
 }
 
+/// The `images` tensor `[S, 3, H, W]` of an input file as the model takes it, RGB in [0, 1]: u8
+/// pixels are divided by 255, floats must already lie in [0, 1] (within 1e-3, the rounding of a
+/// float16 file); any other integer type is refused rather than read as 0–255 floats.
+pub fn read_images(path: &Path) -> Result<HostTensor> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let st = SafeTensors::deserialize(&bytes)
+        .with_context(|| format!("{} is not a safetensors file", path.display()))?;
+    let Ok(view) = st.tensor("images") else {
+        let mut names: Vec<String> = st.names().into_iter().map(String::from).collect();
+        names.sort();
+        bail!(
+            "{} has no tensor named \"images\" (it has: {})",
+            path.display(),
+            names.join(", ")
+        );
+    };
+    let shape = view.shape().to_vec();
+    let data = match view.dtype() {
+        Dtype::U8 => view.data().iter().map(|&v| f32::from(v) / 255.0).collect(),
+        Dtype::F32 | Dtype::F16 | Dtype::BF16 | Dtype::F64 => {
+            let data = to_f32("images", &view)?;
+            if let Some(bad) = data.iter().find(|v| !v.is_finite()) {
+                bail!(
+                    "{}: images holds a non-finite value ({bad})",
+                    path.display()
+                );
+            }
+            let (lo, hi) = data
+                .iter()
+                .fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), &v| {
+                    (l.min(v), h.max(v))
+                });
+            if lo < -1e-3 || hi > 1.0 + 1e-3 {
+                bail!(
+                    "{}: images holds values in [{lo}, {hi}]; VGGT takes RGB in [0, 1] (divide 8-bit pixels by 255, or store them as u8)",
+                    path.display()
+                );
+            }
+            data
+        }
+        other => bail!(
+            "{}: images is {other:?}; store 8-bit pixels as u8 (0–255) or RGB as floats in [0, 1]",
+            path.display()
+        ),
+    };
+    Ok(HostTensor { shape, data })
+}
+
 /// Values of one tensor to write, in the dtype they are stored with.
 #[derive(Debug, Clone)]
 pub enum TensorData {

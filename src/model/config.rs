@@ -192,6 +192,13 @@ impl Config {
             bail!("config: depth and patch size must be positive, img_size a multiple of patch");
         }
         for (name, h) in [("depth_head", &self.depth), ("point_head", &self.point)] {
+            if h.patch_size != d.patch_size {
+                bail!(
+                    "config: {name}.patch_size {} differs from the encoder's {}",
+                    h.patch_size,
+                    d.patch_size
+                );
+            }
             if h.dim_in != 2 * a.embed_dim || self.camera.dim_in != 2 * a.embed_dim {
                 bail!("config: {name}/camera_head dim_in must be 2 × aggregator embed_dim");
             }
@@ -219,7 +226,8 @@ impl Config {
         let v: Value = serde_json::from_str(text).context("config is not valid JSON")?;
         match v.get("format").and_then(Value::as_str) {
             Some("vggt-golden-config/1") => {}
-            other => bail!("config format {other:?} is not \"vggt-golden-config/1\""),
+            Some(other) => bail!("config format \"{other}\" is not \"vggt-golden-config/1\""),
+            None => bail!("config has no \"format\" field; expected \"vggt-golden-config/1\""),
         }
         let agg = obj(&v, "aggregator")?;
         let vit = obj(&v, "patch_embed_vit")?;
@@ -246,6 +254,19 @@ impl Config {
                 .and_then(Value::as_f64)
                 .map_or(1e-6, |x| x as f32),
         };
+        // The aggregator re-states the patch size; VGGT has one, so a different value is a
+        // config that cannot be run, not one to ignore.
+        if let Some(p) = agg.get("patch_size") {
+            let p = p
+                .as_u64()
+                .context("aggregator.patch_size is not an integer")? as usize;
+            if p != dino.patch_size {
+                bail!(
+                    "config: aggregator.patch_size {p} differs from patch_embed_vit.patch_size {}; VGGT uses one patch size throughout",
+                    dino.patch_size
+                );
+            }
+        }
         let aggregator = AggregatorConfig {
             embed_dim: uint(agg, "embed_dim")?,
             depth: uint(agg, "depth")?,

@@ -301,6 +301,12 @@ pub struct WeightFile {
 
 impl WeightFile {
     pub fn open(path: &Path) -> Result<WeightFile> {
+        if path.is_dir() {
+            anyhow::bail!(
+                "{} is a folder; give the checkpoint file inside it (e.g. model.safetensors)",
+                path.display()
+            );
+        }
         let f = File::open(path).with_context(|| format!("opening {}", path.display()))?;
         // SAFETY: the file is opened read-only; a concurrent truncation by another process is
         // the usual mmap caveat and would be a user error.
@@ -544,6 +550,18 @@ impl Weights {
                 file.path.display()
             );
         }
+        // A NaN or ∞ weight poisons every output; say which tensor before anything runs.
+        use rayon::prelude::*;
+        let bad = expected.par_iter().find_map_first(|s| {
+            let e = file.entries.get(&s.name)?;
+            first_non_finite(&e.dtype, &file.mmap[e.start..e.end]).map(|i| (&s.name, i))
+        });
+        if let Some((name, i)) = bad {
+            bail!(
+                "{}: weight {name} holds a non-finite value (element {i}); the checkpoint is damaged",
+                file.path.display()
+            );
+        }
         Ok(Weights {
             source: Source::File(file),
             specs: expected.into_iter().map(|s| (s.name.clone(), s)).collect(),
@@ -583,6 +601,27 @@ impl Weights {
             Source::Random { seed } => random_weight(spec, *seed),
         };
         Ok((data, spec.shape.clone()))
+    }
+}
+
+/// The index of the first NaN or infinity in little-endian float data (an all-ones exponent),
+/// or `None`; other dtypes are never non-finite.
+fn first_non_finite(dtype: &str, bytes: &[u8]) -> Option<usize> {
+    match dtype {
+        "F32" => bytes.chunks_exact(4).position(|b| {
+            u32::from_le_bytes([b[0], b[1], b[2], b[3]]) & 0x7f80_0000 == 0x7f80_0000
+        }),
+        "F16" => bytes
+            .chunks_exact(2)
+            .position(|b| u16::from_le_bytes([b[0], b[1]]) & 0x7c00 == 0x7c00),
+        "BF16" => bytes
+            .chunks_exact(2)
+            .position(|b| u16::from_le_bytes([b[0], b[1]]) & 0x7f80 == 0x7f80),
+        "F64" => bytes.chunks_exact(8).position(|b| {
+            u64::from_le_bytes(b.try_into().unwrap()) & 0x7ff0_0000_0000_0000
+                == 0x7ff0_0000_0000_0000
+        }),
+        _ => None,
     }
 }
 

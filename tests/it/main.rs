@@ -4,6 +4,7 @@ mod common;
 
 mod align;
 mod authors_pipeline;
+mod early_checks;
 mod exports;
 mod gpu_core;
 mod interrupts;
