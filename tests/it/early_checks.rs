@@ -293,10 +293,18 @@ fn input_tensors_are_taken_in_their_own_range() {
     let (b, _) = davggt::io::tensorfile::read(Path::new(&df)).unwrap();
     assert_eq!(a["depth"].data, b["depth"].data);
     // Other integers and floats outside [0, 1] are refused, saying what was found.
-    let input = write("i32.st", safetensors::Dtype::I32, &i32s);
     let dump = t.path().join("x.out").display().to_string();
-    refused(
-        &[
+    for (name, dtype, data, why) in [
+        ("i32.st", safetensors::Dtype::I32, &i32s, "images is I32"),
+        (
+            "f255.st",
+            safetensors::Dtype::F32,
+            &f32_255,
+            "values in [0, 255]",
+        ),
+    ] {
+        let input = write(name, dtype, data);
+        let args = [
             "infer",
             "--config",
             &c,
@@ -306,24 +314,9 @@ fn input_tensors_are_taken_in_their_own_range() {
             &input,
             "--dump",
             &dump,
-        ],
-        "images is I32",
-    );
-    let input = write("f255.st", safetensors::Dtype::F32, &f32_255);
-    refused(
-        &[
-            "infer",
-            "--config",
-            &c,
-            "--weights",
-            &w,
-            "--input-tensor",
-            &input,
-            "--dump",
-            &dump,
-        ],
-        "values in [0, 255]",
-    );
+        ];
+        refused(&args, why);
+    }
     assert!(!Path::new(&dump).exists());
 }
 
