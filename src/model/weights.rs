@@ -348,9 +348,25 @@ impl WeightFile {
                 .and_then(|a| a.iter().map(|d| d.as_u64().map(|d| d as usize)).collect())
                 .filter(|o: &Vec<usize>| o.len() == 2 && o[0] <= o[1])
                 .ok_or_else(|| bad(&format!("{name} has no valid data_offsets")))?;
-            if data_start + offs[1] > mmap.len() {
+            if offs[1] > mmap.len() - data_start {
                 return Err(bad(&format!(
                     "{name}'s data lies beyond the end of the file"
+                )));
+            }
+            let width = match dtype.as_str() {
+                "F64" | "I64" | "U64" => 8,
+                "F32" | "I32" | "U32" => 4,
+                "F16" | "BF16" | "I16" | "U16" => 2,
+                "U8" | "I8" | "BOOL" => 1,
+                other => return Err(bad(&format!("{name} has the unsupported dtype {other}"))),
+            };
+            let bytes = shape
+                .iter()
+                .try_fold(width, |a: usize, &d| a.checked_mul(d));
+            if bytes != Some(offs[1] - offs[0]) {
+                return Err(bad(&format!(
+                    "{name}: shape {shape:?} of {dtype} does not fit its {} data bytes",
+                    offs[1] - offs[0]
                 )));
             }
             entries.insert(

@@ -6,6 +6,7 @@ mod align;
 mod authors_pipeline;
 mod early_checks;
 mod exports;
+mod fuzz;
 mod gpu_core;
 mod interrupts;
 mod kernels_dense;
