@@ -9,18 +9,36 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result};
 
 static IN_PROGRESS: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
+/// Set once [`remove_in_progress`] ran: nothing new may be created after it, or a write racing
+/// the signal handler would recreate the folder it just removed.
+static INTERRUPTED: AtomicBool = AtomicBool::new(false);
 
 /// A temporary file or folder registered for removal on interruption while this guard lives.
 pub struct InProgress(PathBuf);
 
 impl InProgress {
+    /// Registers a path that already exists.
     pub fn new(path: &Path) -> InProgress {
         lock().push(path.to_path_buf());
         InProgress(path.to_path_buf())
+    }
+
+    /// Creates something with `create` (which returns it and its path) and registers it in one
+    /// step, so an interruption never finds it created but unregistered; refused once the run
+    /// was interrupted.
+    pub fn create<T>(create: impl FnOnce() -> Result<(T, PathBuf)>) -> Result<(T, InProgress)> {
+        let mut v = lock();
+        if INTERRUPTED.load(Ordering::SeqCst) {
+            anyhow::bail!("interrupted");
+        }
+        let (t, path) = create()?;
+        v.push(path.clone());
+        Ok((t, InProgress(path)))
     }
 }
 
@@ -38,10 +56,12 @@ fn lock() -> std::sync::MutexGuard<'static, Vec<PathBuf>> {
     IN_PROGRESS.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-/// Removes every registered temporary file and folder (newest first); for a signal handler
-/// about to exit. Returns how many were removed.
+/// Removes every registered temporary file and folder (newest first) and refuses new ones from
+/// then on; for a signal handler about to exit. Returns how many were removed.
 pub fn remove_in_progress() -> usize {
-    let v = std::mem::take(&mut *lock());
+    let mut guard = lock();
+    INTERRUPTED.store(true, Ordering::SeqCst);
+    let v = std::mem::take(&mut *guard);
     let mut n = 0;
     for p in v.iter().rev() {
         let removed = if p.is_dir() {
@@ -59,10 +79,13 @@ pub fn write_bytes(path: &Path, bytes: &[u8]) -> Result<()> {
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let mut tmp = tempfile::NamedTempFile::new_in(dir)
-        .with_context(|| format!("creating a temporary file in {}", dir.display()))?;
-    let _guard = InProgress::new(tmp.path());
+    let (mut tmp, _guard) = InProgress::create(|| {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let tmp = tempfile::NamedTempFile::new_in(dir)
+            .with_context(|| format!("creating a temporary file in {}", dir.display()))?;
+        let p = tmp.path().to_path_buf();
+        Ok((tmp, p))
+    })?;
     tmp.write_all(bytes)
         .with_context(|| format!("writing {}", path.display()))?;
     tmp.as_file().sync_all().ok();
@@ -86,13 +109,15 @@ impl OutputLock {
     pub fn acquire(parent: &Path, leaf: &str) -> Result<(OutputLock, Vec<String>)> {
         let path = parent.join(format!(".{leaf}.lock"));
         for _ in 0..2 {
-            match std::fs::OpenOptions::new()
-                .write(true)
-                .create_new(true)
-                .open(&path)
-            {
-                Ok(mut f) => {
-                    let registered = InProgress::new(&path);
+            let created = InProgress::create(|| {
+                let f = std::fs::OpenOptions::new()
+                    .write(true)
+                    .create_new(true)
+                    .open(&path)?;
+                Ok((f, path.clone()))
+            });
+            match created {
+                Ok((mut f, registered)) => {
                     write!(f, "{}", std::process::id())
                         .with_context(|| format!("writing {}", path.display()))?;
                     let lock = OutputLock {
@@ -101,7 +126,10 @@ impl OutputLock {
                     };
                     return Ok((lock, reclaim_abandoned(parent, leaf)));
                 }
-                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                Err(e)
+                    if e.downcast_ref::<std::io::Error>()
+                        .is_some_and(|e| e.kind() == std::io::ErrorKind::AlreadyExists) =>
+                {
                     let owner = std::fs::read_to_string(&path).ok();
                     match owner.as_deref().map(str::trim).map(str::parse::<u32>) {
                         Some(Ok(pid)) if process_alive(pid) => anyhow::bail!(
@@ -115,9 +143,7 @@ impl OutputLock {
                         }
                     }
                 }
-                Err(e) => {
-                    return Err(e).with_context(|| format!("creating {}", path.display()));
-                }
+                Err(e) => return Err(e.context(format!("creating {}", path.display()))),
             }
         }
         anyhow::bail!("could not take the lock {}", path.display())

@@ -213,11 +213,14 @@ pub fn export_all_with(
             );
         }
     }
-    let staging = tempfile::Builder::new()
-        .prefix(&format!(".{leaf}.partial-"))
-        .tempdir_in(&parent)
-        .with_context(|| format!("creating a staging directory in {}", parent.display()))?;
-    let registered = atomic::InProgress::new(staging.path());
+    let (staging, registered) = atomic::InProgress::create(|| {
+        let d = tempfile::Builder::new()
+            .prefix(&format!(".{leaf}.partial-"))
+            .tempdir_in(&parent)
+            .with_context(|| format!("creating a staging directory in {}", parent.display()))?;
+        let p = d.path().to_path_buf();
+        Ok((d, p))
+    })?;
 
     let summary = write_into_with(recon, staging.path(), opts, written)?;
     commit_dir(staging.path(), out_dir, &parent, &leaf)?;
@@ -251,6 +254,9 @@ fn commit_dir(staging: &Path, out_dir: &Path, parent: &Path, leaf: &str) -> Resu
         let _ = std::fs::rename(&old_path, out_dir);
         return Err(e).with_context(|| format!("moving results into {}", out_dir.display()));
     }
+    // The new results are in place: the old ones are now only garbage to remove, even if the
+    // run is interrupted here.
+    let _registered = atomic::InProgress::new(old.path());
     drop(old);
     Ok(())
 }
