@@ -5,15 +5,36 @@
 mod common;
 
 use anyhow::Result;
-use davggt::bench::model;
+use davggt::bench::model::{self, ModelOptions};
 
 fn main() -> Result<()> {
-    let req = model::ModelRequest::from_vars(|k| std::env::var(k).ok())?;
-    let opts = req.options;
-    if req.reference {
+    let defaults = ModelOptions::default();
+    let frames = match std::env::var("DAVGGT_BENCH_FRAMES") {
+        Ok(v) => {
+            model::parse_frames(&v).map_err(|e| anyhow::anyhow!("DAVGGT_BENCH_FRAMES: {e}"))?
+        }
+        Err(_) => defaults.frames,
+    };
+    let size = match std::env::var("DAVGGT_BENCH_SIZE") {
+        Ok(v) => {
+            model::parse_size(&v).map_err(|e| anyhow::anyhow!("DAVGGT_BENCH_SIZE={v}: {e}"))?
+        }
+        Err(_) => defaults.size,
+    };
+    let repeat = std::env::var("DAVGGT_BENCH_REPEAT")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(defaults.repeat);
+    let opts = ModelOptions {
+        frames,
+        size,
+        repeat,
+    };
+    let flag = |k: &str| std::env::var(k).is_ok_and(|v| v == "1");
+    if flag("DAVGGT_BENCH_REFERENCE") {
         return model::reference(&opts);
     }
-    let f16 = req.f16;
+    let f16 = flag("DAVGGT_BENCH_F16");
     match common::real_gpu() {
         Some(g) => {
             if f16 && !g.set_weights_f16(true) {

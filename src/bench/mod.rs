@@ -8,7 +8,7 @@ pub mod model;
 pub mod partition;
 
 /// Deterministic inputs in [-1, 1) (xorshift), the same on every run and every machine.
-pub(crate) fn rand(n: usize, seed: u64) -> Vec<f32> {
+fn rand(n: usize, seed: u64) -> Vec<f32> {
     let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
     (0..n)
         .map(|_| {

@@ -25,45 +25,6 @@ pub struct ModelOptions {
     pub repeat: usize,
 }
 
-/// What the `DAVGGT_BENCH_*` variables ask of the model benchmark.
-#[derive(Clone, Debug)]
-pub struct ModelRequest {
-    pub options: ModelOptions,
-    /// `DAVGGT_BENCH_REFERENCE=1`: the plain-loop reference backend.
-    pub reference: bool,
-    /// `DAVGGT_BENCH_F16=1`: f16 weights.
-    pub f16: bool,
-}
-
-impl ModelRequest {
-    /// From `DAVGGT_BENCH_FRAMES`, `_SIZE`, `_REPEAT`, `_REFERENCE` and `_F16` as `var` reports
-    /// them (the caller passes the environment; the library reads none).
-    pub fn from_vars(var: impl Fn(&str) -> Option<String>) -> anyhow::Result<ModelRequest> {
-        let d = ModelOptions::default();
-        let frames = match var("DAVGGT_BENCH_FRAMES") {
-            Some(v) => parse_frames(&v).map_err(|e| anyhow::anyhow!("DAVGGT_BENCH_FRAMES: {e}"))?,
-            None => d.frames,
-        };
-        let size = match var("DAVGGT_BENCH_SIZE") {
-            Some(v) => parse_size(&v).map_err(|e| anyhow::anyhow!("DAVGGT_BENCH_SIZE={v}: {e}"))?,
-            None => d.size,
-        };
-        let repeat = var("DAVGGT_BENCH_REPEAT")
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(d.repeat);
-        let flag = |k: &str| var(k).is_some_and(|v| v == "1");
-        Ok(ModelRequest {
-            options: ModelOptions {
-                frames,
-                size,
-                repeat,
-            },
-            reference: flag("DAVGGT_BENCH_REFERENCE"),
-            f16: flag("DAVGGT_BENCH_F16"),
-        })
-    }
-}
-
 impl Default for ModelOptions {
     fn default() -> Self {
         Self {

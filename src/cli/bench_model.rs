@@ -10,18 +10,39 @@
 //! every launch then waits for the previous one, so stage times grow a little).
 
 use anyhow::Result;
-use davggt::bench::model;
+use davggt::bench::model::{self, ModelOptions};
 
 use super::device::{Device, DeviceArgs};
 
 pub fn run(device: &DeviceArgs) -> Result<()> {
-    let req = model::ModelRequest::from_vars(|k| std::env::var(k).ok())?;
-    let opts = req.options;
-    if req.reference {
+    let defaults = ModelOptions::default();
+    let frames = match std::env::var("DAVGGT_BENCH_FRAMES") {
+        Ok(v) => {
+            model::parse_frames(&v).map_err(|e| anyhow::anyhow!("DAVGGT_BENCH_FRAMES: {e}"))?
+        }
+        Err(_) => defaults.frames,
+    };
+    let size = match std::env::var("DAVGGT_BENCH_SIZE") {
+        Ok(v) => {
+            model::parse_size(&v).map_err(|e| anyhow::anyhow!("DAVGGT_BENCH_SIZE={v}: {e}"))?
+        }
+        Err(_) => defaults.size,
+    };
+    let repeat = std::env::var("DAVGGT_BENCH_REPEAT")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(defaults.repeat);
+    let opts = ModelOptions {
+        frames,
+        size,
+        repeat,
+    };
+    let flag = |k: &str| std::env::var(k).is_ok_and(|v| v == "1");
+    if flag("DAVGGT_BENCH_REFERENCE") {
         return model::reference(&opts);
     }
     let mut device = device.clone();
-    device.f16_weights |= req.f16;
+    device.f16_weights |= flag("DAVGGT_BENCH_F16");
     match device.open()? {
         Device::Gpu(g) => model::gpu(&g, &opts),
         Device::Cpu(host) => model::host(&host, &opts),
