@@ -213,6 +213,11 @@ struct SoftmaxParams {
     width: u32,
     shift: u32,
     row_groups: u32,
+    // Row stride (at least width; rounded up to 4 so P·V reads the rows as vec4s).
+    ld: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 }
 
 @group(0) @binding(0) var<storage, read_write> scores: array<f32>;
@@ -244,7 +249,7 @@ fn softmax_rows(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
     let row = wid.x + wid.y * smp.row_groups;
     if row >= smp.rows { return; }
     let lid = lid3.x;
-    let base = smp.shift + row * smp.width;
+    let base = smp.shift + row * smp.ld;
     var m = NEG;
     for (var i = lid; i < smp.width; i += SM_WG) { m = max(m, scores[base + i]); }
     m = tree(lid, m, true);
@@ -256,4 +261,6 @@ fn softmax_rows(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
     }
     let inv = 1.0 / tree(lid, s, false);
     for (var i = lid; i < smp.width; i += SM_WG) { scores[base + i] = scores[base + i] * inv; }
+    // The padding of the row stays zero: P·V reads it (as vec4s) against a clamped V row.
+    for (var i = smp.width + lid; i < smp.ld; i += SM_WG) { scores[base + i] = 0.0; }
 }

@@ -1,5 +1,6 @@
-# Writes shaders/matmul.wgsl (the unrolled 16x16 rows-per-lane body is regular; edit here, then run
-# `python3 shaders/matmul_gen.py`).
+# Writes shaders/matmul.wgsl and shaders/matmul_subgroup.wgsl (the unrolled rows-per-lane bodies
+# are regular; edit here, then run `python3 shaders/matmul_gen.py [OUT_DIR]`). The tile sizes
+# below must match the launcher's constants in src/gpu/kernels/matmul.rs (RL_*, RLS_*).
 import os
 # Rows per lane and columns per workgroup of linear_rl (MM_R / MM_C to try others; the launcher's
 # RL_ROWS / RL_COLS must match). Measured on lavapipe, 2 cores, GFLOP/s at m = 1041 / 4164:
@@ -9,23 +10,38 @@ R, C = int(os.environ.get('MM_R', 16)), int(os.environ.get('MM_C', 16))
 B = C // 4
 o = []
 w = o.append
-w("""// Linear layers: Y = X·Wᵀ + b (PyTorch layout, W is [out, in]) with fused epilogues
-// (GELU with exact erf; residual + LayerScale `r + γ ⊙ y`). Two designs behind one launcher:
+HEADER = """// Linear layers: Y = X·Wᵀ + b (PyTorch layout, W is [out, in]) with fused epilogues
+// (GELU with exact erf; residual + LayerScale `r + γ ⊙ y`). Designs behind one launcher:
 //
-// * `linear_rl` (CPU adapters such as lavapipe): every invocation owns R = 16 rows and the
-//   workgroup owns C = 16 output columns picked from workgroup_id alone, so every W load is at a
-//   subgroup-uniform address (one scalar load + broadcast on llvmpipe), no workgroup memory, no
-//   barriers. The 16×16 block is unrolled into named accumulators (arrays were slower there).
-//   See shared/docs/wgpu-lavapipe.md §3.1.
+// * Rows per lane, for CPU adapters such as lavapipe: every invocation owns R rows and the
+//   workgroup owns C output columns, no workgroup memory, no barriers, the block unrolled into
+//   named accumulators (arrays were slower there). On llvmpipe (Mesa 22.3) every storage load
+//   inside a loop takes a per-lane slow path (a loop over the 8 lanes with a bounds check, a
+//   scalar load and an insert per component) whatever its address, because its uniform fast
+//   path needs an address built from constants alone and no active exec mask. So what counts
+//   is load instructions per FMA: `linear_rl` reads x and W as scalars, `linear_rl4` x as
+//   vec4s, `linear_rlw` x and W as vec4s along k; `linear_rls` (matmul_subgroup.wgsl) loads
+//   each lane's share of W and hands it to the others with subgroup broadcasts.
+// * `linear_cl{R}`: the few-rows form (lanes own columns) for m up to a few dozen.
 // * `linear_tiled` (GPUs): a 64×64 output tile per workgroup, K staged through workgroup memory
 //   in BK-wide slabs, 4×4 outputs per invocation.
 //
 // W is bound as raw 32-bit words so one source serves f32 and f16 weights (W_F16 selects
-// unpack2x16float); accumulation is always f32. The K loop advances 4 (rl) or BK (tiled) per
-// trip, so K = 4096 is 1024 trips, far under Mesa 22.3's 65,535-iteration cap.
-// The unrolled body of linear_rl is regular; it is written by shaders/matmul_gen.py.
+// unpack2x16float; the vec4 variants have an f16 twin); accumulation is always f32. The K loop
+// advances 4 (rl) or BK (tiled) per trip, so K = 4096 is 1024 trips, far under Mesa 22.3's
+// 65,535-iteration cap.
 
-struct Params {
+"""
+SUB_HEADER = """// Linear layers on CPU adapters whose subgroup is the whole workgroup (lavapipe: 8 lanes):
+// Y = X·Wᵀ + b with the epilogues of matmul.wgsl. Every lane owns SR rows, the workgroup SC
+// columns; each lane loads W for its own SC / 8 columns (one vec4 along k, or two words of four
+// f16) and constant-lane subgroupBroadcasts hand every column to every lane, so a k-step of 4
+// costs SR + SC / 8 load instructions for SR·SC·4 FMAs. The broadcasts are scalar: Mesa 22.3
+// does not split vector subgroup operations. Kept apart from matmul.wgsl because naga rejects a
+// whole module that uses subgroup operations on a device without them.
+
+"""
+PRELUDE = """struct Params {
     m: u32,         // rows in this slice
     n: u32,         // output columns in this slice
     k: u32,
@@ -48,6 +64,9 @@ struct Params {
 // The same binding seen as vec4s, for linear_rl4 (rows of x 16-byte aligned, k % 4 == 0).
 @group(0) @binding(0) var<storage, read> x4: array<vec4<f32>>;
 @group(0) @binding(1) var<storage, read> w: array<u32>;
+// The same binding seen as vec4s (f32 weights) or as pairs of words (four f16), for linear_rlw.
+@group(0) @binding(1) var<storage, read> w4: array<vec4<f32>>;
+@group(0) @binding(1) var<storage, read> w2: array<vec2<u32>>;
 @group(0) @binding(2) var<storage, read> bias: array<f32>;
 @group(0) @binding(3) var<storage, read> res: array<f32>;
 @group(0) @binding(4) var<storage, read> gamma: array<f32>;
@@ -117,7 +136,9 @@ fn store4(row: u32, c: u32, v: vec4<f32>) {
     if c + 3u < p.n { epilogue(row, c + 3u, v.w); }
 }
 
-@compute @workgroup_size(L)
+"""
+w(HEADER + PRELUDE)
+w("""@compute @workgroup_size(L)
 fn linear_rl(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
     let col0 = wid.x * __RLC__u;
     let row0 = (wid.y * L + lid.x) * __RLR__u;
@@ -127,18 +148,35 @@ fn linear_rl(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id
     // Rows and columns past the edge read the last valid one (results are discarded); k past
     // the end reads the last k and is zeroed through the mask.
 """)
-def rl_body(vec_x):
-    """The linear_rl loop body; vec_x: x rows 16-byte aligned and k % 4 == 0 (linear_rl4)."""
+def rl_body(vec_x, vec_w_cols=False):
+    """The linear_rl loop body; vec_x: x rows 16-byte aligned and k % 4 == 0 (linear_rl4);
+    vec_w_cols: W contiguous across columns (ldw = 1: Vᵀ read in place) and 16-byte aligned at
+    every k, n % 4 == 0, so 4 adjacent columns are one vec4 (linear_rl4c); x's rows padded with
+    zeros to a multiple of 4 instead of k % 4 == 0."""
     for r in range(R):
         if vec_x:
             w(f"    let xq{r} = sx4 + min(row0 + {r}u, mm1) * ldx4;")
         else:
             w(f"    let xb{r} = p.shift_x + min(row0 + {r}u, mm1) * p.ldx;")
-    for c in range(C):
-        w(f"    let wb{c} = p.shift_w + min(col0 + {c}u, nm1) * p.ldw;")
+    if vec_w_cols:
+        for b in range(B):
+            w(f"    let wc{b} = p.shift_w + min(col0 + {4*b}u, p.n - 4u);")
+    else:
+        for c in range(C):
+            w(f"    let wb{c} = p.shift_w + min(col0 + {c}u, nm1) * p.ldw;")
     for r in range(R):
         w("    " + " ".join(f"var acc{r}_{b} = vec4<f32>(0.0);" for b in range(B)))
-    if vec_x:
+    if vec_w_cols:
+        # k need not be a multiple of 4: x's rows hold zeros past k (the caller pads them), and
+        # W's k index is clamped to the last one, so the tail adds exact zeros.
+        w("""    let km1 = p.k - 1u;
+    for (var k = 0u; k < p.k; k += 4u) {
+        let kq = k / 4u;
+        let kw0 = k * p.skw;
+        let kw1 = min(k + 1u, km1) * p.skw;
+        let kw2 = min(k + 2u, km1) * p.skw;
+        let kw3 = min(k + 3u, km1) * p.skw;""")
+    elif vec_x:
         w("""    for (var k = 0u; k < p.k; k += 4u) {
         let kq = k / 4u;
         let kw0 = k * p.skw;
@@ -152,8 +190,11 @@ def rl_body(vec_x):
     # same for linear_rl within noise).
     for j in range(4):
         for b in range(B):
-            cols = ", ".join(f"wload(wb{c} + kw{j})" for c in range(4*b, 4*b+4))
-            w(f"        let wk{j}_{b} = vec4<f32>({cols});")
+            if vec_w_cols:
+                w(f"        let wk{j}_{b} = w4[(wc{b} + kw{j}) / 4u];")
+            else:
+                cols = ", ".join(f"wload(wb{c} + kw{j})" for c in range(4*b, 4*b+4))
+                w(f"        let wk{j}_{b} = vec4<f32>({cols});")
     for r in range(R):
         if vec_x:
             w(f"        let a{r} = x4[xq{r} + kq];")
@@ -193,6 +234,65 @@ fn linear_rl4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_i
     let ldx4 = p.ldx / 4u;
     let sx4 = p.shift_x / 4u;""")
 rl_body(True)
+# linear_rl4c: linear_rl4 where W runs along columns (P·V with V read in place as Vᵀ).
+w("""
+@compute @workgroup_size(L)
+fn linear_rl4c(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let col0 = wid.x * __RLC__u;
+    let row0 = (wid.y * L + lid.x) * __RLR__u;
+    let mm1 = p.m - 1u;
+    let nm1 = p.n - 1u;
+    let ldx4 = p.ldx / 4u;
+    let sx4 = p.shift_x / 4u;""")
+rl_body(True, vec_w_cols=True)
+# linear_rlw / linear_rlw16: linear_rl4 with W read as one vec4 along k per output column
+# (`array<vec4<f32>>`, or `array<vec2<u32>>` holding four f16), when W's rows start 16-byte
+# aligned (8-byte for f16) and k % 4 == 0. Every storage load inside a loop takes llvmpipe's
+# per-lane slow path whatever its address, so what counts there is load instructions per FMA:
+# linear_rl4 issues R vec4 x loads and 4·C scalar W loads per k-step of 4, this one R + C vec4
+# loads. The accumulators are scalars, one per (row, column): acc += dot over the 4 k-values.
+def scalar_stores(emit, rows, cols):
+    """The epilogue of every scalar accumulator acc{r}_{c} inside the output."""
+    for r in range(rows):
+        emit(f"    if row0 + {r}u < p.m {{")
+        for c in range(cols):
+            emit(f"        if col0 + {c}u < p.n {{ epilogue(row0 + {r}u, col0 + {c}u, acc{r}_{c}); }}")
+        emit("    }")
+WR, WC = int(os.environ.get('MM_WR', 16)), int(os.environ.get('MM_WC', 16))
+def rlw_body(f16):
+    w(f"""
+@compute @workgroup_size(L)
+fn linear_rlw{'16' if f16 else ''}(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {{
+    let col0 = wid.x * {WC}u;
+    let row0 = (wid.y * L + lid.x) * {WR}u;
+    let mm1 = p.m - 1u;
+    let nm1 = p.n - 1u;
+    let ldx4 = p.ldx / 4u;
+    let sx4 = p.shift_x / 4u;
+    let ldw4 = p.ldw / 4u;
+    let sw4 = p.shift_w / 4u;""")
+    for r in range(WR):
+        w(f"    let xq{r} = sx4 + min(row0 + {r}u, mm1) * ldx4;")
+    for c in range(WC):
+        w(f"    let wq{c} = sw4 + min(col0 + {c}u, nm1) * ldw4;")
+    for r in range(WR):
+        w("    " + " ".join(f"var acc{r}_{c} = 0.0;" for c in range(WC)))
+    w("""    for (var kq = 0u; kq < p.k / 4u; kq++) {""")
+    for c in range(WC):
+        if f16:
+            w(f"        let h{c} = w2[wq{c} + kq];")
+            w(f"        let b{c} = vec4<f32>(unpack2x16float(h{c}.x), unpack2x16float(h{c}.y));")
+        else:
+            w(f"        let b{c} = w4[wq{c} + kq];")
+    for r in range(WR):
+        w(f"        let a{r} = x4[xq{r} + kq];")
+        for c in range(WC):
+            w(f"        acc{r}_{c} = fma(a{r}.x, b{c}.x, fma(a{r}.y, b{c}.y, fma(a{r}.z, b{c}.z, fma(a{r}.w, b{c}.w, acc{r}_{c}))));")
+    w("    }")
+    scalar_stores(w, WR, WC)
+    w("}")
+rlw_body(False)
+rlw_body(True)
 # linear_cl{R}: the few-rows form (camera head, small frames). Lanes own 4 adjacent output
 # columns each, the workgroup owns R rows; x loads are uniform, W loads per lane.
 for RR in (1, 2, 4, 8):
@@ -285,5 +385,60 @@ fn linear_tiled(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
     store4(r + 2u, c, acc2);
     store4(r + 3u, c, acc3);
 }""")
+
+# shaders/matmul_subgroup.wgsl: linear_rls / linear_rls16 (see SUB_HEADER). Measured on lavapipe,
+# 2 cores, f32, the six VGGT shapes: 8x32 36-44 GFLOP/s, against 15-23 for linear_rlw (16x16).
+SR, SC = int(os.environ.get('MM_SR', 8)), int(os.environ.get('MM_SC', 32))
+SL = 8
+so = []
+def sw(t):
+    so.append(t)
+sw(SUB_HEADER + PRELUDE)
+def rls_body(f16):
+    sw(f"""
+@compute @workgroup_size({SL})
+fn linear_rls{'16' if f16 else ''}(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {{
+    let col0 = wid.x * {SC}u;
+    let row0 = (wid.y * {SL}u + lid.x) * {SR}u;
+    let mm1 = p.m - 1u;
+    let nm1 = p.n - 1u;
+    let ldx4 = p.ldx / 4u;
+    let sx4 = p.shift_x / 4u;
+    let ldw4 = p.ldw / 4u;
+    let sw4 = p.shift_w / 4u;""")
+    for r in range(SR):
+        sw(f"    let xq{r} = sx4 + min(row0 + {r}u, mm1) * ldx4;")
+    for t in range(SC // SL):
+        sw(f"    let wq{t} = sw4 + min(col0 + {t * SL}u + lid.x, nm1) * ldw4;")
+    for r in range(SR):
+        sw("    " + " ".join(f"var acc{r}_{c} = 0.0;" for c in range(SC)))
+    sw("    for (var kq = 0u; kq < p.k / 4u; kq++) {")
+    for t in range(SC // SL):
+        if f16:
+            sw(f"        let own{t} = w2[wq{t} + kq];")
+        else:
+            sw(f"        let own{t} = w4[wq{t} + kq];")
+    for c in range(SC):
+        t, lane = divmod(c, SL)
+        if f16:
+            sw(f"        let b{c} = vec4<f32>(unpack2x16float(subgroupBroadcast(own{t}.x, {lane}u)), unpack2x16float(subgroupBroadcast(own{t}.y, {lane}u)));")
+        else:
+            sw(f"        let b{c} = vec4<f32>(subgroupBroadcast(own{t}.x, {lane}u), subgroupBroadcast(own{t}.y, {lane}u), subgroupBroadcast(own{t}.z, {lane}u), subgroupBroadcast(own{t}.w, {lane}u));")
+    for r in range(SR):
+        sw(f"        let a{r} = x4[xq{r} + kq];")
+        for c in range(SC):
+            sw(f"        acc{r}_{c} = fma(a{r}.x, b{c}.x, fma(a{r}.y, b{c}.y, fma(a{r}.z, b{c}.z, fma(a{r}.w, b{c}.w, acc{r}_{c}))));")
+    sw("    }")
+    scalar_stores(sw, SR, SC)
+    sw("}")
+rls_body(False)
+rls_body(True)
 src = "\n".join(o).replace("__RLC__", str(C)).replace("__RLR__", str(R))
-open(__import__("os").path.join(__import__("os").path.dirname(__file__), "matmul.wgsl"), "w").write(src + "\n")
+import sys
+# Both files go to the folder given (the tests regenerate into a temporary one), else beside
+# this script.
+dest = sys.argv[1] if len(sys.argv) > 1 else os.path.dirname(os.path.abspath(__file__))
+BANNER = ("// Generated by shaders/matmul_gen.py: do not edit. Change the generator, run\n"
+          "// `python3 shaders/matmul_gen.py`, and commit both (a test regenerates and compares).\n")
+open(os.path.join(dest, "matmul.wgsl"), "w").write(BANNER + src + "\n")
+open(os.path.join(dest, "matmul_subgroup.wgsl"), "w").write(BANNER + "\n".join(so) + "\n")

@@ -111,11 +111,7 @@ pub fn run(host: &Host) -> anyhow::Result<()> {
         );
     }
     println!("conv  (the DPT heads' shapes)");
-    for (ci, co, k, hh, ww) in [
-        (256usize, 256usize, 3usize, 112usize, 148usize),
-        (256, 256, 1, 112, 148),
-        (128, 128, 3, 392, 518),
-    ] {
+    for (ci, co, k, hh, ww) in super::DPT_CONVS {
         let x = host.upload(&rand(ci * hh * ww, 20), &[1, ci, hh, ww])?;
         let w = host.upload_weight(&rand(co * ci * k * k, 21), &[co, ci, k, k])?;
         let b = host.upload(&rand(co, 22), &[co])?;

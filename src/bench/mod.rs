@@ -7,6 +7,14 @@ pub mod kernels;
 pub mod model;
 pub mod partition;
 
+/// The DPT heads' convolutions as (in channels, out channels, kernel, height, width): a 3×3
+/// and a 1×1 at the first fusion level, the last 3×3 at full resolution.
+const DPT_CONVS: [(usize, usize, usize, usize, usize); 3] = [
+    (256, 256, 3, 112, 148),
+    (256, 256, 1, 112, 148),
+    (128, 128, 3, 392, 518),
+];
+
 /// Deterministic inputs in [-1, 1) (xorshift), the same on every run and every machine.
 fn rand(n: usize, seed: u64) -> Vec<f32> {
     let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;

@@ -78,6 +78,9 @@ pub struct GpuOptions {
     pub memory_budget: Option<u64>,
     /// Time every kernel launch (see [`Gpu::profile`]); it serialises the queue.
     pub profile: bool,
+    /// Open the device without subgroup operations even where the adapter has them (the tests
+    /// use this to run the kernels written for devices without them).
+    pub no_subgroups: bool,
 }
 
 /// Parses a byte size: a plain number, or one with a suffix K/M/G/T (powers of 1000) or
@@ -235,7 +238,10 @@ impl Gpu {
                 .await
                 .map_err(|e| GpuError::NoAdapter(format!(" ({e})")))?,
         };
-        let features = adapter.features() & optional_features();
+        let mut features = adapter.features() & optional_features();
+        if options.no_subgroups {
+            features.remove(wgpu::Features::SUBGROUP);
+        }
         let (device, queue) = adapter
             .request_device(&wgpu::DeviceDescriptor {
                 label: Some("davggt"),

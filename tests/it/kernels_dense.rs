@@ -255,14 +255,27 @@ fn check_linear(g: &Gpu, m: usize, k: usize, n: usize, seed: u64, f16: bool) {
     }
 }
 
-fn linear_odd_shapes(class: AdapterClass) {
-    let Some(g) = gpu_class(class) else { return };
+/// A device of `class`, opened without subgroup operations when `no_subgroups`.
+fn gpu_variant(class: AdapterClass, no_subgroups: bool) -> Option<Gpu> {
+    common::gpu_with(GpuOptions {
+        force_class: Some(class),
+        no_subgroups,
+        ..Default::default()
+    })
+}
+
+fn linear_odd_shapes(class: AdapterClass, no_subgroups: bool) {
+    let Some(g) = gpu_variant(class, no_subgroups) else {
+        return;
+    };
     assert_eq!(g.class, class);
     let mut seed = 100;
-    // m = 1..53 take the few-rows kernels on CPU adapters (1, 2, 4 and 8 rows per workgroup,
-    // with ragged last blocks), 129 the rows-per-lane one.
+    // m = 1..11 take the few-rows kernels on CPU adapters (1, 2, 4 and 8 rows per workgroup,
+    // with ragged last blocks; 11 takes linear_rls where subgroups run), 53 and 129 the
+    // rows-per-lane ones: k = 68 and 384 read x and W as vec4s (linear_rls with subgroups,
+    // linear_rlw without), 1, 3 and 67 as scalars.
     for m in [1, 3, 7, 11, 53, 129] {
-        for k in [1, 3, 67, 384] {
+        for k in [1, 3, 67, 68, 384] {
             for n in [1, 5, 97] {
                 seed += 10;
                 check_linear(&g, m, k, n, seed, false);
@@ -273,18 +286,30 @@ fn linear_odd_shapes(class: AdapterClass) {
 
 #[test]
 fn linear_rows_per_lane_variant_odd_shapes() {
-    linear_odd_shapes(AdapterClass::Cpu);
+    linear_odd_shapes(AdapterClass::Cpu, false);
+}
+
+/// The rows-per-lane kernels written for adapters without subgroup operations.
+#[test]
+fn linear_rows_per_lane_variant_without_subgroups_odd_shapes() {
+    linear_odd_shapes(AdapterClass::Cpu, true);
 }
 
 #[test]
 fn linear_tiled_variant_odd_shapes() {
-    linear_odd_shapes(AdapterClass::Gpu);
+    linear_odd_shapes(AdapterClass::Gpu, false);
 }
 
 #[test]
 fn linear_f16_weights() {
-    for class in [AdapterClass::Cpu, AdapterClass::Gpu] {
-        let Some(g) = gpu_class(class) else { return };
+    for (class, no_subgroups) in [
+        (AdapterClass::Cpu, false),
+        (AdapterClass::Cpu, true),
+        (AdapterClass::Gpu, false),
+    ] {
+        let Some(g) = gpu_variant(class, no_subgroups) else {
+            return;
+        };
         if !g.has_f16() {
             eprintln!("SKIPPED: adapter has no SHADER_F16");
             return;
@@ -295,9 +320,95 @@ fn linear_f16_weights() {
             (7, 384, 1, 3),
             (11, 67, 97, 5),
             (129, 1, 5, 4),
+            // W as four f16 per load (linear_rlw16), with ragged rows and columns.
+            (53, 68, 97, 6),
+            (129, 384, 33, 7),
         ] {
             check_linear(&g, m, k, n, seed, true);
         }
+    }
+}
+
+/// Each rows-per-lane variant on a CPU adapter is picked where its layout allows, so the odd-shape
+/// tests above reach all of them.
+#[test]
+fn linear_rows_per_lane_variants_are_each_launched() {
+    for no_subgroups in [false, true] {
+        let Some(g) = common::gpu_with(GpuOptions {
+            force_class: Some(AdapterClass::Cpu),
+            profile: true,
+            no_subgroups,
+            ..Default::default()
+        }) else {
+            return;
+        };
+        let sub = g.features.contains(wgpu::Features::SUBGROUP)
+            && g.info.subgroup_min_size == 8
+            && g.info.subgroup_max_size == 8;
+        assert!(!(no_subgroups && sub));
+        if !no_subgroups && !sub {
+            eprintln!("SKIPPED: linear_rls (adapter subgroups are not 8 lanes)");
+            continue;
+        }
+        let (f32_w, f16_w) = if sub {
+            ("matmul.linear_rls", "matmul.linear_rls16")
+        } else {
+            ("matmul.linear_rlw", "matmul.linear_rlw16")
+        };
+        let cases: &[(usize, usize, bool, &str)] = &[
+            (67, 5, false, "matmul.linear_rl"),
+            (68, 5, false, f32_w),
+            (68, 5, true, f16_w),
+        ];
+        for &(k, n, f16, kernel) in cases {
+            if f16 && !g.has_f16() {
+                continue;
+            }
+            let _ = g.profile();
+            g.reset_profile();
+            check_linear(&g, 53, k, n, 90, f16);
+            let p = g.profile().unwrap();
+            assert!(
+                p.rows.iter().any(|r| r.kernel == kernel),
+                "k = {k}, f16 = {f16}: {kernel} not launched: {:?}",
+                p.rows.iter().map(|r| &r.kernel).collect::<Vec<_>>()
+            );
+        }
+        // Unfused attention: S = Q·Kᵀ reads K along k (the vec4-W variant), P·V reads V in
+        // place along columns (linear_rl4c); attention_matches_cpu_odd_shapes checks the values.
+        let _ = g.profile();
+        g.reset_profile();
+        let (l, heads, d) = (37, 2, 8);
+        let qkv = g
+            .upload(
+                &common::rand_vec(l * 3 * heads * d, 93),
+                &[1, l, 3 * heads * d],
+            )
+            .unwrap();
+        attention_via(&g, &qkv, heads, None, None, Route::Unfused).unwrap();
+        let p = g.profile().unwrap();
+        for kernel in [f32_w, "matmul.linear_rl4c"] {
+            assert!(
+                p.rows.iter().any(|r| r.kernel == kernel),
+                "attention: {kernel} not launched: {:?}",
+                p.rows.iter().map(|r| &r.kernel).collect::<Vec<_>>()
+            );
+        }
+        // x at an offset that is not a multiple of 4 keeps the scalar-x variant.
+        g.reset_profile();
+        let (m, k, n) = (60, 68, 7);
+        let flat = g
+            .upload(&common::rand_vec(1 + m * k, 91), &[1 + m * k])
+            .unwrap();
+        let view = flat.narrow0(1, m * k).unwrap().reshape(&[m, k]).unwrap();
+        let (w, _) = up(&g, &common::rand_vec(n * k, 92), &[n, k]);
+        g.linear(&view, &w, None, Epilogue::None).unwrap();
+        let p = g.profile().unwrap();
+        assert!(
+            p.rows.iter().any(|r| r.kernel == "matmul.linear_rl"),
+            "{:?}",
+            p.rows
+        );
     }
 }
 

@@ -102,6 +102,8 @@ struct SoftmaxParams {
     width: u32,
     shift: u32,
     row_groups: u32,
+    ld: u32,
+    _pad: [u32; 3],
 }
 
 /// Which attention route a launch takes.
@@ -122,7 +124,7 @@ pub fn route(gpu: &Gpu, seq: usize) -> Route {
     let max = Tensor::max_binding_elems(gpu, DType::F32);
     if gpu.class == AdapterClass::Cpu
         && seq <= MAX_UNFUSED_SEQ
-        && max / seq.max(1) >= RL_ROWS_PER_WG
+        && max / seq.next_multiple_of(4).max(1) >= RL_ROWS_PER_WG
     {
         Route::Unfused
     } else {
@@ -373,7 +375,10 @@ fn unfused(
     let max = Tensor::max_binding_elems(gpu, DType::F32);
     let c = heads * d;
     let rows = bsz * l;
-    let mut block = (max / l).min(l);
+    // Score rows padded to a multiple of 4 (zeros, written by the softmax) so P·V reads them as
+    // vec4s.
+    let ls = l.next_multiple_of(4);
+    let mut block = (max / ls).min(l);
     if block < l {
         block -= block % RL_ROWS_PER_WG;
     }
@@ -383,7 +388,7 @@ fn unfused(
             format!("unfused attention: a score row of {l} keys exceeds one binding"),
         ));
     }
-    let s = Tensor::empty(gpu, &[block, l], DType::F32)?;
+    let s = Tensor::empty(gpu, &[block, ls], DType::F32)?;
     let stride = 3 * d;
     for h in 0..heads {
         for b in 0..bsz {
@@ -392,7 +397,7 @@ fn unfused(
             let vb = qkvh.bind_elems(gpu, base + 2 * d, (l - 1) * stride + d)?;
             for (q0, nq) in slices(l, block) {
                 let qb = qkvh.bind_elems(gpu, base + q0 * stride, (nq - 1) * stride + d)?;
-                let sb = s.bind_elems(gpu, 0, nq * l)?;
+                let sb = s.bind_elems(gpu, 0, nq * ls)?;
                 launch_strided_rl(
                     gpu,
                     &Strided {
@@ -402,11 +407,12 @@ fn unfused(
                         ldw: stride,
                         skw: 1,
                         out: &sb,
-                        ldo: l,
+                        ldo: ls,
                         col0: 0,
                         m: nq,
                         n: l,
                         k: d,
+                        x_padded: false,
                     },
                 )?;
                 let grid = gpu.grid(nq as u32);
@@ -415,6 +421,8 @@ fn unfused(
                     width: l as u32,
                     shift: sb.elem_shift,
                     row_groups: grid[0],
+                    ld: ls as u32,
+                    _pad: [0; 3],
                 };
                 gpu.launch(&SOFTMAX_ROWS, &[], &[&sb], bytemuck::bytes_of(&p), grid)?;
                 let ob = out.bind_elems(gpu, (b * l + q0) * c, nq * c)?;
@@ -422,7 +430,7 @@ fn unfused(
                     gpu,
                     &Strided {
                         x: &sb,
-                        ldx: l,
+                        ldx: ls,
                         w: &vb,
                         ldw: 1,
                         skw: stride,
@@ -432,6 +440,8 @@ fn unfused(
                         m: nq,
                         n: d,
                         k: l,
+                        // The row softmax zeroes each score row's padding.
+                        x_padded: true,
                     },
                 )?;
             }

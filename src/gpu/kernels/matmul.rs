@@ -9,6 +9,9 @@ use crate::gpu::{Access, AdapterClass, Binding, DType, Gpu, Kernel, Result, Tens
 use crate::ops::Epilogue;
 
 const SRC: &str = include_str!("../../../shaders/matmul.wgsl");
+/// The subgroup variants, in a module of their own: naga rejects a whole module that uses
+/// subgroup operations on a device without them.
+const SRC_SUBGROUP: &str = include_str!("../../../shaders/matmul_subgroup.wgsl");
 const STORAGE: &[Access] = &[
     Access::Read,
     Access::Read,
@@ -28,6 +31,41 @@ const LINEAR_RL4: Kernel = Kernel {
     name: "matmul.linear_rl4",
     source: SRC,
     entry: "linear_rl4",
+    storage: STORAGE,
+    has_params: true,
+};
+const LINEAR_RL4C: Kernel = Kernel {
+    name: "matmul.linear_rl4c",
+    source: SRC,
+    entry: "linear_rl4c",
+    storage: STORAGE,
+    has_params: true,
+};
+const LINEAR_RLW: Kernel = Kernel {
+    name: "matmul.linear_rlw",
+    source: SRC,
+    entry: "linear_rlw",
+    storage: STORAGE,
+    has_params: true,
+};
+const LINEAR_RLW16: Kernel = Kernel {
+    name: "matmul.linear_rlw16",
+    source: SRC,
+    entry: "linear_rlw16",
+    storage: STORAGE,
+    has_params: true,
+};
+const LINEAR_RLS: Kernel = Kernel {
+    name: "matmul.linear_rls",
+    source: SRC_SUBGROUP,
+    entry: "linear_rls",
+    storage: STORAGE,
+    has_params: true,
+};
+const LINEAR_RLS16: Kernel = Kernel {
+    name: "matmul.linear_rls16",
+    source: SRC_SUBGROUP,
+    entry: "linear_rls16",
     storage: STORAGE,
     has_params: true,
 };
@@ -61,9 +99,15 @@ const CL_MAX_ROWS: usize = 48;
 /// Lanes per linear_cl workgroup (4 output columns each).
 const CL_LANES: usize = 8;
 
-/// The few-rows kernel for `m` rows, if `m` is small enough that linear_rl would idle.
-fn few_rows_kernel(m: usize) -> Option<&'static (usize, Kernel)> {
-    if m > CL_MAX_ROWS {
+/// Up to this many rows the few-rows kernels beat linear_rls (64 rows per workgroup) on
+/// lavapipe (1024→4096: 2.0 against 0.4 GFLOP/s at m = 1, 5.1 against 1.6 at 4, even at 11,
+/// 7.3 against 19.1 at 32).
+const CL_MAX_ROWS_SUBGROUP: usize = 10;
+
+/// The few-rows kernel for `m` rows, if `m` is small enough that the rows-per-lane kernels
+/// would idle (`max_rows`: [`CL_MAX_ROWS`], or [`CL_MAX_ROWS_SUBGROUP`] where linear_rls runs).
+fn few_rows_kernel(m: usize, max_rows: usize) -> Option<&'static (usize, Kernel)> {
+    if m > max_rows {
         return None;
     }
     LINEAR_CL
@@ -73,19 +117,97 @@ fn few_rows_kernel(m: usize) -> Option<&'static (usize, Kernel)> {
         .or(LINEAR_CL.first())
 }
 
-/// linear_rl reads x as vec4s (linear_rl4: 15–20% faster on lavapipe) when every row of x
-/// starts on a 16-byte boundary and k is a multiple of 4.
-fn rl_vec4(kernel: &'static Kernel, k: usize, ldx: usize, shift_x: u32) -> &'static Kernel {
-    if std::ptr::eq(kernel, &LINEAR_RL)
-        && k.is_multiple_of(4)
-        && ldx.is_multiple_of(4)
-        && shift_x.is_multiple_of(4)
-    {
-        &LINEAR_RL4
-    } else {
-        kernel
+/// How W is laid out for one launch: the stride between output columns and along k, its
+/// binding's element shift, and whether it holds f16.
+#[derive(Clone, Copy)]
+struct WLayout {
+    ldw: usize,
+    skw: usize,
+    shift_w: u32,
+    f16: bool,
+    /// Output columns of the launch.
+    n: usize,
+}
+
+/// The rows-per-lane variant for one launch and its (rows, columns) per workgroup. With every
+/// row of x on a 16-byte boundary and k % 4 == 0, x is read as vec4s (linear_rl4: 15–20%
+/// faster on lavapipe than linear_rl); when W's rows are aligned the same way (8 bytes for
+/// f16) and contiguous along k, W is read as one vec4 per column too (linear_rlw /
+/// linear_rlw16, a quarter of the W load instructions), and where the workgroup is exactly
+/// one subgroup each lane loads only its share of W and broadcasts it (linear_rls /
+/// linear_rls16). W running along columns (P·V with V read in place) takes 4 columns per vec4
+/// (linear_rl4c) where every k is aligned.
+fn rl_variant(
+    gpu: &Gpu,
+    k: usize,
+    ldx: usize,
+    shift_x: u32,
+    x_padded: bool,
+    w: WLayout,
+) -> RlVariant {
+    let scalar_x = RlVariant {
+        kernel: &LINEAR_RL,
+        rows: RL_ROWS * RL_LANES,
+        cols: RL_COLS,
+    };
+    if !ldx.is_multiple_of(4) || !shift_x.is_multiple_of(4) {
+        return scalar_x;
+    }
+    // W running along columns (Vᵀ read in place), aligned at every k: 4 columns per vec4. It
+    // also takes k % 4 != 0 when x's rows are padded with zeros.
+    let cols4 = w.ldw == 1
+        && !w.f16
+        && w.skw.is_multiple_of(4)
+        && w.shift_w.is_multiple_of(4)
+        && w.n.is_multiple_of(4);
+    if !k.is_multiple_of(4) {
+        return if cols4 && x_padded {
+            RlVariant {
+                kernel: &LINEAR_RL4C,
+                ..scalar_x
+            }
+        } else {
+            scalar_x
+        };
+    }
+    if w.skw != 1 || !w.ldw.is_multiple_of(4) || !w.shift_w.is_multiple_of(4) {
+        return RlVariant {
+            kernel: if cols4 { &LINEAR_RL4C } else { &LINEAR_RL4 },
+            ..scalar_x
+        };
+    }
+    if subgroup_is_workgroup(gpu) {
+        return RlVariant {
+            kernel: if w.f16 { &LINEAR_RLS16 } else { &LINEAR_RLS },
+            rows: RLS_ROWS * RLS_LANES,
+            cols: RLS_COLS,
+        };
+    }
+    RlVariant {
+        kernel: if w.f16 { &LINEAR_RLW16 } else { &LINEAR_RLW },
+        ..scalar_x
     }
 }
+
+#[derive(Clone, Copy)]
+struct RlVariant {
+    kernel: &'static Kernel,
+    rows: usize,
+    cols: usize,
+}
+
+/// Whether the subgroup variants may run: subgroup operations are available and every
+/// subgroup has exactly `RLS_LANES` lanes, the workgroup size they are written for.
+fn subgroup_is_workgroup(gpu: &Gpu) -> bool {
+    gpu.features.contains(wgpu::Features::SUBGROUP)
+        && gpu.info.subgroup_min_size == RLS_LANES as u32
+        && gpu.info.subgroup_max_size == RLS_LANES as u32
+}
+
+/// linear_rls: rows per lane, columns per workgroup and lanes (fixed in the generated shader).
+const RLS_ROWS: usize = 8;
+const RLS_COLS: usize = 32;
+const RLS_LANES: usize = 8;
 
 /// linear_rl: 16 rows per lane, 16 columns per workgroup, `RL_LANES` lanes (one llvmpipe SIMD
 /// op covers 8 lanes).
@@ -133,6 +255,8 @@ pub(crate) struct Strided<'a> {
     pub m: usize,
     pub n: usize,
     pub k: usize,
+    /// x's rows hold zeros from k up to the next multiple of 4 (within `ldx`).
+    pub x_padded: bool,
 }
 
 pub(crate) fn launch_strided_rl(gpu: &Gpu, s: &Strided<'_>) -> Result<()> {
@@ -154,13 +278,17 @@ pub(crate) fn launch_strided_rl(gpu: &Gpu, s: &Strided<'_>) -> Result<()> {
         ldw: s.ldw as u32,
         skw: s.skw as u32,
     };
-    let groups = [
-        s.n.div_ceil(RL_COLS) as u32,
-        s.m.div_ceil(RL_ROWS * RL_LANES) as u32,
-        1,
-    ];
+    let wl = WLayout {
+        ldw: s.ldw,
+        skw: s.skw,
+        shift_w: s.w.elem_shift,
+        f16: false,
+        n: s.n,
+    };
+    let v = rl_variant(gpu, s.k, s.ldx, s.x.elem_shift, s.x_padded, wl);
+    let groups = [s.n.div_ceil(v.cols) as u32, s.m.div_ceil(v.rows) as u32, 1];
     gpu.launch(
-        rl_vec4(&LINEAR_RL, s.k, s.ldx, s.x.elem_shift),
+        v.kernel,
         &[("W_F16", 0.0), ("L", RL_LANES as f64)],
         &[s.x, s.w, s.x, s.x, s.x, s.out],
         bytemuck::bytes_of(&p),
@@ -242,23 +370,31 @@ pub fn linear(
     let gamma = gamma.map(|t| as_f32(gpu, t)).transpose()?;
     let w_f16 = w.dtype() == DType::F16;
     let flags = b.is_some() as u32 | ((gamma.is_some() as u32) << 1);
+    // Where linear_rls will run (x's alignment is checked per slice), it wins from 11 rows up.
+    let cl_max_rows = if subgroup_is_workgroup(gpu) && k.is_multiple_of(4) {
+        CL_MAX_ROWS_SUBGROUP
+    } else {
+        CL_MAX_ROWS
+    };
 
     let (kernel, rows_per_wg, cols_per_wg, constants): (
         &'static Kernel,
         usize,
         usize,
         Vec<(&str, f64)>,
-    ) = match (gpu.class, few_rows_kernel(m)) {
+    ) = match (gpu.class, few_rows_kernel(m, cl_max_rows)) {
         (AdapterClass::Cpu, Some((r, kern))) => (
             kern,
             *r,
             4 * CL_LANES,
             vec![("W_F16", w_f16 as u32 as f64), ("L", CL_LANES as f64)],
         ),
+        // The slices are planned for the smallest tile of the rows-per-lane variants; each
+        // launch then takes its own (below).
         (AdapterClass::Cpu, None) => (
             &LINEAR_RL,
-            RL_ROWS * RL_LANES,
-            RL_COLS,
+            (RL_ROWS * RL_LANES).min(RLS_ROWS * RLS_LANES),
+            RL_COLS.min(RLS_COLS),
             vec![("W_F16", w_f16 as u32 as f64), ("L", RL_LANES as f64)],
         ),
         (AdapterClass::Gpu, _) => (
@@ -312,13 +448,26 @@ pub fn linear(
                 ldw: k as u32,
                 skw: 1,
             };
+            let (kernel, rows_per_wg, cols_per_wg) = if std::ptr::eq(kernel, &LINEAR_RL) {
+                let wl = WLayout {
+                    ldw: k,
+                    skw: 1,
+                    shift_w: bw.elem_shift,
+                    f16: w_f16,
+                    n: nc,
+                };
+                let v = rl_variant(gpu, k, k, bx.elem_shift, false, wl);
+                (v.kernel, v.rows, v.cols)
+            } else {
+                (kernel, rows_per_wg, cols_per_wg)
+            };
             let groups = [
                 nc.div_ceil(cols_per_wg) as u32,
                 nr.div_ceil(rows_per_wg) as u32,
                 1,
             ];
             gpu.launch(
-                rl_vec4(kernel, k, k, bx.elem_shift),
+                kernel,
                 &constants,
                 &[&bx, &bw, &bb, &br, &bg, &bo],
                 bytemuck::bytes_of(&p),

@@ -101,6 +101,13 @@ impl Host {
                 100.0 * secs / total.max(1e-12)
             );
         }
+        let m = self.bufs.stats();
+        s += &format!(
+            "  buffers so far: {} fresh ({:.1} MB faulted in), {} reused\n",
+            m.fresh,
+            m.fresh_bytes as f64 / 1e6,
+            m.reuses
+        );
         Some(s)
     }
 

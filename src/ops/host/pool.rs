@@ -1,9 +1,11 @@
-//! Host buffers recycled by exact length. A forward pass allocates the same few shapes over and
-//! over (every block of a stack has the same activations); handing freed buffers back instead of
+//! Host buffers recycled by size. A forward pass allocates the same few shapes over and over
+//! (every block of a stack has the same activations); handing freed buffers back instead of
 //! returning them to the allocator removes the page faults that made the plain backend spend a
-//! third of its time in the kernel.
+//! third of its time in the kernel. A request takes the smallest idle buffer that holds it and is
+//! at most twice its size, so a stage with new shapes (the DPT heads after the aggregator) runs in
+//! the pages the stages before it touched instead of faulting in fresh ones.
 
-use std::collections::HashMap;
+use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};
 
 #[derive(Debug, Default, Clone, Copy)]
@@ -16,11 +18,17 @@ pub struct HostMemoryStats {
     pub pooled_bytes: u64,
     pub reuses: u64,
     pub fresh: u64,
+    /// Bytes of the buffers that came fresh from the allocator (each costs page faults).
+    pub fresh_bytes: u64,
 }
+
+/// A reused buffer may be this many times larger than the request.
+const MAX_OVERSIZE: usize = 2;
 
 #[derive(Default)]
 struct State {
-    free: HashMap<usize, Vec<Vec<f32>>>,
+    /// Idle buffers by their full length (every element initialised).
+    free: BTreeMap<usize, Vec<Vec<f32>>>,
     stats: HostMemoryStats,
 }
 
@@ -40,10 +48,23 @@ impl BufferPool {
 
     /// A buffer of exactly `len` floats with unspecified (but initialised) contents.
     pub fn take(self: &Arc<Self>, len: usize) -> PoolBuf {
-        let bytes = (len * 4) as u64;
         let reused = {
             let mut s = self.state.lock().unwrap();
-            let v = s.free.get_mut(&len).and_then(|l| l.pop());
+            let fit = s
+                .free
+                .range(len..=len.saturating_mul(MAX_OVERSIZE))
+                .next()
+                .map(|(&full, _)| full);
+            let v = fit.and_then(|full| {
+                let list = s.free.get_mut(&full)?;
+                let v = list.pop();
+                if list.is_empty() {
+                    s.free.remove(&full);
+                }
+                v
+            });
+            let held = v.as_ref().map_or(len, |v| v.len());
+            let bytes = (held * 4) as u64;
             s.stats.live_bytes += bytes;
             s.stats.peak_live_bytes = s.stats.peak_live_bytes.max(s.stats.live_bytes);
             if v.is_some() {
@@ -51,11 +72,25 @@ impl BufferPool {
                 s.stats.reuses += 1;
             } else {
                 s.stats.fresh += 1;
+                s.stats.fresh_bytes += bytes;
             }
             v
         };
+        let data = match reused {
+            Some(mut v) => {
+                let full = v.len();
+                v.truncate(len);
+                return PoolBuf {
+                    data: v,
+                    full,
+                    pool: Some(self.clone()),
+                };
+            }
+            None => fresh(len),
+        };
         PoolBuf {
-            data: reused.unwrap_or_else(|| fresh(len)),
+            data,
+            full: len,
             pool: Some(self.clone()),
         }
     }
@@ -74,6 +109,7 @@ impl BufferPool {
         s.stats.peak_live_bytes = s.stats.peak_live_bytes.max(s.stats.live_bytes);
         drop(s);
         PoolBuf {
+            full: data.len(),
             data,
             pool: Some(self.clone()),
         }
@@ -90,13 +126,19 @@ impl BufferPool {
         }
     }
 
-    fn give_back(&self, data: Vec<f32>) {
-        let bytes = (data.len() * 4) as u64;
+    /// Takes back a buffer whose first `full` elements were initialised when it was made.
+    fn give_back(&self, mut data: Vec<f32>, full: usize) {
+        debug_assert!(full >= data.len() && full <= data.capacity());
+        // SAFETY: elements `..full` were written when the buffer was made (`fresh` zeroes them,
+        // `adopt` takes an initialised vector) and truncating an `f32` vector leaves them as
+        // they were.
+        unsafe { data.set_len(full) };
+        let bytes = (full * 4) as u64;
         let mut s = self.state.lock().unwrap();
         s.stats.live_bytes -= bytes;
-        if s.stats.pooled_bytes + bytes <= self.cap_bytes && !data.is_empty() {
+        if s.stats.pooled_bytes + bytes <= self.cap_bytes && full > 0 {
             s.stats.pooled_bytes += bytes;
-            s.free.entry(data.len()).or_default().push(data);
+            s.free.entry(full).or_default().push(data);
         }
     }
 
@@ -156,23 +198,30 @@ impl Drop for Counted {
     }
 }
 
-/// A buffer that returns to its pool when dropped.
+/// A buffer that returns to its pool when dropped. `data` may be shorter than the buffer it
+/// came from; only its length is the tensor's.
 pub struct PoolBuf {
     pub data: Vec<f32>,
+    /// The buffer's initialised length (at least `data.len()`), restored when it goes back.
+    full: usize,
     pool: Option<Arc<BufferPool>>,
 }
 
 impl PoolBuf {
     /// A buffer outside any pool.
     pub fn unpooled(data: Vec<f32>) -> PoolBuf {
-        PoolBuf { data, pool: None }
+        PoolBuf {
+            full: data.len(),
+            data,
+            pool: None,
+        }
     }
 }
 
 impl Drop for PoolBuf {
     fn drop(&mut self) {
         if let Some(p) = self.pool.take() {
-            p.give_back(std::mem::take(&mut self.data));
+            p.give_back(std::mem::take(&mut self.data), self.full);
         }
     }
 }
@@ -182,7 +231,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn buffers_are_reused_by_length_and_counted() {
+    fn buffers_are_reused_by_size_and_counted() {
         let p = BufferPool::new(1 << 20);
         let a = p.take(100);
         let ptr = a.data.as_ptr();
@@ -196,7 +245,24 @@ mod tests {
         let c = p.take(101);
         assert_ne!(c.data.as_ptr(), ptr);
         assert_eq!(p.stats().peak_live_bytes, 804);
+        assert_eq!(p.stats().fresh_bytes, 804);
         drop((b, c));
+        // A smaller request takes the smallest idle buffer that holds it (the 100, not the
+        // 101), at its own length, and the buffer goes back whole.
+        let d = p.take(60);
+        assert_eq!(d.data.as_ptr(), ptr);
+        assert_eq!(d.data.len(), 60);
+        assert_eq!(p.stats().live_bytes, 400);
+        drop(d);
+        let e = p.take(100);
+        assert_eq!(e.data.as_ptr(), ptr);
+        assert_eq!(e.data.len(), 100);
+        drop(e);
+        // Past twice the request, a buffer is not used.
+        let f = p.take(40);
+        assert_ne!(f.data.as_ptr(), ptr);
+        assert_eq!(p.stats().fresh_bytes, 804 + 160);
+        drop(f);
         p.trim();
         assert_eq!(p.stats().pooled_bytes, 0);
         // Past the cap, freed buffers are not kept.
