@@ -26,6 +26,8 @@ enum Command {
     Reconstruct(cli::reconstruct::Args),
     /// Benchmarks (kernels, model stages, partitioner).
     Bench(cli::bench::Args),
+    /// Run the tiny VGGT fixture on this device and compare every output with the official one.
+    Selftest(cli::selftest::Args),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -47,6 +49,7 @@ fn main() -> anyhow::Result<()> {
         Command::Partition(a) => cli::partition::run(a),
         Command::Reconstruct(a) => cli::reconstruct::run(a),
         Command::Bench(a) => cli::bench::run(a),
+        Command::Selftest(a) => cli::selftest::run(a),
     };
     result.map_err(with_memory_advice)
 }

@@ -132,6 +132,11 @@ pub fn run(opts: &KernelOptions) -> anyhow::Result<()> {
                 let secs = time(&gpu, 1, l == lens[0], || {
                     attention_via(&gpu, &qkv, heads, None, None, r).expect("attention");
                 })?;
+                // Under DAVGGT_PROFILE=1, where the time went (warm-up and timed run together).
+                if let Some(p) = gpu.profile() {
+                    gpu.reset_profile();
+                    print!("{}", p.report());
+                }
                 let gflop = 4.0 * (l * l * d * heads) as f64 / 1e9;
                 let tag = if r == default { "(default route)" } else { "" };
                 println!(

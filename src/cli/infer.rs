@@ -115,20 +115,7 @@ fn go<B: Backend>(
         );
     }
     if let Some(out) = &a.dump {
-        let mut tensors = vec![(
-            "images".to_string(),
-            images.shape.clone(),
-            images.data.clone(),
-        )];
-        tensors.push((
-            "patch_start_idx".to_string(),
-            vec![1],
-            vec![cfg.aggregator.patch_start_idx() as f32],
-        ));
-        tensors.extend(davggt::scene::fixture_tensors(&host));
-        for (name, shape, data) in descriptor_tensors(b, &pred.patch_tokens)? {
-            tensors.push((name.to_string(), shape, data));
-        }
+        let tensors = dump_tensors(b, cfg, images, &pred, &host)?;
         let mut meta = BTreeMap::new();
         meta.insert("generator".into(), "davggt infer".into());
         meta.insert("backend".into(), b.name());
@@ -137,6 +124,35 @@ fn go<B: Backend>(
         eprintln!("wrote {} tensors to {}", tensors.len(), out.display());
     }
     Ok(())
+}
+
+/// A tensor as the dump writes it: name, shape, values.
+pub type NamedTensor = (String, Vec<usize>, Vec<f32>);
+
+/// Every output under the fixture's (official) names: the input, the patch start, the decoded
+/// predictions and the DA-VGGT descriptors. `selftest` compares the same list.
+pub fn dump_tensors<B: Backend>(
+    b: &B,
+    cfg: &Config,
+    images: &tensorfile::HostTensor,
+    pred: &davggt::model::Predictions<B::T>,
+    host: &davggt::model::HostOutputs,
+) -> Result<Vec<NamedTensor>> {
+    let mut tensors = vec![(
+        "images".to_string(),
+        images.shape.clone(),
+        images.data.clone(),
+    )];
+    tensors.push((
+        "patch_start_idx".to_string(),
+        vec![1],
+        vec![cfg.aggregator.patch_start_idx() as f32],
+    ));
+    tensors.extend(davggt::scene::fixture_tensors(host));
+    for (name, shape, data) in descriptor_tensors(b, &pred.patch_tokens)? {
+        tensors.push((name.to_string(), shape, data));
+    }
+    Ok(tensors)
 }
 
 type Named = (&'static str, Vec<usize>, Vec<f32>);

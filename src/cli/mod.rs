@@ -14,3 +14,4 @@ pub mod partition;
 pub mod preprocess;
 pub mod progress;
 pub mod reconstruct;
+pub mod selftest;

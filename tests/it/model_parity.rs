@@ -285,3 +285,77 @@ fn tiny_fixture_gpu_f16_weights() {
     drop(m);
     check_all(&gpu, &fx, "gpu-f16");
 }
+
+/// `davggt selftest` passes on the fixture as it is and fails, naming the output, when one
+/// expected tensor is moved past its tolerance.
+#[test]
+fn selftest_command_passes_and_catches_a_wrong_output() {
+    let Some(f) = fixture() else { return };
+    let out = common::davggt(&[
+        "selftest",
+        "--device",
+        "cpu",
+        "--fixture",
+        f.dir.to_str().unwrap(),
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("all outputs within"), "{stdout}");
+    for name in [
+        "depth",
+        "camera.pose_enc",
+        "world_points",
+        "descriptor.similarity",
+    ] {
+        assert!(
+            stdout
+                .lines()
+                .any(|l| l.trim_start().starts_with(name) && l.ends_with("ok")),
+            "{name} not compared: {stdout}"
+        );
+    }
+    // A copy of the fixture whose expected depth is off by 10× its tolerance at one pixel.
+    let dir = tempfile::tempdir().unwrap();
+    for file in ["config.json", "weights.safetensors", "tolerances.json"] {
+        std::fs::copy(f.dir.join(file), dir.path().join(file)).unwrap();
+    }
+    let (atol, _) = f.tol("depth");
+    let mut tensors: Vec<(String, Vec<usize>, Vec<f32>)> = f
+        .expected
+        .iter()
+        .map(|(k, t)| (k.clone(), t.shape.clone(), t.data.clone()))
+        .collect();
+    tensors.sort_by(|a, b| a.0.cmp(&b.0));
+    let depth = tensors.iter_mut().find(|t| t.0 == "depth").unwrap();
+    depth.2[7] += 10.0 * atol;
+    tensorfile::write(
+        &dir.path().join("expected.safetensors"),
+        &tensors,
+        &Default::default(),
+    )
+    .unwrap();
+    let out = common::davggt(&[
+        "selftest",
+        "--device",
+        "cpu",
+        "--fixture",
+        dir.path().to_str().unwrap(),
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(!out.status.success(), "{stdout}");
+    assert!(
+        stdout
+            .lines()
+            .any(|l| l.trim_start().starts_with("depth ") && l.ends_with("FAIL")),
+        "{stdout}"
+    );
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("1 output(s) outside"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
