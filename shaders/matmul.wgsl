@@ -2188,3 +2188,128 @@ fn linear_tiled(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
     store4(r + 2u, c, acc2);
     store4(r + 3u, c, acc3);
 }
+
+// linear_gt's slabs: [buffer][k of 8][128 rows or columns as 32 vec4s], x and W transposed.
+var<workgroup> gt_x: array<vec4<f32>, 512>;
+var<workgroup> gt_w: array<vec4<f32>, 512>;
+
+// Writes one invocation's loaded vec4s (4 k-values of row / column lr) into buffer `buf`.
+fn gt_stage(buf: u32, lr: u32, lq: u32, xv: vec4<f32>, wv: vec4<f32>) {
+    let v = lr / 4u;
+    let c = lr % 4u;
+    for (var j = 0u; j < 4u; j++) {
+        let i = (buf * 8u + lq * 4u + j) * 32u + v;
+        gt_x[i][c] = xv[j];
+        gt_w[i][c] = wv[j];
+    }
+}
+
+@compute @workgroup_size(16, 16)
+fn linear_gt(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let t = lid.y * 16u + lid.x;
+    let row0 = wid.y * 128u;
+    let col0 = wid.x * 128u;
+    // The global loads: invocation t brings row / column t / 2, k-quad t % 2 of the slab.
+    let lr = t / 2u;
+    let lq = t % 2u;
+    let xrow = row0 + lr;
+    let wcol = col0 + lr;
+    let xbase = (p.shift_x + min(xrow, p.m - 1u) * p.ldx) / 4u;
+    let wbase = (p.shift_w + min(wcol, p.n - 1u) * p.ldw) / 4u;
+    let k4 = p.k / 4u;
+    let slabs = (p.k + 7u) / 8u;
+    var acc: array<vec4<f32>, 16>;
+    for (var i = 0u; i < 16u; i++) { acc[i] = vec4<f32>(0.0); }
+    // Slab 0 into buffer 0.
+    var xv = vec4<f32>(0.0);
+    var wv = vec4<f32>(0.0);
+    if xrow < p.m && lq < k4 { xv = x4[xbase + lq]; }
+    if wcol < p.n && lq < k4 { let wi = wbase + lq; wv = w4[wi]; }
+    gt_stage(0u, lr, lq, xv, wv);
+    workgroupBarrier();
+    for (var s = 0u; s < slabs; s++) {
+        let buf = s % 2u;
+        let more = s + 1u < slabs;
+        if more {
+            let kq = (s + 1u) * 2u + lq;
+            xv = vec4<f32>(0.0);
+            wv = vec4<f32>(0.0);
+            if xrow < p.m && kq < k4 { xv = x4[xbase + kq]; }
+            if wcol < p.n && kq < k4 { let wi = wbase + kq; wv = w4[wi]; }
+        }
+        for (var kk = 0u; kk < 8u; kk++) {
+            let base = (buf * 8u + kk) * 32u;
+            let a0 = gt_x[base + lid.y];
+            let a1 = gt_x[base + 16u + lid.y];
+            let b0 = gt_w[base + lid.x];
+            let b1 = gt_w[base + 16u + lid.x];
+            let a = array<f32, 8>(a0.x, a0.y, a0.z, a0.w, a1.x, a1.y, a1.z, a1.w);
+            for (var i = 0u; i < 8u; i++) {
+                acc[2u * i] = fma(vec4<f32>(a[i]), b0, acc[2u * i]);
+                acc[2u * i + 1u] = fma(vec4<f32>(a[i]), b1, acc[2u * i + 1u]);
+            }
+        }
+        if more { gt_stage(1u - buf, lr, lq, xv, wv); }
+        workgroupBarrier();
+    }
+    for (var i = 0u; i < 8u; i++) {
+        let r = row0 + select(lid.y * 4u + i, 64u + lid.y * 4u + i - 4u, i >= 4u);
+        store4(r, col0 + lid.x * 4u, acc[2u * i]);
+        store4(r, col0 + 64u + lid.x * 4u, acc[2u * i + 1u]);
+    }
+}
+
+@compute @workgroup_size(16, 16)
+fn linear_gt16(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let t = lid.y * 16u + lid.x;
+    let row0 = wid.y * 128u;
+    let col0 = wid.x * 128u;
+    // The global loads: invocation t brings row / column t / 2, k-quad t % 2 of the slab.
+    let lr = t / 2u;
+    let lq = t % 2u;
+    let xrow = row0 + lr;
+    let wcol = col0 + lr;
+    let xbase = (p.shift_x + min(xrow, p.m - 1u) * p.ldx) / 4u;
+    let wbase = (p.shift_w + min(wcol, p.n - 1u) * p.ldw) / 4u;
+    let k4 = p.k / 4u;
+    let slabs = (p.k + 7u) / 8u;
+    var acc: array<vec4<f32>, 16>;
+    for (var i = 0u; i < 16u; i++) { acc[i] = vec4<f32>(0.0); }
+    // Slab 0 into buffer 0.
+    var xv = vec4<f32>(0.0);
+    var wv = vec4<f32>(0.0);
+    if xrow < p.m && lq < k4 { xv = x4[xbase + lq]; }
+    if wcol < p.n && lq < k4 { let wi = wbase + lq; let hw = w2[wi]; wv = vec4<f32>(unpack2x16float(hw.x), unpack2x16float(hw.y)); }
+    gt_stage(0u, lr, lq, xv, wv);
+    workgroupBarrier();
+    for (var s = 0u; s < slabs; s++) {
+        let buf = s % 2u;
+        let more = s + 1u < slabs;
+        if more {
+            let kq = (s + 1u) * 2u + lq;
+            xv = vec4<f32>(0.0);
+            wv = vec4<f32>(0.0);
+            if xrow < p.m && kq < k4 { xv = x4[xbase + kq]; }
+            if wcol < p.n && kq < k4 { let wi = wbase + kq; let hw = w2[wi]; wv = vec4<f32>(unpack2x16float(hw.x), unpack2x16float(hw.y)); }
+        }
+        for (var kk = 0u; kk < 8u; kk++) {
+            let base = (buf * 8u + kk) * 32u;
+            let a0 = gt_x[base + lid.y];
+            let a1 = gt_x[base + 16u + lid.y];
+            let b0 = gt_w[base + lid.x];
+            let b1 = gt_w[base + 16u + lid.x];
+            let a = array<f32, 8>(a0.x, a0.y, a0.z, a0.w, a1.x, a1.y, a1.z, a1.w);
+            for (var i = 0u; i < 8u; i++) {
+                acc[2u * i] = fma(vec4<f32>(a[i]), b0, acc[2u * i]);
+                acc[2u * i + 1u] = fma(vec4<f32>(a[i]), b1, acc[2u * i + 1u]);
+            }
+        }
+        if more { gt_stage(1u - buf, lr, lq, xv, wv); }
+        workgroupBarrier();
+    }
+    for (var i = 0u; i < 8u; i++) {
+        let r = row0 + select(lid.y * 4u + i, 64u + lid.y * 4u + i - 4u, i >= 4u);
+        store4(r, col0 + lid.x * 4u, acc[2u * i]);
+        store4(r, col0 + 64u + lid.x * 4u, acc[2u * i + 1u]);
+    }
+}

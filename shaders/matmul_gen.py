@@ -433,6 +433,91 @@ fn linear_rls{'16' if f16 else ''}(@builtin(workgroup_id) wid: vec3<u32>, @built
     sw("}")
 rls_body(False)
 rls_body(True)
+
+# linear_gt / linear_gt16: the GPU class's register-tiled kernel, for x rows 16-byte aligned,
+# k % 4 == 0 and W's rows aligned (8-byte for f16) and contiguous along k; linear_tiled takes
+# every other layout. A 128×128 output tile per workgroup of 16×16 invocations, each computing
+# 8×8 outputs split as two 4-row and two 4-column halves 64 apart (so the workgroup-memory
+# reads are vec4s with no two invocations of a quad reading the same bank twice); K staged in
+# slabs of 8 through double-buffered workgroup memory, loaded from global memory as one vec4
+# per invocation per operand and written transposed ([k][row], [k][column]); one barrier per
+# slab. Accumulation is f32.
+def gt_body(f16):
+    name = "linear_gt16" if f16 else "linear_gt"
+    wload = ("let hw = w2[wi]; wv = vec4<f32>(unpack2x16float(hw.x), unpack2x16float(hw.y));"
+             if f16 else "wv = w4[wi];")
+    w(f"""
+@compute @workgroup_size(16, 16)
+fn {name}(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {{
+    let t = lid.y * 16u + lid.x;
+    let row0 = wid.y * 128u;
+    let col0 = wid.x * 128u;
+    // The global loads: invocation t brings row / column t / 2, k-quad t % 2 of the slab.
+    let lr = t / 2u;
+    let lq = t % 2u;
+    let xrow = row0 + lr;
+    let wcol = col0 + lr;
+    let xbase = (p.shift_x + min(xrow, p.m - 1u) * p.ldx) / 4u;
+    let wbase = (p.shift_w + min(wcol, p.n - 1u) * p.ldw) / 4u;
+    let k4 = p.k / 4u;
+    let slabs = (p.k + 7u) / 8u;
+    var acc: array<vec4<f32>, 16>;
+    for (var i = 0u; i < 16u; i++) {{ acc[i] = vec4<f32>(0.0); }}
+    // Slab 0 into buffer 0.
+    var xv = vec4<f32>(0.0);
+    var wv = vec4<f32>(0.0);
+    if xrow < p.m && lq < k4 {{ xv = x4[xbase + lq]; }}
+    if wcol < p.n && lq < k4 {{ let wi = wbase + lq; {wload} }}
+    gt_stage(0u, lr, lq, xv, wv);
+    workgroupBarrier();
+    for (var s = 0u; s < slabs; s++) {{
+        let buf = s % 2u;
+        let more = s + 1u < slabs;
+        if more {{
+            let kq = (s + 1u) * 2u + lq;
+            xv = vec4<f32>(0.0);
+            wv = vec4<f32>(0.0);
+            if xrow < p.m && kq < k4 {{ xv = x4[xbase + kq]; }}
+            if wcol < p.n && kq < k4 {{ let wi = wbase + kq; {wload} }}
+        }}
+        for (var kk = 0u; kk < 8u; kk++) {{
+            let base = (buf * 8u + kk) * 32u;
+            let a0 = gt_x[base + lid.y];
+            let a1 = gt_x[base + 16u + lid.y];
+            let b0 = gt_w[base + lid.x];
+            let b1 = gt_w[base + 16u + lid.x];
+            let a = array<f32, 8>(a0.x, a0.y, a0.z, a0.w, a1.x, a1.y, a1.z, a1.w);
+            for (var i = 0u; i < 8u; i++) {{
+                acc[2u * i] = fma(vec4<f32>(a[i]), b0, acc[2u * i]);
+                acc[2u * i + 1u] = fma(vec4<f32>(a[i]), b1, acc[2u * i + 1u]);
+            }}
+        }}
+        if more {{ gt_stage(1u - buf, lr, lq, xv, wv); }}
+        workgroupBarrier();
+    }}
+    for (var i = 0u; i < 8u; i++) {{
+        let r = row0 + select(lid.y * 4u + i, 64u + lid.y * 4u + i - 4u, i >= 4u);
+        store4(r, col0 + lid.x * 4u, acc[2u * i]);
+        store4(r, col0 + 64u + lid.x * 4u, acc[2u * i + 1u]);
+    }}
+}}""")
+w("""
+// linear_gt's slabs: [buffer][k of 8][128 rows or columns as 32 vec4s], x and W transposed.
+var<workgroup> gt_x: array<vec4<f32>, 512>;
+var<workgroup> gt_w: array<vec4<f32>, 512>;
+
+// Writes one invocation's loaded vec4s (4 k-values of row / column lr) into buffer `buf`.
+fn gt_stage(buf: u32, lr: u32, lq: u32, xv: vec4<f32>, wv: vec4<f32>) {
+    let v = lr / 4u;
+    let c = lr % 4u;
+    for (var j = 0u; j < 4u; j++) {
+        let i = (buf * 8u + lq * 4u + j) * 32u + v;
+        gt_x[i][c] = xv[j];
+        gt_w[i][c] = wv[j];
+    }
+}""")
+gt_body(False)
+gt_body(True)
 src = "\n".join(o).replace("__RLC__", str(C)).replace("__RLR__", str(R))
 import sys
 # Both files go to the folder given (the tests regenerate into a temporary one), else beside

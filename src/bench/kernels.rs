@@ -110,6 +110,19 @@ pub fn run(opts: &KernelOptions) -> anyhow::Result<()> {
         println!("linear, the other variant ({other:?}) on the same adapter");
         bench_linear(&g2, &format!("{other:?} variant"), &shapes[..1])?;
         drop(g2);
+        // The GPU class's simple 64×64-tile kernel beside its register-tiled one.
+        let g3 = Gpu::new_headless(GpuOptions {
+            force_class: Some(AdapterClass::Gpu),
+            simple_gpu_linear: true,
+            ..opts.gpu.clone()
+        })?;
+        println!("linear, the GPU class's 64x64-tile kernel (linear_tiled)");
+        let simple: &[(usize, usize, usize)] = match gpu.class {
+            AdapterClass::Gpu => &shapes,
+            AdapterClass::Cpu => &shapes[..1],
+        };
+        bench_linear(&g3, "Gpu 64x64 tiles", simple)?;
+        drop(g3);
     }
     if on("attention") {
         println!("attention  16 heads x 64, FLOPs = 4·L²·d·heads");

@@ -81,6 +81,9 @@ pub struct GpuOptions {
     /// Open the device without subgroup operations even where the adapter has them (the tests
     /// use this to run the kernels written for devices without them).
     pub no_subgroups: bool,
+    /// On the GPU class, run every Linear on the simple 64×64-tile kernel instead of the
+    /// register-tiled one (the tests and `bench kernels` compare the two).
+    pub simple_gpu_linear: bool,
 }
 
 /// Parses a byte size: a plain number, or one with a suffix K/M/G/T (powers of 1000) or
@@ -134,6 +137,8 @@ pub struct Gpu {
     pub features: wgpu::Features,
     pub limits: KernelLimits,
     pub class: AdapterClass,
+    /// See [`GpuOptions::simple_gpu_linear`].
+    pub simple_gpu_linear: bool,
     pub alloc: Arc<Allocator>,
     pub(crate) pipelines: Arc<PipelineCache>,
     pub(crate) recorder: Arc<Recorder>,
@@ -264,6 +269,7 @@ impl Gpu {
         if let Some(c) = options.force_class {
             gpu.class = c;
         }
+        gpu.simple_gpu_linear = options.simple_gpu_linear;
         gpu.alloc.set_budget(options.memory_budget);
         Ok(gpu)
     }
@@ -340,6 +346,7 @@ impl Gpu {
             features,
             limits,
             class,
+            simple_gpu_linear: false,
             alloc,
             pipelines: Arc::new(PipelineCache::default()),
             recorder,

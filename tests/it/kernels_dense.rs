@@ -268,6 +268,10 @@ fn linear_odd_shapes(class: AdapterClass, no_subgroups: bool) {
     let Some(g) = gpu_variant(class, no_subgroups) else {
         return;
     };
+    linear_odd_shapes_on(&g, class);
+}
+
+fn linear_odd_shapes_on(g: &Gpu, class: AdapterClass) {
     assert_eq!(g.class, class);
     let mut seed = 100;
     // m = 1..11 take the few-rows kernels on CPU adapters (1, 2, 4 and 8 rows per workgroup,
@@ -278,7 +282,7 @@ fn linear_odd_shapes(class: AdapterClass, no_subgroups: bool) {
         for k in [1, 3, 67, 68, 384] {
             for n in [1, 5, 97] {
                 seed += 10;
-                check_linear(&g, m, k, n, seed, false);
+                check_linear(g, m, k, n, seed, false);
             }
         }
     }
@@ -295,9 +299,65 @@ fn linear_rows_per_lane_variant_without_subgroups_odd_shapes() {
     linear_odd_shapes(AdapterClass::Cpu, true);
 }
 
+/// The GPU class: k = 68 and 384 take the register-tiled linear_gt, the others linear_tiled.
 #[test]
 fn linear_tiled_variant_odd_shapes() {
     linear_odd_shapes(AdapterClass::Gpu, false);
+}
+
+/// The GPU class with every Linear on the simple 64×64-tile kernel.
+#[test]
+fn linear_simple_tiled_variant_odd_shapes() {
+    let Some(g) = common::gpu_with(GpuOptions {
+        force_class: Some(AdapterClass::Gpu),
+        simple_gpu_linear: true,
+        ..Default::default()
+    }) else {
+        return;
+    };
+    linear_odd_shapes_on(&g, AdapterClass::Gpu);
+}
+
+/// For each `(k, n, f16 weights, kernel)`: an m-row Linear matches the reference and ran on
+/// `kernel` (the device must profile).
+fn check_linear_launches(g: &Gpu, m: usize, cases: &[(usize, usize, bool, &str)]) {
+    for &(k, n, f16, kernel) in cases {
+        if f16 && !g.has_f16() {
+            continue;
+        }
+        let _ = g.profile();
+        g.reset_profile();
+        check_linear(g, m, k, n, 90 + k as u64, f16);
+        let p = g.profile().unwrap();
+        assert!(
+            p.rows.iter().any(|r| r.kernel == kernel),
+            "m = {m}, k = {k}, f16 = {f16}: {kernel} not launched: {:?}",
+            p.rows.iter().map(|r| &r.kernel).collect::<Vec<_>>()
+        );
+    }
+}
+
+/// On the GPU class the register-tiled kernels run where x and W are aligned, linear_tiled
+/// elsewhere and everywhere under `simple_gpu_linear`.
+#[test]
+fn linear_gpu_variants_are_each_launched() {
+    for simple in [false, true] {
+        let Some(g) = common::gpu_with(GpuOptions {
+            force_class: Some(AdapterClass::Gpu),
+            profile: true,
+            simple_gpu_linear: simple,
+            ..Default::default()
+        }) else {
+            return;
+        };
+        let gt = |name: &'static str| if simple { "matmul.linear_tiled" } else { name };
+        let cases: &[(usize, usize, bool, &str)] = &[
+            (67, 5, false, "matmul.linear_tiled"),
+            (68, 131, false, gt("matmul.linear_gt")),
+            (68, 5, true, gt("matmul.linear_gt16")),
+        ];
+        check_linear_launches(&g, 131, cases);
+    }
 }
 
 #[test]
@@ -360,20 +420,7 @@ fn linear_rows_per_lane_variants_are_each_launched() {
             (68, 5, false, f32_w),
             (68, 5, true, f16_w),
         ];
-        for &(k, n, f16, kernel) in cases {
-            if f16 && !g.has_f16() {
-                continue;
-            }
-            let _ = g.profile();
-            g.reset_profile();
-            check_linear(&g, 53, k, n, 90, f16);
-            let p = g.profile().unwrap();
-            assert!(
-                p.rows.iter().any(|r| r.kernel == kernel),
-                "k = {k}, f16 = {f16}: {kernel} not launched: {:?}",
-                p.rows.iter().map(|r| &r.kernel).collect::<Vec<_>>()
-            );
-        }
+        check_linear_launches(&g, 53, cases);
         // Unfused attention: S = Q·Kᵀ reads K along k (the vec4-W variant), P·V reads V in
         // place along columns (linear_rl4c); attention_matches_cpu_odd_shapes checks the values.
         let _ = g.profile();

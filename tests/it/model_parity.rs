@@ -227,6 +227,20 @@ fn tiny_fixture_gpu_every_output_and_intermediate() {
 
 /// `davggt infer --cpu --input-tensor … --dump …` end to end: every tensor of the fixture's
 /// `expected.safetensors`, same names and shapes, within tolerance.
+/// The GPU class's kernels (register-tiled Linear, workgroup-tiled attention and convolutions)
+/// forced on whatever adapter there is: the kernels a real GPU runs, at the fixture's tolerances.
+#[test]
+fn tiny_fixture_gpu_class_kernels_every_output_and_intermediate() {
+    let Some(fx) = fixture() else { return };
+    let Some(gpu) = common::gpu_with(davggt::GpuOptions {
+        force_class: Some(davggt::gpu::AdapterClass::Gpu),
+        ..Default::default()
+    }) else {
+        return;
+    };
+    check_all(&gpu, &fx, "gpu class");
+}
+
 #[test]
 fn infer_cli_dump_matches_the_fixture() {
     let Some(fx) = fixture() else { return };

@@ -69,6 +69,22 @@ const LINEAR_RLS16: Kernel = Kernel {
     storage: STORAGE,
     has_params: true,
 };
+const LINEAR_GT: Kernel = Kernel {
+    name: "matmul.linear_gt",
+    source: SRC,
+    entry: "linear_gt",
+    storage: STORAGE,
+    has_params: true,
+};
+const LINEAR_GT16: Kernel = Kernel {
+    name: "matmul.linear_gt16",
+    source: SRC,
+    entry: "linear_gt16",
+    storage: STORAGE,
+    has_params: true,
+};
+/// linear_gt's output tile (rows = columns).
+const GT_TILE: usize = 128;
 const LINEAR_TILED: Kernel = Kernel {
     name: "matmul.linear_tiled",
     source: SRC,
@@ -397,10 +413,11 @@ pub fn linear(
             RL_COLS.min(RLS_COLS),
             vec![("W_F16", w_f16 as u32 as f64), ("L", RL_LANES as f64)],
         ),
+        // Slices planned for the smaller tile; each launch takes its own (below).
         (AdapterClass::Gpu, _) => (
             &LINEAR_TILED,
-            4 * TILE_TY,
-            4 * TILE_TX,
+            (4 * TILE_TY).min(GT_TILE),
+            (4 * TILE_TX).min(GT_TILE),
             vec![
                 ("W_F16", w_f16 as u32 as f64),
                 ("TX", TILE_TX as f64),
@@ -458,6 +475,15 @@ pub fn linear(
                 };
                 let v = rl_variant(gpu, k, k, bx.elem_shift, false, wl);
                 (v.kernel, v.rows, v.cols)
+            } else if std::ptr::eq(kernel, &LINEAR_TILED)
+                && !gpu.simple_gpu_linear
+                && k.is_multiple_of(4)
+                && bx.elem_shift.is_multiple_of(4)
+                && bw.elem_shift.is_multiple_of(4)
+            {
+                // Register-tiled: x and W read as vec4s along k (both rows are k long).
+                let gt = if w_f16 { &LINEAR_GT16 } else { &LINEAR_GT };
+                (gt, GT_TILE, GT_TILE)
             } else {
                 (kernel, rows_per_wg, cols_per_wg)
             };
