@@ -32,7 +32,9 @@ fn small_binding_gpu() -> Option<davggt::Gpu> {
 }
 
 /// The adapter as it is, plus the same adapter forced to the other kernel class, so that both
-/// the lavapipe-shaped kernels (conv_rl) and the GPU-shaped ones are checked on every case.
+/// the lavapipe-shaped kernels (conv_rls, or conv_rl without subgroups) and the GPU-shaped ones
+/// are checked on every case; plus the CPU class opened without subgroup operations, where
+/// conv_rls would run, so conv_rl is checked too.
 fn both_classes(max_binding: Option<u64>) -> Vec<davggt::Gpu> {
     let Some(g) = common::gpu_with(GpuOptions {
         max_binding_override: max_binding,
@@ -50,7 +52,21 @@ fn both_classes(max_binding: Option<u64>) -> Vec<davggt::Gpu> {
         ..Default::default()
     })
     .expect("the same adapter opens twice");
-    vec![g, h]
+    let mut v = vec![g, h];
+    if v.iter().any(|g| {
+        g.class == AdapterClass::Cpu && g.features.contains(wgpu::Features::SUBGROUP)
+    }) {
+        v.push(
+            common::gpu_with(GpuOptions {
+                max_binding_override: max_binding,
+                force_class: Some(AdapterClass::Cpu),
+                no_subgroups: true,
+                ..Default::default()
+            })
+            .expect("the same adapter opens without subgroups"),
+        );
+    }
+    v
 }
 
 fn f16_round(v: &[f32]) -> Vec<f32> {
@@ -559,6 +575,37 @@ fn conv2d_on_unaligned_views() {
             &want.data,
             4e-7 * ci as f32,
             1e-5,
+        );
+    }
+}
+
+/// On a CPU adapter whose subgroups are 8 lanes, the rows-per-lane convolution is conv_rls
+/// (conv_subgroup.wgsl); opened without subgroups it is conv_rl. Both match the reference.
+#[test]
+fn conv_rows_per_lane_takes_the_subgroup_variant_where_it_can() {
+    for no_subgroups in [false, true] {
+        let Some(g) = common::gpu_with(GpuOptions {
+            force_class: Some(AdapterClass::Cpu),
+            profile: true,
+            no_subgroups,
+            ..Default::default()
+        }) else {
+            return;
+        };
+        let sub = g.features.contains(wgpu::Features::SUBGROUP)
+            && g.info.subgroup_min_size == 8
+            && g.info.subgroup_max_size == 8;
+        let _ = g.profile();
+        g.reset_profile();
+        // conv_rl's 3×3 case: Cin % 4 == 0, 130 output channels, a ragged pixel block.
+        check_conv(&g, cc(1, 8, 7, 9, 130, 3, 1, 1, true), 31, false);
+        let p = g.profile().unwrap();
+        let ran_subgroup = p.rows.iter().any(|r| r.kernel == "conv_subgroup");
+        assert_eq!(
+            ran_subgroup,
+            sub && !no_subgroups,
+            "no_subgroups = {no_subgroups}: {:?}",
+            p.rows.iter().map(|r| &r.kernel).collect::<Vec<_>>()
         );
     }
 }

@@ -32,20 +32,22 @@ struct Variant {
     b16: bool,
 }
 
-fn source(v: Variant) -> &'static str {
-    static SRCS: [OnceLock<String>; 4] = [
-        OnceLock::new(),
-        OnceLock::new(),
-        OnceLock::new(),
-        OnceLock::new(),
-    ];
+/// conv_rls (conv_rl with its x loads shared over the subgroup), generated from conv.wgsl into
+/// a module of its own: naga rejects a whole module that uses subgroup operations on a device
+/// without them.
+const SRC_SUBGROUP: &str = include_str!("../../../shaders/conv_subgroup.wgsl");
+
+/// The source of one storage variant of conv.wgsl, or of conv_subgroup.wgsl with `subgroup`.
+fn source(v: Variant, subgroup: bool) -> &'static str {
+    static SRCS: [OnceLock<String>; 8] = [const { OnceLock::new() }; 8];
+    let base = if subgroup { SRC_SUBGROUP } else { SRC };
     let i = v.w16 as usize + 2 * v.b16 as usize;
     if i == 0 {
-        return SRC;
+        return base;
     }
-    SRCS[i].get_or_init(|| {
+    SRCS[i + 4 * subgroup as usize].get_or_init(|| {
         let mut s = String::from("enable f16;\n");
-        let mut body = SRC.to_string();
+        let mut body = base.to_string();
         if v.w16 {
             body = body.replace("alias wtype = f32;", "alias wtype = f16;");
         }
@@ -57,17 +59,21 @@ fn source(v: Variant) -> &'static str {
     })
 }
 
-fn kernel(entry: &'static str, v: Variant) -> Kernel {
+fn kernel(entry: &'static str, v: Variant, subgroup: bool) -> Kernel {
     // The pipeline cache keys on name + entry, so each storage variant needs its own name.
-    let name = match (v.w16, v.b16) {
-        (false, false) => "conv",
-        (true, false) => "conv_w16",
-        (false, true) => "conv_b16",
-        (true, true) => "conv_w16_b16",
+    let name = match (subgroup, v.w16, v.b16) {
+        (false, false, false) => "conv",
+        (false, true, false) => "conv_w16",
+        (false, false, true) => "conv_b16",
+        (false, true, true) => "conv_w16_b16",
+        (true, false, false) => "conv_subgroup",
+        (true, true, false) => "conv_subgroup_w16",
+        (true, false, true) => "conv_subgroup_b16",
+        (true, true, true) => "conv_subgroup_w16_b16",
     };
     Kernel {
         name,
-        source: source(v),
+        source: source(v, subgroup),
         entry,
         storage: ACCESS,
         has_params: true,
@@ -399,7 +405,11 @@ fn run(gpu: &Gpu, g: &Geometry, x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> R
         // Without a bias the weight buffer stands in for the (unread) bias binding.
         b16: b.map_or(w.dtype(), |b| b.dtype()) == DType::F16,
     };
-    let k = kernel(g.op.entry(), v);
+    // conv_rl with the x loads shared over the subgroup where a workgroup is one subgroup.
+    let k = match g.op {
+        Op::Rl(_) if super::matmul::subgroup_is_workgroup(gpu) => kernel("conv_rls", v, true),
+        op => kernel(op.entry(), v, false),
+    };
     let pl = plan(gpu, g, w.dtype())?;
     // conv_rl reads the weight as [rows, taps, Cin]: a transpose of Conv2d's [Cout, Cin, kh·kw]
     // (nothing to do for 1×1) and of ConvTranspose2d's [Cin, Cout·k·k].

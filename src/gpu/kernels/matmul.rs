@@ -212,9 +212,10 @@ struct RlVariant {
     cols: usize,
 }
 
-/// Whether the subgroup variants may run: subgroup operations are available and every
-/// subgroup has exactly `RLS_LANES` lanes, the workgroup size they are written for.
-fn subgroup_is_workgroup(gpu: &Gpu) -> bool {
+/// Whether the subgroup variants (linear_rls, conv_rls) may run: subgroup operations are
+/// available and every subgroup has exactly `RLS_LANES` lanes, the workgroup size they are
+/// written for.
+pub(crate) fn subgroup_is_workgroup(gpu: &Gpu) -> bool {
     gpu.features.contains(wgpu::Features::SUBGROUP)
         && gpu.info.subgroup_min_size == RLS_LANES as u32
         && gpu.info.subgroup_max_size == RLS_LANES as u32
