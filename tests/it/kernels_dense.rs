@@ -394,17 +394,9 @@ fn linear_f16_weights() {
 #[test]
 fn linear_rows_per_lane_variants_are_each_launched() {
     for no_subgroups in [false, true] {
-        let Some(g) = common::gpu_with(GpuOptions {
-            force_class: Some(AdapterClass::Cpu),
-            profile: true,
-            no_subgroups,
-            ..Default::default()
-        }) else {
+        let Some((g, sub)) = common::cpu_class_profiled(no_subgroups) else {
             return;
         };
-        let sub = g.features.contains(wgpu::Features::SUBGROUP)
-            && g.info.subgroup_min_size == 8
-            && g.info.subgroup_max_size == 8;
         assert!(!(no_subgroups && sub));
         if !no_subgroups && !sub {
             eprintln!("SKIPPED: linear_rls (adapter subgroups are not 8 lanes)");

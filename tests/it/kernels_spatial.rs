@@ -53,9 +53,9 @@ fn both_classes(max_binding: Option<u64>) -> Vec<davggt::Gpu> {
     })
     .expect("the same adapter opens twice");
     let mut v = vec![g, h];
-    if v.iter().any(|g| {
-        g.class == AdapterClass::Cpu && g.features.contains(wgpu::Features::SUBGROUP)
-    }) {
+    if v.iter()
+        .any(|g| g.class == AdapterClass::Cpu && g.features.contains(wgpu::Features::SUBGROUP))
+    {
         v.push(
             common::gpu_with(GpuOptions {
                 max_binding_override: max_binding,
@@ -584,17 +584,9 @@ fn conv2d_on_unaligned_views() {
 #[test]
 fn conv_rows_per_lane_takes_the_subgroup_variant_where_it_can() {
     for no_subgroups in [false, true] {
-        let Some(g) = common::gpu_with(GpuOptions {
-            force_class: Some(AdapterClass::Cpu),
-            profile: true,
-            no_subgroups,
-            ..Default::default()
-        }) else {
+        let Some((g, sub)) = common::cpu_class_profiled(no_subgroups) else {
             return;
         };
-        let sub = g.features.contains(wgpu::Features::SUBGROUP)
-            && g.info.subgroup_min_size == 8
-            && g.info.subgroup_max_size == 8;
         let _ = g.profile();
         g.reset_profile();
         // conv_rl's 3×3 case: Cin % 4 == 0, 130 output channels, a ragged pixel block.

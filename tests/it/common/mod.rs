@@ -70,6 +70,21 @@ pub fn gpu_with(opts: GpuOptions) -> Option<Gpu> {
     }
 }
 
+/// The CPU kernel class on the default adapter, profiling, with or without subgroup operations,
+/// and whether its subgroups are the 8 lanes the subgroup kernels (linear_rls, conv_rls) need.
+pub fn cpu_class_profiled(no_subgroups: bool) -> Option<(Gpu, bool)> {
+    let g = gpu_with(GpuOptions {
+        force_class: Some(davggt::gpu::AdapterClass::Cpu),
+        profile: true,
+        no_subgroups,
+        ..Default::default()
+    })?;
+    let eight = g.features.contains(wgpu::Features::SUBGROUP)
+        && g.info.subgroup_min_size == 8
+        && g.info.subgroup_max_size == 8;
+    Some((g, eight))
+}
+
 /// The built `davggt` binary, with no weights from the caller's environment (a run must name
 /// them) and a runtime directory for the Vulkan loader.
 pub fn davggt_cmd() -> Command {
