@@ -52,7 +52,7 @@ fn generated_shaders_match_their_generator() {
     for (generator, files) in [
         (
             "matmul_gen.py",
-            &["matmul.wgsl", "matmul_subgroup.wgsl"][..],
+            &["matmul.wgsl", "matmul_subgroup.wgsl", "matmul_tiles.rs"][..],
         ),
         ("conv_gen.py", &["conv_subgroup.wgsl"][..]),
     ] {
@@ -87,7 +87,13 @@ fn regenerate_and_compare(
     );
     for name in files {
         let want = std::fs::read_to_string(out.join(name)).unwrap();
-        let have = std::fs::read_to_string(shaders.join(name)).unwrap();
+        // The launcher's tile sizes live beside their launcher, the shaders in shaders/.
+        let committed = if name.ends_with(".rs") {
+            shaders.join("../src/gpu/kernels").join(name)
+        } else {
+            shaders.join(name)
+        };
+        let have = std::fs::read_to_string(&committed).unwrap();
         assert!(
             want == have,
             "shaders/{name} differs from what shaders/{generator} writes: run it and commit"

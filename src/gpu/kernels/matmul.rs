@@ -8,6 +8,11 @@ use super::elementwise::{as_f32, shape_err, slices};
 use crate::gpu::{Access, AdapterClass, Binding, DType, Gpu, Kernel, Result, Tensor};
 use crate::ops::Epilogue;
 
+// The tile sizes, written by shaders/matmul_gen.py with the shaders.
+#[path = "matmul_tiles.rs"]
+mod tiles;
+use tiles::{GT_TILE, RL_COLS, RL_ROWS, RLS_COLS, RLS_LANES, RLS_ROWS, RLW_COLS, RLW_ROWS};
+
 const SRC: &str = include_str!("../../../shaders/matmul.wgsl");
 /// The subgroup variants, in a module of their own: naga rejects a whole module that uses
 /// subgroup operations on a device without them.
@@ -83,8 +88,6 @@ const LINEAR_GT16: Kernel = Kernel {
     storage: STORAGE,
     has_params: true,
 };
-/// linear_gt's output tile (rows = columns).
-const GT_TILE: usize = 128;
 const LINEAR_TILED: Kernel = Kernel {
     name: "matmul.linear_tiled",
     source: SRC,
@@ -201,7 +204,8 @@ fn rl_variant(
     }
     RlVariant {
         kernel: if w.f16 { &LINEAR_RLW16 } else { &LINEAR_RLW },
-        ..scalar_x
+        rows: RLW_ROWS * RL_LANES,
+        cols: RLW_COLS,
     }
 }
 
@@ -221,15 +225,7 @@ pub(crate) fn subgroup_is_workgroup(gpu: &Gpu) -> bool {
         && gpu.info.subgroup_max_size == RLS_LANES as u32
 }
 
-/// linear_rls: rows per lane, columns per workgroup and lanes (fixed in the generated shader).
-const RLS_ROWS: usize = 8;
-const RLS_COLS: usize = 32;
-const RLS_LANES: usize = 8;
-
-/// linear_rl: 16 rows per lane, 16 columns per workgroup, `RL_LANES` lanes (one llvmpipe SIMD
-/// op covers 8 lanes).
-const RL_ROWS: usize = 16;
-const RL_COLS: usize = 16;
+/// The rows-per-lane kernels' workgroup size `L` (one llvmpipe SIMD op covers 8 lanes).
 const RL_LANES: usize = 8;
 /// linear_tiled: TX × TY invocations with 4×4 outputs each, K slabs of BK.
 const TILE_TX: usize = 16;
@@ -410,8 +406,8 @@ pub fn linear(
         // launch then takes its own (below).
         (AdapterClass::Cpu, None) => (
             &LINEAR_RL,
-            (RL_ROWS * RL_LANES).min(RLS_ROWS * RLS_LANES),
-            RL_COLS.min(RLS_COLS),
+            (RL_ROWS.min(RLW_ROWS) * RL_LANES).min(RLS_ROWS * RLS_LANES),
+            RL_COLS.min(RLW_COLS).min(RLS_COLS),
             vec![("W_F16", w_f16 as u32 as f64), ("L", RL_LANES as f64)],
         ),
         // Slices planned for the smaller tile; each launch takes its own (below).
