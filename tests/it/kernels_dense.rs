@@ -426,7 +426,12 @@ fn linear_rows_per_lane_variants_are_each_launched() {
             .unwrap();
         attention_via(&g, &qkv, heads, None, None, Route::Unfused).unwrap();
         let p = g.profile().unwrap();
-        for kernel in [f32_w, "matmul.linear_rl4c"] {
+        let softmax = if sub {
+            "attention.softmax_rows_sg"
+        } else {
+            "attention.softmax_rows"
+        };
+        for kernel in [f32_w, "matmul.linear_rl4c", softmax] {
             assert!(
                 p.rows.iter().any(|r| r.kernel == kernel),
                 "attention: {kernel} not launched: {:?}",
@@ -581,6 +586,23 @@ fn check_attention(g: &Gpu, c: &AttnCase, seed: u64) {
 #[test]
 fn attention_matches_cpu_odd_shapes() {
     let Some(g) = common::gpu() else { return };
+    attention_odd_shapes(&g);
+}
+
+/// The same without subgroup operations (the workgroup-tree softmax and linear_rlw on CPU
+/// adapters).
+#[test]
+fn attention_without_subgroups_matches_cpu_odd_shapes() {
+    let Some(g) = common::gpu_with(GpuOptions {
+        no_subgroups: true,
+        ..Default::default()
+    }) else {
+        return;
+    };
+    attention_odd_shapes(&g);
+}
+
+fn attention_odd_shapes(g: &Gpu) {
     let mut seed = 1;
     for (b, l, heads, d) in [
         (1, 1, 1, 8),
@@ -594,7 +616,7 @@ fn attention_matches_cpu_odd_shapes() {
         for (norm, rope) in [(false, false), (true, true), (false, true)] {
             seed += 1;
             check_attention(
-                &g,
+                g,
                 &AttnCase {
                     b,
                     l,
@@ -607,7 +629,7 @@ fn attention_matches_cpu_odd_shapes() {
             );
         }
     }
-    let (x, _) = up(&g, &common::rand_vec(2 * 3 * 30, 1), &[2, 3, 30]);
+    let (x, _) = up(g, &common::rand_vec(2 * 3 * 30, 1), &[2, 3, 30]);
     assert!(
         g.attention(&x, 4, None, None).is_err(),
         "30 = 3·C with C % 4 ≠ 0"

@@ -40,6 +40,17 @@ const FLASH: Kernel = Kernel {
     has_params: true,
 };
 
+/// The row softmax for devices whose subgroup is the workgroup (vec4 loads, subgroup
+/// reductions), in a module of its own: naga rejects a whole module that uses subgroup
+/// operations on a device without them.
+const SOFTMAX_ROWS_SG: Kernel = Kernel {
+    name: "attention.softmax_rows_sg",
+    source: include_str!("../../../shaders/softmax_subgroup.wgsl"),
+    entry: "softmax_rows_sg",
+    storage: &[Access::ReadWrite],
+    has_params: true,
+};
+
 const SOFTMAX_ROWS: Kernel = Kernel {
     name: "attention.softmax_rows",
     source: SRC,
@@ -424,7 +435,15 @@ fn unfused(
                     ld: ls as u32,
                     _pad: [0; 3],
                 };
-                gpu.launch(&SOFTMAX_ROWS, &[], &[&sb], bytemuck::bytes_of(&p), grid)?;
+                // Score rows are padded to a multiple of 4; aligned, they take the subgroup form.
+                let softmax = if super::matmul::subgroup_is_workgroup(gpu)
+                    && sb.elem_shift.is_multiple_of(4)
+                {
+                    &SOFTMAX_ROWS_SG
+                } else {
+                    &SOFTMAX_ROWS
+                };
+                gpu.launch(softmax, &[], &[&sb], bytemuck::bytes_of(&p), grid)?;
                 let ob = out.bind_elems(gpu, (b * l + q0) * c, nq * c)?;
                 launch_strided_rl(
                     gpu,
