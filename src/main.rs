@@ -30,14 +30,65 @@ enum Command {
     Selftest(cli::selftest::Args),
 }
 
-fn main() -> anyhow::Result<()> {
+/// Set to 1 for a stack trace under an error's message (`RUST_BACKTRACE` alone does not print
+/// one: a user error is a message, not a crash).
+const BACKTRACE_ENV: &str = "DAVGGT_BACKTRACE";
+
+fn main() -> std::process::ExitCode {
+    let want_trace = std::env::var_os(BACKTRACE_ENV).is_some_and(|v| !v.is_empty() && v != "0");
+    if want_trace {
+        // SAFETY: first thing in main, before any other thread exists.
+        unsafe { std::env::set_var("RUST_LIB_BACKTRACE", "1") };
+    }
+    if device_select_can_only_complain() {
+        // SAFETY: as above, no other thread yet.
+        unsafe { std::env::set_var("NODEVICE_SELECT", "1") };
+    }
+    use std::io::IsTerminal;
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_env("DAVGGT_LOG")
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
         )
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
+        .event_format(cli::log_format::Plain)
         .init();
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("{}", error_text(&e, want_trace));
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+/// Mesa's Vulkan device-select layer (an implicit layer every Mesa install enables) asks the
+/// Wayland compositor which GPU is the default, and without a runtime directory prints
+/// "error: XDG_RUNTIME_DIR is invalid or not set" (twice per instance) to our stderr. It only
+/// reorders adapters, which davggt chooses itself (`--adapter`, `DAVGGT_ADAPTER`), so where it
+/// can only complain it is switched off, unless the user set its own variables.
+fn device_select_can_only_complain() -> bool {
+    let runtime_dir_ok = std::env::var_os("XDG_RUNTIME_DIR")
+        .is_some_and(|d| !d.is_empty() && std::path::Path::new(&d).is_dir());
+    !runtime_dir_ok
+        && std::env::var_os("NODEVICE_SELECT").is_none()
+        && std::env::var_os("MESA_VK_DEVICE_SELECT").is_none()
+}
+
+/// `error: message` and one `caused by:` line per cause; the trace only when asked for.
+fn error_text(e: &anyhow::Error, with_trace: bool) -> String {
+    let mut s = format!("error: {e}");
+    for cause in e.chain().skip(1) {
+        s += &format!("\n  caused by: {cause}");
+    }
+    if with_trace {
+        s += &format!("\n\nstack backtrace:\n{}", e.backtrace());
+    }
+    s
+}
+
+fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
     #[cfg(unix)]
     clean_up_on_interrupt();

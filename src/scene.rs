@@ -12,8 +12,8 @@ pub use crate::geometry::camera::{Camera, FrameWindow, Intrinsics, Mat3x4};
 use crate::geometry::{camera, pose};
 use crate::model::HostOutputs;
 
-/// A model input size, named so neither order is assumed.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// A model input size, named so neither order is assumed (JSON: `{"width": …, "height": …}`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct ImageSize {
     pub width: usize,
     pub height: usize,

@@ -15,6 +15,27 @@ pub struct Args {
     adapter: Option<String>,
 }
 
+/// The wgpu backends this binary was compiled with, by name.
+fn built_backends() -> String {
+    let b = wgpu::Instance::enabled_backend_features();
+    let names: Vec<&str> = [
+        (wgpu::Backends::VULKAN, "vulkan"),
+        (wgpu::Backends::METAL, "metal"),
+        (wgpu::Backends::DX12, "dx12"),
+        (wgpu::Backends::GL, "gl"),
+        (wgpu::Backends::BROWSER_WEBGPU, "webgpu"),
+    ]
+    .into_iter()
+    .filter(|(flag, _)| b.contains(*flag))
+    .map(|(_, name)| name)
+    .collect();
+    if names.is_empty() {
+        "none".into()
+    } else {
+        names.join(", ")
+    }
+}
+
 pub fn run(a: Args) -> anyhow::Result<()> {
     let (kind, why) = auto_choice();
     let kind = match kind {
@@ -22,6 +43,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         _ => "gpu",
     };
     println!("--device auto: {kind} ({why})");
+    println!("gpu backends built in: {}", built_backends());
     println!("cpu backend: {}", Host::new(HostOptions::default())?.name());
     let adapters = list_adapters();
     if adapters.is_empty() {

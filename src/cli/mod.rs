@@ -9,6 +9,7 @@ pub mod device;
 pub mod infer;
 pub mod info;
 pub mod inspect;
+pub mod log_format;
 pub mod model_args;
 pub mod partition;
 pub mod preprocess;

@@ -275,7 +275,7 @@ pub fn run(a: Args) -> Result<()> {
         Ok(w) => w,
         Err(e) => {
             // The long run is done: its figures are still worth reading.
-            eprint!("{}", summary.to_text());
+            eprint!("{}", summary.to_text_without_notes());
             let hint = if a.model.random_weights {
                 " (random weights predict arbitrary cameras; a real checkpoint is needed for usable exports)"
             } else {
@@ -309,7 +309,7 @@ pub fn run(a: Args) -> Result<()> {
     if a.json {
         println!("{}", summary.to_json());
     } else {
-        print!("{}", summary.to_text());
+        print!("{}", summary.to_text_without_notes());
         println!(
             "wrote {} file(s), {} point(s) to {}",
             written.files.len() + 1,

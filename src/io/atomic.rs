@@ -81,7 +81,7 @@ pub fn write_bytes(path: &Path, bytes: &[u8]) -> Result<()> {
         .unwrap_or(Path::new("."));
     let (mut tmp, _guard) = InProgress::create(|| {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        let tmp = tempfile::NamedTempFile::new_in(dir)
+        let tmp = output_temp_file(dir)
             .with_context(|| format!("creating a temporary file in {}", dir.display()))?;
         let p = tmp.path().to_path_buf();
         Ok((tmp, p))
@@ -92,6 +92,19 @@ pub fn write_bytes(path: &Path, bytes: &[u8]) -> Result<()> {
     tmp.persist(path)
         .with_context(|| format!("renaming into {}", path.display()))?;
     Ok(())
+}
+
+/// A temporary file for an output: created with the permissions an ordinary file gets (0666
+/// less the umask, so 0644 under the usual 022) rather than a temporary file's private 0600,
+/// because it is renamed into place as a result others read.
+fn output_temp_file(dir: &Path) -> std::io::Result<tempfile::NamedTempFile> {
+    let mut b = tempfile::Builder::new();
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        b.permissions(std::fs::Permissions::from_mode(0o666));
+    }
+    b.tempfile_in(dir)
 }
 
 /// The lock a run holds while it writes `parent/leaf`: `parent/.{leaf}.lock` with its pid. It

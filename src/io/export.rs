@@ -117,6 +117,11 @@ fn map_name(i: usize) -> String {
     format!("{i:04}")
 }
 
+/// A rectangle `[x0, y0, x1, y1]` with its corners named.
+fn rect_json(r: [f64; 4]) -> Value {
+    json!({"x0": r[0], "y0": r[1], "x1": r[2], "y1": r[3]})
+}
+
 /// `cameras.json`: every frame's cameras and windows, with the conventions spelled out.
 pub fn cameras_json(
     recon: &Reconstruction,
@@ -132,10 +137,10 @@ pub fn cameras_json(
         frames.push(json!({
             "index": i,
             "source": p.source,
-            "original_size": [p.original_size.0, p.original_size.1],
-            "model_size": [f.width, f.height],
+            "original_size": {"width": p.original_size.0, "height": p.original_size.1},
+            "model_size": {"width": f.width, "height": f.height},
             "window": p.window,
-            "content_rect_model": p.window.content_rect_model(p.original_size),
+            "content_rect_model": rect_json(p.window.content_rect_model(p.original_size)),
             "extrinsic": e,
             "camera_to_world": camera::to_homogeneous(&camera::camera_to_world(e)),
             "quaternion_wxyz": camera::rotation_to_quat_wxyz(r),
@@ -143,7 +148,12 @@ pub fn cameras_json(
             "intrinsic_model": k.to_matrix(),
             "intrinsic_original": ko.to_matrix(),
             "depth_conf": conf_summary(&f.depth_conf),
-            "depth_png": depth_scales.get(i).map(|_| format!("depth/{}.png", map_name(i))),
+            "files": {
+                "depth_npy": depth_scales.get(i).map(|_| format!("depth/{}.npy", map_name(i))),
+                "depth_png": depth_scales.get(i).map(|_| format!("depth/{}.png", map_name(i))),
+                "conf_npy": conf_scales.get(i).map(|_| format!("conf/{}.npy", map_name(i))),
+                "conf_png": conf_scales.get(i).map(|_| format!("conf/{}.png", map_name(i))),
+            },
             "depth_png_scale": depth_scales.get(i),
             "conf_png_scale": conf_scales.get(i),
         }));
@@ -159,7 +169,8 @@ pub fn cameras_json(
             "pixels": "intrinsic_model and intrinsic_original use integer pixel indices as pixel centres (VGGT's unprojection); COLMAP and transforms.json add 0.5 to cx, cy because their pixel centres are at index + 0.5",
             "window": "x_model = scale_x * x_original + offset_x (likewise y), continuous coordinates where pixel i covers [i, i+1)",
             "intrinsic_original": "intrinsic_model composed with the inverse window: fx / scale_x, (cx + 0.5 - offset_x) / scale_x - 0.5",
-            "maps": "depth/NNNN and conf/NNNN are at the model size, row-major [H, W]; .npy float32; .png 16-bit grey with value = round(x * scale), so x = value / depth_png_scale (or conf_png_scale), 0 also meaning invalid",
+            "maps": "depth/NNNN and conf/NNNN (each frame's `files` names those written; null: not written) are at the model size, row-major [height, width]; .npy float32; .png 16-bit grey with value = round(x * scale), so x = value / depth_png_scale (or conf_png_scale), 0 also meaning invalid; pixels on padding (outside content_rect_model, where the photo does not reach) are 0 in both",
+            "sizes": "original_size and model_size are {width, height} in pixels; content_rect_model is the photo's extent in model pixels, corners (x0, y0) and (x1, y1), continuous coordinates",
         },
         "frames": frames,
     }))
@@ -302,30 +313,32 @@ fn write_into_with(
 
     let mut depth_scales = Vec::new();
     let mut conf_scales = Vec::new();
-    for (i, f) in recon.frames.iter().enumerate() {
+    for (i, (f, photo)) in recon.iter().enumerate() {
         let (w, h) = (f.width, f.height);
         let shape = [h, w];
-        let ds = maps::png16_scale(&f.depth);
-        let cs = maps::png16_scale(&f.depth_conf);
         if opts.depth_maps {
+            let depth = points::zero_padding(&f.depth, w, photo);
+            let ds = maps::png16_scale(&depth);
             put(
                 &format!("depth/{}.npy", map_name(i)),
-                &maps::npy_f32(&shape, &f.depth),
+                &maps::npy_f32(&shape, &depth),
             )?;
             put(
                 &format!("depth/{}.png", map_name(i)),
-                &maps::png16(w as u32, h as u32, &f.depth, ds)?,
+                &maps::png16(w as u32, h as u32, &depth, ds)?,
             )?;
             depth_scales.push(ds);
         }
         if opts.conf_maps {
+            let conf = points::zero_padding(&f.depth_conf, w, photo);
+            let cs = maps::png16_scale(&conf);
             put(
                 &format!("conf/{}.npy", map_name(i)),
-                &maps::npy_f32(&shape, &f.depth_conf),
+                &maps::npy_f32(&shape, &conf),
             )?;
             put(
                 &format!("conf/{}.png", map_name(i)),
-                &maps::png16(w as u32, h as u32, &f.depth_conf, cs)?,
+                &maps::png16(w as u32, h as u32, &conf, cs)?,
             )?;
             conf_scales.push(cs);
         }
@@ -366,7 +379,9 @@ fn write_into_with(
     }
     if opts.transforms_json {
         let ply_path = opts.ply.then_some("points.ply");
-        let doc = nerfstudio::transforms_json(recon, ply_path)?;
+        // `dir` is the staging folder, a sibling of the results folder: paths relative to it
+        // hold for the results folder too.
+        let doc = nerfstudio::transforms_json(recon, dir, ply_path)?;
         put("transforms.json", &serde_json::to_vec_pretty(&doc)?)?;
     }
     if opts.cameras_json {

@@ -416,11 +416,10 @@ fn summarize(
 ) -> Summary {
     let opts = run.opts;
     let size = run.model.image_size();
-    let (h, w) = (size.height, size.width);
     let chunk_sizes: Vec<usize> = plan.chunks.iter().map(Vec::len).collect();
     Summary {
         frames: n,
-        image_size: [h, w],
+        image_size: size,
         chunk_count: plan.chunks.len(),
         initial_chunks: plan.initial.clone(),
         chunks: plan.chunks.clone(),

@@ -6,12 +6,13 @@ use serde::Serialize;
 
 use super::cache::CacheStats;
 use super::options::{AlignMode, PartitionMode};
-use crate::scene::ChunkAlignment;
+use crate::scene::{ChunkAlignment, ImageSize};
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Summary {
     pub frames: usize,
-    pub image_size: [usize; 2],
+    /// The model input size of every frame.
+    pub image_size: ImageSize,
     /// K, the number of chunks run.
     pub chunk_count: usize,
     /// The chunks after the first swap search (input indices, anchors first), before the
@@ -53,13 +54,26 @@ impl Summary {
         serde_json::to_string_pretty(self).expect("a summary always serialises")
     }
 
-    /// A few human lines.
+    /// A few human lines: the headline, the notes, the figures.
     pub fn to_text(&self) -> String {
-        let mut s = format!(
+        let mut s = self.headline();
+        for n in &self.notes {
+            s += &format!("note: {n}\n");
+        }
+        s + &self.figures_text()
+    }
+
+    /// [`Summary::to_text`] without the notes, for a caller that showed them as they came.
+    pub fn to_text_without_notes(&self) -> String {
+        self.headline() + &self.figures_text()
+    }
+
+    fn headline(&self) -> String {
+        format!(
             "{} frames ({}×{}), {} chunk(s) {:?}, partition {}, align {}\n",
             self.frames,
-            self.image_size[0],
-            self.image_size[1],
+            self.image_size.width,
+            self.image_size.height,
             self.chunk_count,
             self.chunk_sizes,
             self.partition.name(),
@@ -67,10 +81,11 @@ impl Summary {
                 AlignMode::Sim3 => "sim3",
                 AlignMode::Authors => "authors",
             }
-        );
-        for n in &self.notes {
-            s += &format!("note: {n}\n");
-        }
+        )
+    }
+
+    fn figures_text(&self) -> String {
+        let mut s = String::new();
         for (k, v) in &self.seconds {
             s += &format!("  {k:<16} {v:>9.3} s\n");
         }

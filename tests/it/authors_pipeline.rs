@@ -135,8 +135,13 @@ fn check(fx: &Fixture, backend: &str, summary: &Value, got: &Tensors) {
 
     let n = fx.expected["images"].as_array().unwrap().len();
     assert_eq!(summary["frames"], n as u64);
+    let hw = &fx.expected["model_size_hw"];
     assert_eq!(
-        summary["image_size"], fx.expected["model_size_hw"],
+        [
+            &summary["image_size"]["height"],
+            &summary["image_size"]["width"]
+        ],
+        [&hw[0], &hw[1]],
         "{backend}: model input size"
     );
     assert_eq!(

@@ -622,9 +622,19 @@ fn cameras_json_states_frames_windows_and_conventions() {
         assert_eq!(fr["source"], f.source);
         assert_eq!(
             fr["original_size"],
-            serde_json::json!([p.original.0, p.original.1])
+            serde_json::json!({"width": p.original.0, "height": p.original.1})
         );
-        assert_eq!(fr["model_size"], serde_json::json!([p.model.0, p.model.1]));
+        assert_eq!(
+            fr["model_size"],
+            serde_json::json!({"width": p.model.0, "height": p.model.1})
+        );
+        // Every per-frame file it names exists in the results.
+        for key in ["depth_npy", "depth_png", "conf_npy", "conf_png"] {
+            let rel = fr["files"][key]
+                .as_str()
+                .unwrap_or_else(|| panic!("files.{key}"));
+            assert!(out.join(rel).is_file(), "{rel}");
+        }
         let win: FrameWindow = serde_json::from_value(fr["window"].clone()).unwrap();
         for (a, b) in [
             (win.scale_x, f.window.scale_x),

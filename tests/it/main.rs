@@ -19,4 +19,5 @@ mod partition;
 mod pipeline;
 mod preprocess;
 mod reconstruct_cli;
+mod results_files;
 mod shaders_validate;

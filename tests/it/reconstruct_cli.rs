@@ -155,14 +155,10 @@ fn fewer_frames_than_two_chunks_fall_back_with_a_note() {
     };
     let stdout = ok(&o);
     let stderr = String::from_utf8_lossy(&o.stderr);
-    assert!(
-        stdout.contains("note: 8 frames make fewer than two chunks"),
-        "{stdout}"
-    );
-    assert!(
-        stderr.contains("note: 8 frames make fewer than two chunks"),
-        "{stderr}"
-    );
+    // Said once, as it happens (stderr), not again with the figures.
+    let note = "note: 8 frames make fewer than two chunks";
+    assert_eq!(stderr.matches(note).count(), 1, "{stderr}");
+    assert!(!stdout.contains(note), "{stdout}");
     let s = json(&out.join("summary.json"));
     assert_eq!(s["single_pass"], true);
     assert_eq!(s["chunk_count"], 1);

@@ -3,6 +3,12 @@
 //! OpenCV camera-to-world with its y and z columns negated; the world frame is unchanged, so
 //! `points.ply` lies in the same frame), with intrinsics at the original photo size in nerfstudio's
 //! pixel convention (pixel centres at index + 0.5, as COLMAP).
+//!
+//! `file_path` is relative to the folder the json is written in, so a results folder moved
+//! together with its photos (or shared beside them) still finds them; the loaders resolve it
+//! against the json's folder.
+
+use std::path::Path;
 
 use anyhow::Result;
 use serde_json::{Value, json};
@@ -10,7 +16,12 @@ use serde_json::{Value, json};
 use crate::geometry::camera;
 use crate::scene::Reconstruction;
 
-pub fn transforms_json(recon: &Reconstruction, ply_file_path: Option<&str>) -> Result<Value> {
+/// The document for a `transforms.json` written into `json_dir`.
+pub fn transforms_json(
+    recon: &Reconstruction,
+    json_dir: &Path,
+    ply_file_path: Option<&str>,
+) -> Result<Value> {
     let mut frames = Vec::with_capacity(recon.frames.len());
     for (f, p) in recon.iter() {
         let k = p
@@ -18,7 +29,7 @@ pub fn transforms_json(recon: &Reconstruction, ply_file_path: Option<&str>) -> R
             .intrinsics_to_original(&f.camera.intrinsics)
             .to_edge_convention();
         frames.push(json!({
-            "file_path": p.source,
+            "file_path": file_path(&p.source, json_dir),
             "transform_matrix": camera::camera_to_world_opengl(&f.camera.extrinsic),
             "fl_x": k.fx, "fl_y": k.fy, "cx": k.cx, "cy": k.cy,
             "w": p.original_size.0, "h": p.original_size.1,
@@ -33,4 +44,21 @@ pub fn transforms_json(recon: &Reconstruction, ply_file_path: Option<&str>) -> R
         doc["ply_file_path"] = json!(p);
     }
     Ok(doc)
+}
+
+/// `source` relative to `json_dir` when it names a file (`../photos/a.jpg`); a source that is
+/// no file (a frame given as a tensor) or shares no root with the folder stays as named.
+fn file_path(source: &str, json_dir: &Path) -> String {
+    let src = Path::new(source);
+    if !src.is_file() {
+        return source.to_string();
+    }
+    let (Ok(src), Ok(dir)) = (std::path::absolute(src), std::path::absolute(json_dir)) else {
+        return source.to_string();
+    };
+    match pathdiff::diff_paths(&src, &dir) {
+        // JSON readers on every platform take forward slashes.
+        Some(rel) => rel.to_string_lossy().replace('\\', "/"),
+        None => source.to_string(),
+    }
 }

@@ -86,9 +86,31 @@ pub fn percentile(values: &mut [f32], p: f64) -> Option<f32> {
 }
 
 /// Is model pixel `(u, v)` (its centre) on the original photo rather than on padding?
-fn on_photo(window: &camera::FrameWindow, original: (u32, u32), u: u32, v: u32) -> bool {
+pub(crate) fn on_photo(window: &camera::FrameWindow, original: (u32, u32), u: u32, v: u32) -> bool {
     let o = window.model_to_original(DVec2::new(u as f64 + 0.5, v as f64 + 0.5));
     o.x >= 0.0 && o.y >= 0.0 && o.x < original.0 as f64 && o.y < original.1 as f64
+}
+
+/// `values` (a model-size map, row-major) with the pixels on padding set to 0: they were
+/// predicted for the white border, not for the photo.
+pub(crate) fn zero_padding<'a>(
+    values: &'a [f32],
+    width: usize,
+    photo: &crate::scene::Photo,
+) -> std::borrow::Cow<'a, [f32]> {
+    let off = |i: usize| {
+        let (u, v) = ((i % width) as u32, (i / width) as u32);
+        !on_photo(&photo.window, photo.original_size, u, v)
+    };
+    if !(0..values.len()).any(off) {
+        return std::borrow::Cow::Borrowed(values);
+    }
+    let masked = values
+        .iter()
+        .enumerate()
+        .map(|(i, &x)| if off(i) { 0.0 } else { x })
+        .collect();
+    std::borrow::Cow::Owned(masked)
 }
 
 /// Picks and computes the exported points. Pixels on padding never become points: they have no
