@@ -9,7 +9,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use davggt::geometry::align::Sim3FitOptions;
-use davggt::io::export::{self, ConfFilter, ExportOptions};
+use davggt::io::export::{self, ColmapTracks, ConfFilter, ExportOptions};
 use davggt::io::images;
 use davggt::io::preprocess::PreprocessOptions;
 use davggt::io::tensorfile::{self, TensorData};
@@ -98,9 +98,31 @@ pub struct Args {
     /// Also write COLMAP `sparse/0/*.bin`.
     #[arg(long)]
     colmap_binary: bool,
+    /// COLMAP observations: `geometric` links each point to the pixels of other frames whose
+    /// predicted depth agrees (multi-view tracks, for `colmap bundle_adjuster`); `none` observes
+    /// each point once, by the frame it came from.
+    #[arg(long, value_enum, default_value_t = ColmapTracksArg::Geometric)]
+    colmap_tracks: ColmapTracksArg,
     /// No progress bars.
     #[arg(long)]
     no_progress: bool,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum ColmapTracksArg {
+    /// Multi-view tracks where the predicted depths agree.
+    Geometric,
+    /// One observation per point, by its own frame.
+    None,
+}
+
+impl From<ColmapTracksArg> for ColmapTracks {
+    fn from(a: ColmapTracksArg) -> Self {
+        match a {
+            ColmapTracksArg::Geometric => ColmapTracks::Geometric,
+            ColmapTracksArg::None => ColmapTracks::SourceFrame,
+        }
+    }
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -267,6 +289,7 @@ pub fn run(a: Args) -> Result<()> {
         },
         max_points: a.max_points,
         colmap_binary: a.colmap_binary,
+        colmap_tracks: a.colmap_tracks.into(),
         seed: a.seed,
         overwrite: a.overwrite,
         ..ExportOptions::default()

@@ -15,6 +15,7 @@ pub mod maps;
 pub mod nerfstudio;
 pub mod ply;
 pub mod points;
+pub mod tracks;
 
 use std::path::{Path, PathBuf};
 
@@ -24,6 +25,7 @@ use serde_json::{Value, json};
 use crate::geometry::camera;
 use crate::io::atomic;
 
+pub use colmap::ColmapTracks;
 pub use points::{ConfFilter, PointCloud, PointSelection, PointSource, select_points};
 
 use crate::scene::Reconstruction;
@@ -38,8 +40,8 @@ pub struct ExportOptions {
     pub colmap_text: bool,
     /// `sparse/0/*.bin` (COLMAP reads `.bin` first when both exist; they hold the same model).
     pub colmap_binary: bool,
-    /// Observations in `images.txt` and tracks in `points3D.txt`; off writes empty 2D-point lines.
-    pub colmap_tracks: bool,
+    /// What the COLMAP images observe: multi-view tracks, each point's own frame, or nothing.
+    pub colmap_tracks: ColmapTracks,
     pub transforms_json: bool,
     /// `depth/NNNN.{png,npy}`.
     pub depth_maps: bool,
@@ -64,7 +66,7 @@ impl Default for ExportOptions {
             glb: true,
             colmap_text: true,
             colmap_binary: false,
-            colmap_tracks: true,
+            colmap_tracks: ColmapTracks::Geometric,
             transforms_json: true,
             depth_maps: true,
             conf_maps: true,
@@ -285,17 +287,15 @@ fn write_into_with(
         Ok(())
     };
     let need_points = opts.ply || opts.glb || opts.colmap_text || opts.colmap_binary;
+    let selection = PointSelection {
+        source: opts.point_source,
+        filter: opts.conf_filter,
+        min_depth: opts.min_depth,
+        max_points: opts.max_points,
+        seed: opts.seed,
+    };
     let pc = if need_points {
-        select_points(
-            recon,
-            &PointSelection {
-                source: opts.point_source,
-                filter: opts.conf_filter,
-                min_depth: opts.min_depth,
-                max_points: opts.max_points,
-                seed: opts.seed,
-            },
-        )?
+        select_points(recon, &selection)?
     } else {
         PointCloud::default()
     };
@@ -345,7 +345,7 @@ fn write_into_with(
         put("scene.glb", &glb::glb_bytes(recon, &pc, depth)?)?;
     }
     if opts.colmap_text || opts.colmap_binary {
-        let model = colmap::build_model(recon, &pc, opts.colmap_tracks)?;
+        let model = colmap::build_model(recon, &pc, &selection, opts.colmap_tracks)?;
         if opts.colmap_text {
             notes.extend(colmap::text_name_notes(&model));
             put(

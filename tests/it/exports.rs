@@ -6,7 +6,7 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use davggt::io::export::{self, ConfFilter, ExportOptions, PointSource};
+use davggt::io::export::{self, ColmapTracks, ConfFilter, ExportOptions, PointSource};
 use davggt::scene::{Camera, FramePrediction, FrameWindow, Intrinsics, Photo, Reconstruction};
 use nalgebra::{Matrix3, Matrix4, Quaternion, UnitQuaternion, Vector3};
 use rand::{RngExt, SeedableRng};
@@ -349,7 +349,11 @@ fn ply_matches_independent_unprojection_and_percentile_filter() {
 #[test]
 fn colmap_text_round_trip_and_conventions() {
     let (recon, preps) = scene(2);
-    let (_t, out, _) = export(&recon, &ExportOptions::default());
+    let opts = ExportOptions {
+        colmap_tracks: ColmapTracks::SourceFrame,
+        ..Default::default()
+    };
+    let (_t, out, _) = export(&recon, &opts);
     let m = read_colmap_text(&out.join("sparse/0"));
     assert_eq!(m.cams.len(), recon.frames.len());
     assert_eq!(m.imgs.len(), recon.frames.len());
@@ -431,7 +435,7 @@ fn colmap_binary_equals_text() {
 fn colmap_without_tracks_has_empty_point_lines() {
     let (recon, _) = scene(4);
     let opts = ExportOptions {
-        colmap_tracks: false,
+        colmap_tracks: ColmapTracks::Omitted,
         ..Default::default()
     };
     let (_t, out, _) = export(&recon, &opts);
@@ -450,6 +454,7 @@ fn synthetic_scene_points_project_back_to_original_pixels() {
         let opts = ExportOptions {
             conf_filter: ConfFilter::None,
             colmap_binary: true,
+            colmap_tracks: ColmapTracks::SourceFrame,
             ..Default::default()
         };
         let (_t, out, _) = export(&recon, &opts);

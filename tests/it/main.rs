@@ -4,6 +4,7 @@ mod common;
 
 mod align;
 mod authors_pipeline;
+mod colmap_tracks;
 mod early_checks;
 mod exports;
 mod fuzz;

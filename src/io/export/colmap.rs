@@ -3,10 +3,22 @@
 //! One PINHOLE camera per frame (`CAMERA_ID = IMAGE_ID = frame + 1`), at the **original** photo size,
 //! its intrinsics carried through the frame's window and moved to COLMAP's pixel convention (centre
 //! of the top-left pixel at (0.5, 0.5)). Poses are camera-from-world, quaternion `QW QX QY QZ`
-//! (Hamilton, w first, w ≥ 0) and `TX TY TZ`. Each exported point is observed once, by the frame
-//! it was unprojected from, at the original-photo position of its model pixel; its `ERROR` is the
-//! reprojection error of that observation (0 up to rounding for depth points, the disagreement
-//! between point head and camera for point-head points).
+//! (Hamilton, w first, w ≥ 0) and `TX TY TZ`.
+//!
+//! Observations ([`ColmapTracks`]): by default each 3-D point is a multi-view track
+//! ([`super::tracks`]): the exported point it was started from and the pixels of the other frames
+//! whose predicted depth agrees with it, so that `colmap bundle_adjuster` has observations tying
+//! the views together. Its position is the confidence-weighted mean of the track's exported
+//! points, its colour their pixels' mean, and its `ERROR` the mean reprojection error of its
+//! observations in original-photo pixels. A point no other frame confirms is left out of the
+//! model, as COLMAP's bundle adjuster refuses tracks of one observation; the PLY and GLB keep it,
+//! and `points3D` then holds fewer points than `points.ply`. An observation is the original-photo position of its
+//! model pixel's centre; every 2-D point of an image belongs to exactly one 3-D point. With
+//! [`ColmapTracks::SourceFrame`] each exported point is observed once, by the frame it was
+//! unprojected from, and its `ERROR` is that observation's reprojection error (0 up to rounding
+//! for depth points, the disagreement between point head and camera for point-head points).
+//! Point and 2-D point order follow the exported points' order, so the same input gives the same
+//! bytes.
 
 use std::collections::HashSet;
 use std::fmt::Write as _;
@@ -14,7 +26,8 @@ use std::fmt::Write as _;
 use anyhow::{Result, bail};
 use glam::{DVec2, DVec3};
 
-use super::points::PointCloud;
+use super::points::{PointCloud, PointSelection};
+use super::tracks::{Observation, Track};
 use crate::geometry::camera;
 use crate::scene::Reconstruction;
 
@@ -155,8 +168,26 @@ pub fn text_name_notes(m: &ColmapModel) -> Vec<String> {
         .collect()
 }
 
-/// Builds the model; with `tracks` false the images carry no 2D points and the points no tracks.
-pub fn build_model(recon: &Reconstruction, pc: &PointCloud, tracks: bool) -> Result<ColmapModel> {
+/// What the model's images observe.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ColmapTracks {
+    /// Each point observed by every frame whose predicted depth agrees with it
+    /// ([`super::tracks`]): what `colmap bundle_adjuster` needs.
+    #[default]
+    Geometric,
+    /// Each point observed once, by the frame it was unprojected from.
+    SourceFrame,
+    /// No observations: empty 2-D point lines and empty tracks.
+    Omitted,
+}
+
+/// Builds the model from the points `pc` that `sel` selected.
+pub fn build_model(
+    recon: &Reconstruction,
+    pc: &PointCloud,
+    sel: &PointSelection,
+    tracks: ColmapTracks,
+) -> Result<ColmapModel> {
     let mut model = ColmapModel::default();
     let mut intr = Vec::new();
     let sources: Vec<&str> = recon.photos.iter().map(|p| p.source.as_str()).collect();
@@ -189,36 +220,103 @@ pub fn build_model(recon: &Reconstruction, pc: &PointCloud, tracks: bool) -> Res
             points2d: Vec::new(),
         });
     }
-    for p in 0..pc.len() {
-        let fi = pc.frame[p] as usize;
-        let (f, photo) = (&recon.frames[fi], &recon.photos[fi]);
-        let (u, v) = pc.pixel[p];
-        // Edge-convention original coordinates of the model pixel's centre = COLMAP's.
-        let obs = photo
-            .window
-            .model_to_original(DVec2::new(u as f64 + 0.5, v as f64 + 0.5));
-        let x = DVec3::from_array(pc.xyz[p]);
-        let error = match camera::project(&intr[fi], &f.camera.extrinsic, x) {
-            Some((px, _)) => (px - obs).length(),
-            None => f64::INFINITY,
-        };
-        let id = p as u64 + 1;
+    let point_tracks: Vec<Track> = match tracks {
+        // COLMAP's bundle adjuster aborts on a point with fewer than two observations, so a
+        // point no other frame confirms stays out of this model (the PLY and GLB keep it).
+        ColmapTracks::Geometric => super::tracks::geometric_tracks(recon, pc, sel)
+            .into_iter()
+            .filter(|t| t.observations.len() >= 2)
+            .collect(),
+        ColmapTracks::SourceFrame | ColmapTracks::Omitted => (0..pc.len() as u32)
+            .map(|p| Track {
+                observations: vec![Observation {
+                    frame: pc.frame[p as usize],
+                    pixel: pc.pixel[p as usize],
+                    point: Some(p),
+                }],
+            })
+            .collect(),
+    };
+    for (k, t) in point_tracks.iter().enumerate() {
+        let id = k as u64 + 1;
+        let xyz = track_xyz(pc, t);
+        // Edge-convention original coordinates of each model pixel's centre = COLMAP's.
+        let obs: Vec<DVec2> = t
+            .observations
+            .iter()
+            .map(|o| {
+                recon.photos[o.frame as usize]
+                    .window
+                    .model_to_original(DVec2::new(o.pixel.0 as f64 + 0.5, o.pixel.1 as f64 + 0.5))
+            })
+            .collect();
+        let error = t
+            .observations
+            .iter()
+            .zip(&obs)
+            .map(|(o, at)| {
+                let fi = o.frame as usize;
+                match camera::project(&intr[fi], &recon.frames[fi].camera.extrinsic, xyz) {
+                    Some((px, _)) => (px - *at).length(),
+                    None => f64::INFINITY,
+                }
+            })
+            .sum::<f64>()
+            / obs.len() as f64;
         let mut track = Vec::new();
-        if tracks {
-            let img = &mut model.images[fi];
-            track.push((img.id, img.points2d.len() as u32));
-            img.points2d.push((obs.x, obs.y, id as i64));
+        if tracks != ColmapTracks::Omitted {
+            for (o, at) in t.observations.iter().zip(&obs) {
+                let img = &mut model.images[o.frame as usize];
+                track.push((img.id, img.points2d.len() as u32));
+                img.points2d.push((at.x, at.y, id as i64));
+            }
         }
         model.points.push(ColmapPoint {
             id,
-            xyz: pc.xyz[p],
-            rgb: pc.rgb[p],
+            xyz: xyz.to_array(),
+            rgb: track_rgb(recon, t),
             // COLMAP parses the error as a double; keep it finite for readers that do not.
             error: if error.is_finite() { error } else { -1.0 },
             track,
         });
     }
     Ok(model)
+}
+
+/// The confidence-weighted mean of the track's exported points: with depths that disagree by up
+/// to the link threshold, the mean is nearer the surface than any one of them, a better start for
+/// bundle adjustment. A lone point keeps its position exactly.
+fn track_xyz(pc: &PointCloud, t: &Track) -> DVec3 {
+    let members: Vec<usize> = t
+        .observations
+        .iter()
+        .filter_map(|o| o.point.map(|p| p as usize))
+        .collect();
+    if let [p] = members[..] {
+        return DVec3::from_array(pc.xyz[p]);
+    }
+    let (mut sum, mut weight) = (DVec3::ZERO, 0.0);
+    for p in members {
+        let w = pc.conf[p] as f64;
+        sum += w * DVec3::from_array(pc.xyz[p]);
+        weight += w;
+    }
+    sum / weight
+}
+
+/// The mean colour of the track's pixels, rounded.
+fn track_rgb(recon: &Reconstruction, t: &Track) -> [u8; 3] {
+    let mut sum = [0u32; 3];
+    for o in &t.observations {
+        let f = &recon.frames[o.frame as usize];
+        let c = recon.photos[o.frame as usize].colors
+            [o.pixel.1 as usize * f.width + o.pixel.0 as usize];
+        for k in 0..3 {
+            sum[k] += c[k] as u32;
+        }
+    }
+    let n = t.observations.len() as u32;
+    sum.map(|s| ((s + n / 2) / n) as u8)
 }
 
 pub fn cameras_txt(m: &ColmapModel) -> String {

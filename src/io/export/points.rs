@@ -91,6 +91,55 @@ fn on_photo(window: &camera::FrameWindow, original: (u32, u32), u: u32, v: u32) 
     o.x >= 0.0 && o.y >= 0.0 && o.x < original.0 as f64 && o.y < original.1 as f64
 }
 
+/// The confidence of model pixel `(u, v)` of frame `fi` when it may become a point (on the photo,
+/// valid depth and confidence under `sel`), before any threshold; `None` when it may not.
+fn candidate_conf(
+    recon: &Reconstruction,
+    sel: &PointSelection,
+    fi: usize,
+    u: u32,
+    v: u32,
+) -> Option<f32> {
+    let (f, photo) = (&recon.frames[fi], &recon.photos[fi]);
+    let i = v as usize * f.width + u as usize;
+    let c = match sel.source {
+        PointSource::DepthUnprojection => f.depth_conf[i],
+        PointSource::PointHead => f.world_points_conf.as_ref()?[i],
+    };
+    let d = f.depth[i];
+    if !c.is_finite() || c <= MIN_CONF || !on_photo(&photo.window, photo.original_size, u, v) {
+        return None;
+    }
+    if sel.source == PointSource::DepthUnprojection && !d.is_finite() {
+        return None;
+    }
+    if let Some(m) = sel.min_depth
+        && (d.is_nan() || d <= m)
+    {
+        return None;
+    }
+    if sel.source == PointSource::PointHead
+        && f.world_points.as_ref()?[i].iter().any(|x| !x.is_finite())
+    {
+        return None;
+    }
+    Some(c)
+}
+
+/// Does model pixel `(u, v)` of frame `fi` pass the rule [`select_points`] applied, with the
+/// threshold it resolved (`PointCloud::threshold`)? True for every selected pixel, and for the
+/// pixels a `max_points` cap left out.
+pub fn passes_selection(
+    recon: &Reconstruction,
+    sel: &PointSelection,
+    threshold: Option<f32>,
+    fi: usize,
+    u: u32,
+    v: u32,
+) -> bool {
+    candidate_conf(recon, sel, fi, u, v).is_some_and(|c| threshold.is_none_or(|t| c >= t))
+}
+
 /// Picks and computes the exported points. Pixels on padding never become points: they have no
 /// original pixel to map back to.
 pub fn select_points(recon: &Reconstruction, sel: &PointSelection) -> Result<PointCloud> {
@@ -110,38 +159,14 @@ pub fn select_points(recon: &Reconstruction, sel: &PointSelection) -> Result<Poi
     }
     // Candidates: (frame, pixel index, confidence).
     let mut cand: Vec<(u32, u32, f32)> = Vec::new();
-    for (fi, (f, photo)) in recon.iter().enumerate() {
+    for fi in 0..recon.frames.len() {
+        let f = &recon.frames[fi];
         let (w, h) = (f.width as u32, f.height as u32);
-        let conf = match sel.source {
-            PointSource::DepthUnprojection => &f.depth_conf,
-            PointSource::PointHead => f.world_points_conf.as_ref().unwrap(),
-        };
         for v in 0..h {
             for u in 0..w {
-                let i = (v * w + u) as usize;
-                let d = f.depth[i];
-                let c = conf[i];
-                if !c.is_finite()
-                    || c <= MIN_CONF
-                    || !on_photo(&photo.window, photo.original_size, u, v)
-                {
-                    continue;
+                if let Some(c) = candidate_conf(recon, sel, fi, u, v) {
+                    cand.push((fi as u32, v * w + u, c));
                 }
-                if sel.source == PointSource::DepthUnprojection && !d.is_finite() {
-                    continue;
-                }
-                if let Some(m) = sel.min_depth
-                    && (d.is_nan() || d <= m)
-                {
-                    continue;
-                }
-                if let Some(p) = &f.world_points
-                    && sel.source == PointSource::PointHead
-                    && p[i].iter().any(|x| !x.is_finite())
-                {
-                    continue;
-                }
-                cand.push((fi as u32, i as u32, c));
             }
         }
     }
