@@ -502,7 +502,15 @@ fn awkward_photo_names_are_exported_with_a_note() {
     let Some(o) = tiny_run(
         &photos.join("*").join("*.png"),
         &out,
-        &["--device", "cpu", "--partition", "none", "--colmap-binary"],
+        &[
+            "--device",
+            "cpu",
+            "--partition",
+            "none",
+            "--colmap-binary",
+            "--colmap-tracks",
+            "none",
+        ],
     ) else {
         return;
     };
@@ -511,6 +519,8 @@ fn awkward_photo_names_are_exported_with_a_note() {
     assert!(err.contains("note: COLMAP's text model names"), "{err}");
     let text = readers::read_colmap_text(&out.join("sparse/0"));
     let bin = readers::read_colmap_bin(&out.join("sparse/0"));
+    // `--colmap-tracks none`: every point observed once.
+    assert!(!bin.pts.is_empty() && bin.pts.iter().all(|p| p.track.len() == 1));
     let names = |m: &readers::CModel| m.imgs.iter().map(|i| i.name.clone()).collect::<Vec<_>>();
     assert_eq!(
         names(&bin)[..2],
