@@ -331,7 +331,9 @@ fn colmap() -> Option<PathBuf> {
     }
 }
 
-/// `colmap args…`, headless; panics with its output when it fails.
+/// `colmap args…`; panics with its output when it fails. Debian's COLMAP 3.8 runs these commands
+/// with no display at all; `QT_QPA_PLATFORM=offscreen` only keeps a build that starts Qt anyway
+/// from looking for one.
 fn run_colmap(colmap: &Path, args: &[&str]) -> String {
     let out = Command::new(colmap)
         .args(args)
