@@ -567,11 +567,27 @@ fn depth_and_conf_maps_round_trip() {
     recon.frames[3].depth[5] = f32::NAN;
     let (_t, out, _) = export(&recon, &ExportOptions::default());
     let cams = json(&out.join("cameras.json"));
+    let mut padding = 0;
     for (i, f) in views(&recon).iter().enumerate() {
         let (w, h) = f.model_size;
+        let (ow, oh) = recon.photos[i].original_size;
+        // Pixels whose centre falls off the photo (padding) are written as 0.
+        let on_photo = |k: usize| {
+            let (u, v) = ((k % w as usize) as f64 + 0.5, (k / w as usize) as f64 + 0.5);
+            let o = f.window.model_to_original(glam::DVec2::new(u, v));
+            o.x >= 0.0 && o.y >= 0.0 && o.x < ow as f64 && o.y < oh as f64
+        };
+        padding += (0..f.depth.len()).filter(|&k| !on_photo(k)).count();
+        let masked = |m: &[f32]| -> Vec<f32> {
+            m.iter()
+                .enumerate()
+                .map(|(k, &x)| if on_photo(k) { x } else { 0.0 })
+                .collect()
+        };
+        let (depth, conf) = (masked(f.depth), masked(f.depth_conf));
         for (dir, data, key) in [
-            ("depth", &f.depth, "depth_png_scale"),
-            ("conf", &f.depth_conf, "conf_png_scale"),
+            ("depth", &depth, "depth_png_scale"),
+            ("conf", &conf, "conf_png_scale"),
         ] {
             let (shape, back) = read_npy(&out.join(format!("{dir}/{i:04}.npy")));
             assert_eq!(shape, vec![h as usize, w as usize]);
@@ -605,6 +621,7 @@ fn depth_and_conf_maps_round_trip() {
             assert_eq!(top, 65535);
         }
     }
+    assert!(padding > 0, "no frame of the scene has padding to check");
 }
 
 #[test]
