@@ -24,6 +24,7 @@ pub trait Score {
     fn lower_bound(&self) -> f64;
     /// The authors' update after f (in chunk 1) and g (in chunk 2) trade places:
     /// `u1 += U[:, g] − U[:, f]`, `u2 += U[:, f] − U[:, g]`. `buf` is scratch of length 2·N.
+    #[inline(always)]
     fn swap_update(&self, g: usize, f: usize, u1: &mut [f64], u2: &mut [f64], buf: &mut [f64]) {
         let (colg, colf) = buf.split_at_mut(self.n());
         self.column(g, colg);
@@ -48,7 +49,7 @@ impl Score for Dissimilarity<'_> {
     fn n(&self) -> usize {
         self.0.n()
     }
-    #[inline]
+    #[inline(always)]
     fn at(&self, i: usize, j: usize) -> f64 {
         if i == j {
             0.0
@@ -56,10 +57,14 @@ impl Score for Dissimilarity<'_> {
             delta_of(self.0.get(i, j))
         }
     }
+    #[inline(always)]
     fn gather(&self, i: usize, cols: &[u32], out: &mut [f64]) {
         let row = self.0.row(i);
+        assert!(cols.iter().all(|&c| (c as usize) < row.len()));
         for (o, &c) in out.iter_mut().zip(cols) {
-            *o = delta_of(row[c as usize]);
+            // SAFETY: every index was checked against the row above; without the per-element
+            // check the loop becomes one vector gather.
+            *o = delta_of(unsafe { *row.get_unchecked(c as usize) });
         }
         // The diagonal is rare in a gather (only when i is among cols); patch it afterwards.
         for (o, &c) in out.iter_mut().zip(cols) {
@@ -71,6 +76,7 @@ impl Score for Dissimilarity<'_> {
     fn lower_bound(&self) -> f64 {
         0.0
     }
+    #[inline(always)]
     fn column(&self, j: usize, out: &mut [f64]) {
         for (o, &s) in out.iter_mut().zip(self.0.col(j)) {
             *o = delta_of(s);
@@ -79,6 +85,7 @@ impl Score for Dissimilarity<'_> {
     }
     /// Fused: δ is formed from the float32 columns inside the update loop (no scratch rows), with
     /// the two diagonal entries (i = g, i = f) handled on their own so the values match exactly.
+    #[inline(always)]
     fn swap_update(&self, g: usize, f: usize, u1: &mut [f64], u2: &mut [f64], _buf: &mut [f64]) {
         let (sg, sf) = (self.0.col(g), self.0.col(f));
         let run = |lo: usize, hi: usize, u1: &mut [f64], u2: &mut [f64]| {
@@ -113,10 +120,11 @@ impl Score for Dense {
     fn n(&self) -> usize {
         self.n
     }
-    #[inline]
+    #[inline(always)]
     fn at(&self, i: usize, j: usize) -> f64 {
         self.u[i * self.n + j]
     }
+    #[inline(always)]
     fn gather(&self, i: usize, cols: &[u32], out: &mut [f64]) {
         let row = &self.u[i * self.n..(i + 1) * self.n];
         for (o, &c) in out.iter_mut().zip(cols) {
@@ -126,6 +134,7 @@ impl Score for Dense {
     fn lower_bound(&self) -> f64 {
         self.u.iter().copied().fold(0.0, f64::min)
     }
+    #[inline(always)]
     fn column(&self, j: usize, out: &mut [f64]) {
         let src = match &self.ut {
             Some(t) => &t[j * self.n..(j + 1) * self.n],
@@ -159,15 +168,16 @@ pub fn objective<S: Score>(chunks: &[Vec<u32>], u: &S) -> f64 {
     j
 }
 
-/// `max_b (ra + cold[b]) − 2·block[b]`, the exact gain expression, with four independent maxima
+/// `max_b (ra + cold[b]) − 2·block[b]`, the exact gain expression, with independent maxima
 /// so the comparison chain does not serialise the sweep.
-#[inline]
+#[inline(always)]
 fn row_max(ra: f64, cold: &[f64], block: &[f64]) -> f64 {
-    let mut m = [f64::NEG_INFINITY; 4];
-    let (c4, b4) = (cold.chunks_exact(4), block.chunks_exact(4));
-    let (cr, br) = (c4.remainder(), b4.remainder());
-    for (c, b) in c4.zip(b4) {
-        for l in 0..4 {
+    // Eight lanes: one AVX-512 register. A maximum is exact, so the lanes' order is free.
+    let mut m = [f64::NEG_INFINITY; 8];
+    let (c8, b8) = (cold.chunks_exact(8), block.chunks_exact(8));
+    let (cr, br) = (c8.remainder(), b8.remainder());
+    for (c, b) in c8.zip(b8) {
+        for l in 0..8 {
             let v = (ra + c[l]) - 2.0 * b[l];
             m[l] = if v > m[l] { v } else { m[l] };
         }
@@ -176,7 +186,7 @@ fn row_max(ra: f64, cold: &[f64], block: &[f64]) -> f64 {
         let v = (ra + c) - 2.0 * b;
         m[0] = if v > m[0] { v } else { m[0] };
     }
-    m[0].max(m[1]).max(m[2].max(m[3]))
+    m.into_iter().fold(f64::NEG_INFINITY, f64::max)
 }
 
 /// The swap threshold of the authors' code (`delta <= 1e-8` ends a pair).
@@ -184,7 +194,42 @@ pub const SWAP_EPS: f64 = 1e-8;
 
 /// Runs the search in place on anchor-free chunks. `track_objective` records J after every pass
 /// (an O(Σ|C_k|²) recount per pass, for tests and reports).
+///
+/// The body is compiled for AVX-512 and AVX2 as well and picked at run time: the gathers, the
+/// δ conversions and the swap updates vectorise only with those instructions. The float64
+/// operations are the same in every build (Rust never contracts a·b + c into an FMA), so the
+/// swaps are too.
 pub fn local_search<S: Score>(
+    chunks: &mut [Vec<u32>],
+    u: &S,
+    iters: usize,
+    track_objective: bool,
+) -> SearchStats {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx512f,avx512vl,avx2")]
+        unsafe fn avx512<S: Score>(c: &mut [Vec<u32>], u: &S, i: usize, t: bool) -> SearchStats {
+            search_body(c, u, i, t)
+        }
+        #[target_feature(enable = "avx2")]
+        unsafe fn avx2<S: Score>(c: &mut [Vec<u32>], u: &S, i: usize, t: bool) -> SearchStats {
+            search_body(c, u, i, t)
+        }
+        let f = crate::ops::host::simd::features();
+        if f.avx512 {
+            // SAFETY: the CPU reports AVX-512F/VL.
+            return unsafe { avx512(chunks, u, iters, track_objective) };
+        }
+        if f.avx2 {
+            // SAFETY: the CPU reports AVX2.
+            return unsafe { avx2(chunks, u, iters, track_objective) };
+        }
+    }
+    search_body(chunks, u, iters, track_objective)
+}
+
+#[inline(always)]
+fn search_body<S: Score>(
     chunks: &mut [Vec<u32>],
     u: &S,
     iters: usize,

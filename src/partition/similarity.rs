@@ -270,10 +270,12 @@ impl Similarity {
     pub fn get(&self, i: usize, j: usize) -> f32 {
         self.s[i * self.n + j]
     }
+    #[inline]
     pub fn row(&self, i: usize) -> &[f32] {
         &self.s[i * self.n..(i + 1) * self.n]
     }
     /// Column `j` as a contiguous slice (the row of the transpose).
+    #[inline]
     pub fn col(&self, j: usize) -> &[f32] {
         match &self.st {
             Some(t) => &t[j * self.n..(j + 1) * self.n],
