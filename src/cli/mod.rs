@@ -6,6 +6,7 @@ pub mod bench_kernels;
 pub mod bench_model;
 pub mod bench_partition;
 pub mod device;
+pub mod hub;
 pub mod infer;
 pub mod info;
 pub mod inspect;

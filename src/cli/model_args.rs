@@ -1,9 +1,11 @@
 //! `--weights`, `--random-weights` and `--config`: which VGGT to run, shared by every command
 //! that runs the model.
 
+use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Result, bail};
+use davggt::io::hub::{DEFAULT_REPO, HubFile, WeightsRef};
 use davggt::model::{Config, Weights};
 
 /// The environment variable naming the checkpoint when `--weights` is not given.
@@ -11,13 +13,18 @@ pub const WEIGHTS_ENV: &str = "DAVGGT_WEIGHTS";
 
 const WEIGHTS_ADVICE: &str = "the official VGGT weights are `model.safetensors` of the Hugging \
 Face model `facebook/VGGT-1B` (https://huggingface.co/facebook/VGGT-1B, about 5.03 GB, f32; \
-non-commercial licence, CC BY-NC 4.0 per the model card; a commercial variant \
-`facebook/VGGT-1B-Commercial` is gated). Download it, then pass `--weights PATH` or set \
-DAVGGT_WEIGHTS=PATH (or run with `--random-weights` to try the pipeline without them)";
+non-commercial licence, CC BY-NC 4.0 per the model card; a commercial variant, \
+`facebook/VGGT-1B-Commercial`, is gated: accept its licence on its model page and set HF_TOKEN). \
+Without `--weights` or DAVGGT_WEIGHTS, davggt downloads `facebook/VGGT-1B` into the Hugging Face \
+cache ($HF_HOME/hub) on first use; `--weights PATH` or DAVGGT_WEIGHTS=PATH names a local file, \
+`--weights owner/name[/file]` another Hub model, and `--random-weights` tries the pipeline \
+without them";
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct ModelArgs {
-    /// Checkpoint (safetensors with the official key names); default $DAVGGT_WEIGHTS.
+    /// Checkpoint (safetensors with the official key names): a file, or a Hugging Face Hub model
+    /// `owner/name[@revision][/file]` (file `model.safetensors` unless named), downloaded into
+    /// the Hub cache on first use; default $DAVGGT_WEIGHTS, else facebook/VGGT-1B.
     #[arg(long)]
     pub weights: Option<PathBuf>,
     /// Seeded random weights of the configured shapes instead of a checkpoint.
@@ -37,26 +44,52 @@ impl ModelArgs {
         }
     }
 
-    /// The checkpoint to open (`--weights`, else `$DAVGGT_WEIGHTS`), checked to exist; `None`
-    /// with `--random-weights`. Cheap, so commands call it before any long work.
+    /// The checkpoint to open (`--weights`, else `$DAVGGT_WEIGHTS`, else the Hub model
+    /// facebook/VGGT-1B), checked to exist, a Hub model resolved to its cached file (downloaded
+    /// first when it is not cached); `None` with `--random-weights`. Cheap but for that one
+    /// download, so commands call it before any long work and a failure comes before the model.
     pub fn weights_file(&self) -> Result<Option<PathBuf>> {
         if self.random_weights {
             return Ok(None);
         }
-        let p = match &self.weights {
-            Some(p) => p.clone(),
+        let arg: OsString = match &self.weights {
+            Some(p) => p.clone().into(),
             None => match std::env::var_os(WEIGHTS_ENV) {
-                Some(p) if !p.is_empty() => PathBuf::from(p),
-                _ => bail!("no VGGT weights given: {WEIGHTS_ADVICE}"),
+                Some(p) if !p.is_empty() => p,
+                _ => return self.default_weights().map(Some),
             },
         };
-        if !p.is_file() {
+        match WeightsRef::from_arg(&arg)? {
+            WeightsRef::Local(p) => {
+                if !p.is_file() {
+                    bail!(
+                        "weights file {} does not exist (or is not a file): {WEIGHTS_ADVICE}",
+                        p.display()
+                    );
+                }
+                Ok(Some(p))
+            }
+            WeightsRef::Hub(h) => super::hub::fetch(&h).map(Some),
+        }
+    }
+
+    /// facebook/VGGT-1B from the Hub, for VGGT-1B's config only (its weights fit no other).
+    fn default_weights(&self) -> Result<PathBuf> {
+        if let Some(c) = &self.config
+            && Config::from_json_file(c)? != Config::vggt_1b()
+        {
             bail!(
-                "weights file {} does not exist (or is not a file): {WEIGHTS_ADVICE}",
-                p.display()
+                "no VGGT weights given for the model of --config {} (the default, {DEFAULT_REPO}, \
+                 fits only VGGT-1B): pass `--weights`; {WEIGHTS_ADVICE}",
+                c.display()
             );
         }
-        Ok(Some(p))
+        super::hub::fetch(&HubFile::new(DEFAULT_REPO)).map_err(|e| {
+            anyhow::anyhow!(
+                "no VGGT weights given, so davggt takes {DEFAULT_REPO} from the Hugging Face \
+                     Hub: {e}; {WEIGHTS_ADVICE}"
+            )
+        })
     }
 
     /// The weights of `file` (from [`ModelArgs::weights_file`]) verified against `cfg`, or

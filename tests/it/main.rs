@@ -8,6 +8,7 @@ mod early_checks;
 mod exports;
 mod fuzz;
 mod gpu_core;
+mod hub;
 mod interrupts;
 mod kernels_dense;
 mod kernels_reduce;

@@ -199,6 +199,8 @@ fn existing_output_dir_is_refused_without_overwrite() {
     assert!(out.join("cameras.json").is_file());
 }
 
+/// Without weights the default is the Hub's facebook/VGGT-1B; offline (as the tests run) with
+/// an empty cache, the run stops before any work with that and the advice.
 #[test]
 fn no_weights_stops_with_the_advice() {
     let tmp = tempfile::tempdir().unwrap();
@@ -218,6 +220,7 @@ fn no_weights_stops_with_the_advice() {
         "CC BY-NC 4.0",
         "--weights",
         "DAVGGT_WEIGHTS",
+        "HF_HUB_OFFLINE",
     ] {
         assert!(err.contains(s), "advice lacks {s:?}: {err}");
     }

@@ -85,14 +85,24 @@ pub fn cpu_class_profiled(no_subgroups: bool) -> Option<(Gpu, bool)> {
     Some((g, eight))
 }
 
-/// The built `davggt` binary, with no weights from the caller's environment (a run must name
-/// them) and a runtime directory for the Vulkan loader.
+/// The built `davggt` binary, with no weights from the caller's environment, off the network
+/// (`HF_HUB_OFFLINE=1`, a Hugging Face cache that does not exist, no token or endpoint of the
+/// caller's: a run without `--weights` gets the offline error, never a download) and a runtime
+/// directory for the Vulkan loader.
 pub fn davggt_cmd() -> Command {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_davggt"));
-    cmd.env_remove("DAVGGT_WEIGHTS").env(
-        "XDG_RUNTIME_DIR",
-        std::env::var("XDG_RUNTIME_DIR").unwrap_or("/tmp".into()),
-    );
+    cmd.env_remove("DAVGGT_WEIGHTS")
+        .env("HF_HUB_OFFLINE", "1")
+        .env(
+            "HF_HOME",
+            Path::new(env!("CARGO_TARGET_TMPDIR")).join("no-hf-home"),
+        )
+        .env_remove("HF_TOKEN")
+        .env_remove("HF_ENDPOINT")
+        .env(
+            "XDG_RUNTIME_DIR",
+            std::env::var("XDG_RUNTIME_DIR").unwrap_or("/tmp".into()),
+        );
     cmd
 }
 
