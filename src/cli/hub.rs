@@ -72,17 +72,12 @@ pub fn fetch(file: &HubFile) -> Result<PathBuf> {
                 b.set_position(done);
             }
         }
-        DownloadEvent::Finished => {
-            if let Some(b) = &bar {
-                b.finish();
-            }
-        }
+        DownloadEvent::Finished => {}
     });
-    // A cut download leaves the bar where it stopped, and the error goes on the next line.
-    if let Some(b) = bar
-        && !b.is_finished()
-    {
-        b.abandon();
+    // Cleared whether or not the download completed, so that what follows (the run, or the
+    // error saying how far it got) starts on a line of its own.
+    if let Some(b) = bar {
+        b.finish_and_clear();
     }
     got
 }

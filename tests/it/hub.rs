@@ -410,6 +410,23 @@ fn the_default_is_facebook_vggt_1b() {
         vec!["/facebook/VGGT-1B/resolve/main/model.safetensors"]
     );
     assert!(!out.exists());
+    // Its weights fit VGGT-1B only: another model's config needs them named, and nothing is
+    // asked of the Hub.
+    let before = hub.seen().len();
+    let (cfg, _) = common::tiny().unwrap();
+    let o = cmd(&hub.url, tmp.path())
+        .args(["infer", "--config"])
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    assert_failed_with(
+        &o,
+        &[
+            "no VGGT weights given for the model of --config",
+            "--weights",
+        ],
+    );
+    assert_eq!(hub.seen().len(), before);
 }
 
 #[test]
