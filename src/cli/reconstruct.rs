@@ -201,7 +201,6 @@ fn check_out_dir(out: &Path, overwrite: bool) -> Result<()> {
 
 pub fn run(a: Args) -> Result<()> {
     // Cheap checks first.
-    let weights_file = a.model.weights_file()?;
     check_out_dir(&a.out, a.overwrite)?;
     check_creatable(&a.out, "--out")?;
     if let Some(d) = &a.dump {
@@ -230,6 +229,8 @@ pub fn run(a: Args) -> Result<()> {
             paths.len()
         );
     }
+    // Last of them: on first use it downloads the weights from the Hub.
+    let weights_file = a.model.weights_file()?;
 
     let t0 = Instant::now();
     let frames = PreprocessedFrames::load(&paths, &pre)?;
