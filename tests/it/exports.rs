@@ -341,6 +341,7 @@ fn ply_matches_independent_unprojection_and_percentile_filter() {
         }
         assert_eq!(p.rgb, e.4);
         assert_eq!(p.conf, e.5);
+        assert_eq!(p.frame as usize, e.0);
     }
     // f32 storage of f64 points: half an ulp of f32 relative.
     assert!(worst < 1.2e-7, "worst PLY xyz error {worst:e}");

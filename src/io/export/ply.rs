@@ -1,10 +1,12 @@
-//! `points.ply`: binary little-endian, `x y z` float, `red green blue` uchar, `confidence` float
-//! (MeshLab, CloudCompare, Blender and brush read it; unknown properties are ignored by viewers).
+//! `points.ply`: binary little-endian, `x y z` float, `red green blue` uchar, `confidence` float,
+//! `frame` uint (the input index of the frame the point came from, so a viewer can colour or
+//! pick by frame). MeshLab, CloudCompare, Blender and brush read it; unknown properties are
+//! ignored by viewers.
 
 use super::points::PointCloud;
 
-/// Bytes per vertex: 3 f32 + 3 u8 + 1 f32.
-pub const VERTEX_BYTES: usize = 12 + 3 + 4;
+/// Bytes per vertex: 3 f32 + 3 u8 + 1 f32 + 1 u32.
+pub const VERTEX_BYTES: usize = 12 + 3 + 4 + 4;
 
 pub fn ply_bytes(pc: &PointCloud, comment: &str) -> Vec<u8> {
     let comment = comment.replace(['\n', '\r'], " ");
@@ -12,7 +14,7 @@ pub fn ply_bytes(pc: &PointCloud, comment: &str) -> Vec<u8> {
         "ply\nformat binary_little_endian 1.0\ncomment {comment}\nelement vertex {}\n\
          property float x\nproperty float y\nproperty float z\n\
          property uchar red\nproperty uchar green\nproperty uchar blue\n\
-         property float confidence\nend_header\n",
+         property float confidence\nproperty uint frame\nend_header\n",
         pc.len()
     );
     let mut out = Vec::with_capacity(header.len() + pc.len() * VERTEX_BYTES);
@@ -23,6 +25,7 @@ pub fn ply_bytes(pc: &PointCloud, comment: &str) -> Vec<u8> {
         }
         out.extend_from_slice(&pc.rgb[i]);
         out.extend_from_slice(&pc.conf[i].to_le_bytes());
+        out.extend_from_slice(&pc.frame[i].to_le_bytes());
     }
     out
 }

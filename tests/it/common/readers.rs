@@ -8,6 +8,7 @@ pub struct PlyVertex {
     pub xyz: [f32; 3],
     pub rgb: [u8; 3],
     pub conf: f32,
+    pub frame: u32,
 }
 
 pub fn read_ply(path: &Path) -> Vec<PlyVertex> {
@@ -37,6 +38,7 @@ pub fn read_ply(path: &Path) -> Vec<PlyVertex> {
         ("uchar", "green"),
         ("uchar", "blue"),
         ("float", "confidence"),
+        ("uint", "frame"),
     ]
     .iter()
     .map(|(a, b)| (a.to_string(), b.to_string()))
@@ -44,15 +46,16 @@ pub fn read_ply(path: &Path) -> Vec<PlyVertex> {
     assert_eq!(props, expect);
     let n = count.unwrap();
     let body = &bytes[hdr_end..];
-    assert_eq!(body.len(), n * 19, "PLY body size");
+    assert_eq!(body.len(), n * 23, "PLY body size");
     let f32_at = |o: usize| f32::from_le_bytes(body[o..o + 4].try_into().unwrap());
     (0..n)
         .map(|i| {
-            let o = i * 19;
+            let o = i * 23;
             PlyVertex {
                 xyz: [f32_at(o), f32_at(o + 4), f32_at(o + 8)],
                 rgb: [body[o + 12], body[o + 13], body[o + 14]],
                 conf: f32_at(o + 15),
+                frame: u32::from_le_bytes(body[o + 19..o + 23].try_into().unwrap()),
             }
         })
         .collect()
