@@ -11,6 +11,8 @@
 //! 6. [`partition`]: descriptors, similarity, the diversity-aware swap search.
 //! 7. [`io`]: image loading and preprocessing; exports.
 //! 8. [`pipeline`]: `reconstruct`, the whole method, reporting progress as events.
+//! 9. [`view`]: a results folder drawn headless (points and camera frustums) on the caller's
+//!    wgpu device.
 
 pub mod bench;
 pub mod geometry;
@@ -21,6 +23,7 @@ pub mod ops;
 pub mod partition;
 pub mod pipeline;
 pub mod scene;
+pub mod view;
 
 pub use gpu::{Gpu, GpuOptions, Tensor};
 pub use wgpu;

@@ -24,6 +24,8 @@ enum Command {
     Partition(cli::partition::Args),
     /// DA-VGGT over a folder of photos: cameras, depth, points, exports.
     Reconstruct(cli::reconstruct::Args),
+    /// Draw a results folder (points and camera frustums) into a PNG, headless.
+    Render(cli::render::Args),
     /// Benchmarks (kernels, model stages, partitioner).
     Bench(cli::bench::Args),
     /// Run the tiny VGGT fixture on this device and compare every output with the official one.
@@ -99,6 +101,7 @@ fn run() -> anyhow::Result<()> {
         Command::Preprocess(a) => cli::preprocess::run(a),
         Command::Partition(a) => cli::partition::run(a),
         Command::Reconstruct(a) => cli::reconstruct::run(a),
+        Command::Render(a) => cli::render::run(a),
         Command::Bench(a) => cli::bench::run(a),
         Command::Selftest(a) => cli::selftest::run(a),
     };

@@ -15,4 +15,5 @@ pub mod partition;
 pub mod preprocess;
 pub mod progress;
 pub mod reconstruct;
+pub mod render;
 pub mod selftest;

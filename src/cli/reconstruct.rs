@@ -257,6 +257,8 @@ pub fn run(a: Args) -> Result<()> {
     let frames = PreprocessedFrames::load(&paths, &pre)?;
     let t_pre = t0.elapsed().as_secs_f64();
     let weights = a.model.weights(weights_file.as_deref(), a.seed, &cfg)?;
+    // The run's own GPU draws the preview; a CPU run opens an adapter for it afterwards.
+    let mut preview_gpu = None;
     let (recon, mut summary) = match a.device.open()? {
         Device::Cpu(host) => {
             let profiled = host.clone();
@@ -267,6 +269,7 @@ pub fn run(a: Args) -> Result<()> {
             r
         }
         Device::Gpu(gpu) => {
+            preview_gpu = Some(gpu.clone());
             let limit = gpu.limits.max_buffer_size;
             let profiled = gpu.clone();
             let r = go(gpu, &a, &cfg, &weights, frames, Some(limit))?;
@@ -326,16 +329,34 @@ pub fn run(a: Args) -> Result<()> {
     summary
         .seconds
         .insert("export".into(), t.elapsed().as_secs_f64());
+    let t = Instant::now();
+    // A picture to check the run by is worth a try, never a failed run.
+    let preview = match super::render::write_preview(&a.out, preview_gpu.as_ref()) {
+        Ok(name) => Some(name),
+        Err(e) => {
+            let note = format!("{} was not drawn: {e:#}", super::render::PREVIEW_FILE);
+            eprintln!("note: {note}");
+            summary.notes.push(note);
+            None
+        }
+    };
+    drop(preview_gpu);
+    summary
+        .seconds
+        .insert("preview".into(), t.elapsed().as_secs_f64());
     summary.total_seconds = t0.elapsed().as_secs_f64();
-    davggt::io::atomic::write_bytes(&a.out.join("summary.json"), summary.to_json().as_bytes())?;
+    let mut doc = serde_json::to_value(&summary).context("serialising the summary")?;
+    doc["preview"] = preview.into();
+    let doc = serde_json::to_string_pretty(&doc).context("serialising the summary")?;
+    davggt::io::atomic::write_bytes(&a.out.join("summary.json"), doc.as_bytes())?;
 
     if a.json {
-        println!("{}", summary.to_json());
+        println!("{doc}");
     } else {
         print!("{}", summary.to_text_without_notes());
         println!(
             "wrote {} file(s), {} point(s) to {}",
-            written.files.len() + 1,
+            written.files.len() + 1 + usize::from(preview.is_some()),
             written.points,
             a.out.display()
         );

@@ -14,6 +14,7 @@ const LAYERS: &[&str] = &[
     "partition",
     "io",
     "pipeline",
+    "view",
     "bench",
 ];
 

@@ -20,5 +20,6 @@ mod partition;
 mod pipeline;
 mod preprocess;
 mod reconstruct_cli;
+mod render;
 mod results_files;
 mod shaders_validate;
