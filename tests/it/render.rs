@@ -617,3 +617,42 @@ fn reconstruct_writes_a_preview_and_render_draws_its_folder() {
         )
     );
 }
+
+/// Without a GPU adapter the run still succeeds: `preview` is null and a note says why.
+#[test]
+fn reconstruct_without_an_adapter_notes_the_missing_preview() {
+    let Some((cfg, w)) = tiny() else {
+        return;
+    };
+    let t = tempfile::tempdir().unwrap();
+    let out = t.path().join("r");
+    let samples = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/sample");
+    let o = common::davggt_cmd()
+        // No adapter has this name: as on a machine with none.
+        .env("DAVGGT_ADAPTER", "no-such-adapter")
+        .arg("reconstruct")
+        .arg(&samples)
+        .arg("--config")
+        .arg(cfg)
+        .arg("--weights")
+        .arg(w)
+        .arg("--out")
+        .arg(&out)
+        .args(["--size", "56", "--no-progress", "--device", "cpu"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(!out.join("preview.png").exists());
+    let summary = json(&out.join("summary.json"));
+    assert!(summary["preview"].is_null(), "{summary}");
+    let notes = summary["notes"].as_array().unwrap();
+    assert!(
+        notes.iter().any(|n| n
+            .as_str()
+            .unwrap()
+            .starts_with("preview.png was not drawn: no GPU adapter")),
+        "{notes:?}"
+    );
+    assert!(err.contains("note: preview.png was not drawn"), "{err}");
+}
