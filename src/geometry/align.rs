@@ -226,7 +226,7 @@ pub fn umeyama_weighted(
 }
 
 /// Options of the robust fit.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Sim3FitOptions {
     /// Re-weighting rounds after the robust start; 0 gives the plain weighted Umeyama fit.
     pub iterations: usize,

@@ -2,6 +2,7 @@
 
 pub mod atomic;
 pub mod export;
+pub mod fingerprint;
 pub mod images;
 pub mod preprocess;
 pub mod tensorfile;

@@ -12,7 +12,7 @@ use half::f16;
 use super::chunk_model::EncodedFrames;
 
 /// How tokens are stored on the host.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum TokenDtype {
     #[default]
@@ -38,7 +38,7 @@ enum Slot {
 }
 
 /// Where the tokens live and how much of each.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct CacheStats {
     pub frames: usize,
     pub bytes_in_memory: u64,

@@ -10,6 +10,9 @@
 //! 4. alignment of each chunk to chunk 0 ([`AlignMode`]) and the merge, ordered by input frame,
 //!    the anchors' outputs taken from chunk 0.
 //!
+//! The same stages also run apart, with files between them ([`stages`] over a [`work::WorkDir`]):
+//! the plan, each chunk on its own (on many machines), the merge.
+//!
 //! The real model plugs in through [`VggtChunkModel`]; tests use `synthetic::SyntheticModel`, a
 //! fake built from a known scene.
 
@@ -20,15 +23,17 @@ pub mod options;
 pub mod progress;
 pub mod run;
 pub mod sources;
+pub mod stages;
 pub mod summary;
 #[cfg(feature = "testing")]
 pub mod synthetic;
 pub mod vggt_chunk_model;
+pub mod work;
 
 pub use cache::{CacheStats, TokenCache, TokenDtype};
 pub use chunk_model::{ChunkModel, EncodedFrames};
 pub use options::{AlignMode, PartitionMode, ReconstructOptions};
 pub use progress::{Event, Stage};
-pub use run::{reconstruct, select_anchors};
+pub use run::{ChunkLayout, Planned, RunRecord, plan, reconstruct, run_chunk, select_anchors};
 pub use summary::Summary;
 pub use vggt_chunk_model::{ChunkBackend, FrameSource, MemoryFrames, VggtChunkModel};

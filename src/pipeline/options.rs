@@ -1,13 +1,13 @@
 //! What a reconstruction run can be asked to do, with every default in one place.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::cache::TokenDtype;
 use crate::geometry::align::Sim3FitOptions;
 use crate::partition::{self, KRule, PartitionConfig, RngKind};
 
 /// How chunks are brought into chunk 0's world.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum AlignMode {
     /// Robust confidence-weighted Sim(3) on the anchors' unprojected depth, applied to cameras,
@@ -19,7 +19,7 @@ pub enum AlignMode {
 }
 
 /// How frames are split into chunks.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum PartitionMode {
     /// DA-VGGT: balanced split + swap search, then pose-aware refinement of chunks 1..K−1.
@@ -49,7 +49,9 @@ impl PartitionMode {
     }
 }
 
-#[derive(Debug, Clone)]
+/// Serialised as a staged run records it: every field, so a later stage can tell a plan made
+/// under other settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ReconstructOptions {
     pub partition: PartitionMode,
     /// c; K = max(1, ⌊N/c⌋) under the authors' rule.

@@ -1,18 +1,24 @@
 //! The pipeline proper: encode → partition → reference chunk → refine → chunks → merge.
+//!
+//! [`reconstruct`] runs every stage in one process. The same stages also run apart, with files
+//! between them (`super::stages`): [`plan`] up to the final chunk 0, [`run_chunk`] for each
+//! other chunk, [`align_chunks`] and [`finish_merge`] for the merge, [`assemble`] and
+//! [`summarize`] after it. Both routes call these functions, so they give the same bytes.
 
 use std::collections::BTreeMap;
 use std::time::Instant;
 
 use anyhow::{Context, Result, ensure};
+use serde::{Deserialize, Serialize};
 
-use super::cache::TokenCache;
-use super::chunk_model::{ChunkModel, check_chunk};
+use super::cache::{CacheStats, TokenCache};
+use super::chunk_model::{ChunkModel, EncodedFrames, check_chunk};
 use super::merge::Merger;
 use super::options::{PartitionMode, ReconstructOptions};
 use super::progress::{Event, Stage};
 use super::summary::Summary;
 use crate::partition::{self, Descriptors, Method, PartitionConfig, Similarity};
-use crate::scene::{Chunking, FramePrediction, Reconstruction, WorldFrame};
+use crate::scene::{Chunking, FramePrediction, ImageSize, Photo, Reconstruction, WorldFrame};
 
 /// Farthest-point sampling on δ = 1 − s, seeded at the primary anchor (the authors'
 /// `select_anchors(..., "fps_sim")`): each next anchor maximises its least dissimilarity to the
@@ -54,55 +60,115 @@ fn with_extra_anchors(chunks: &[Vec<usize>], anchors: &[usize]) -> Vec<Vec<usize
         .collect()
 }
 
-/// The run's bookkeeping: the model, the stage clock and device peaks, the notes, and the
-/// progress callback every stage reports to.
+/// What the stages measured and said, kept apart from the model so that a staged run can carry
+/// it from one process to the next.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct RunRecord {
+    /// Wall-clock seconds per stage.
+    pub seconds: BTreeMap<String, f64>,
+    /// Device high-water mark per stage.
+    pub peaks: BTreeMap<String, u64>,
+    pub live_peak: Option<u64>,
+    pub notes: Vec<String>,
+    pub token_cache: CacheStats,
+}
+
+impl RunRecord {
+    /// Adds a stage's peaks (each stage is its own measurement window).
+    pub fn add_peaks(&mut self, stage: Stage, peak: Option<u64>, live_peak: Option<u64>) {
+        if let Some(b) = peak {
+            let e = self.peaks.entry(stage.name().to_string()).or_default();
+            *e = (*e).max(b);
+        }
+        if let Some(b) = live_peak {
+            self.live_peak = Some(self.live_peak.unwrap_or(0).max(b));
+        }
+    }
+}
+
+/// The record and the progress callback every stage reports to.
+pub struct Reporter<'a> {
+    pub record: RunRecord,
+    progress: &'a mut dyn FnMut(&Event),
+}
+
+impl<'a> Reporter<'a> {
+    pub fn new(record: RunRecord, progress: &'a mut dyn FnMut(&Event)) -> Self {
+        Reporter { record, progress }
+    }
+    pub fn start(&mut self, stage: Stage, total: u64) -> Instant {
+        (self.progress)(&Event::Started { stage, total });
+        Instant::now()
+    }
+    pub fn advance(&mut self, stage: Stage, done: u64) {
+        (self.progress)(&Event::Advanced { stage, done });
+    }
+    pub fn finish(&mut self, stage: Stage, t: Instant) {
+        let seconds = t.elapsed().as_secs_f64();
+        *self
+            .record
+            .seconds
+            .entry(stage.name().to_string())
+            .or_default() += seconds;
+        (self.progress)(&Event::Finished { stage, seconds });
+    }
+    pub fn note(&mut self, s: String) {
+        (self.progress)(&Event::Note(s.clone()));
+        self.record.notes.push(s);
+    }
+}
+
+/// The model and the options beside the reporter: what the stages that run the model share.
 struct Run<'a> {
     model: &'a mut dyn ChunkModel,
     opts: &'a ReconstructOptions,
-    seconds: BTreeMap<String, f64>,
-    peaks: BTreeMap<String, u64>,
-    live_peak: Option<u64>,
-    notes: Vec<String>,
-    progress: &'a mut dyn FnMut(&Event),
+    rep: Reporter<'a>,
 }
 
 impl Run<'_> {
     fn start(&mut self, stage: Stage, total: u64) -> Instant {
         self.model.reset_peak_gpu_bytes();
-        (self.progress)(&Event::Started { stage, total });
-        Instant::now()
+        self.rep.start(stage, total)
     }
     /// The stage's device high-water mark (each stage is its own measurement window).
     fn peak(&mut self, stage: Stage) {
-        if let Some(b) = self.model.peak_gpu_bytes() {
-            let e = self.peaks.entry(stage.name().to_string()).or_default();
-            *e = (*e).max(b);
-        }
-        if let Some(b) = self.model.peak_live_gpu_bytes() {
-            self.live_peak = Some(self.live_peak.unwrap_or(0).max(b));
-        }
-    }
-    fn advance(&mut self, stage: Stage, done: u64) {
-        (self.progress)(&Event::Advanced { stage, done });
+        let (p, l) = (self.model.peak_gpu_bytes(), self.model.peak_live_gpu_bytes());
+        self.rep.record.add_peaks(stage, p, l);
     }
     fn finish(&mut self, stage: Stage, t: Instant) {
-        let seconds = t.elapsed().as_secs_f64();
-        *self.seconds.entry(stage.name().to_string()).or_default() += seconds;
-        (self.progress)(&Event::Finished { stage, seconds });
+        self.rep.finish(stage, t);
     }
     fn note(&mut self, s: String) {
-        (self.progress)(&Event::Note(s.clone()));
-        self.notes.push(s);
+        self.rep.note(s);
     }
-    /// One chunk through the aggregator and heads from cached tokens, checked.
-    fn run_chunk(&mut self, cache: &TokenCache, frames: &[usize]) -> Result<Vec<FramePrediction>> {
-        let tokens = cache.gather(frames)?;
-        let p = self.model.run_chunk(&tokens)?;
-        check_chunk(&p, frames.len(), self.model.image_size())?;
-        // As the authors' `empty_cache`: each chunk starts from the weights alone.
-        self.model.release_device_memory();
-        Ok(p)
-    }
+}
+
+/// One chunk through the aggregator and heads from its tokens (`[S, patches, dim]` in chunk
+/// order), checked so the merge can index without panicking.
+pub fn run_chunk(
+    model: &mut dyn ChunkModel,
+    tokens: &EncodedFrames,
+    frames: &[usize],
+) -> Result<Vec<FramePrediction>> {
+    ensure!(
+        tokens.frames == frames.len(),
+        "{} frames of tokens for a chunk of {}",
+        tokens.frames,
+        frames.len()
+    );
+    let p = model.run_chunk(tokens)?;
+    check_chunk(&p, frames.len(), model.image_size())?;
+    // As the authors' `empty_cache`: each chunk starts from the weights alone.
+    model.release_device_memory();
+    Ok(p)
+}
+
+fn run_cached_chunk(
+    model: &mut dyn ChunkModel,
+    cache: &TokenCache,
+    frames: &[usize],
+) -> Result<Vec<FramePrediction>> {
+    run_chunk(model, &cache.gather(frames)?, frames)
 }
 
 /// Every frame encoded: the token cache and one mean-pooled descriptor per frame.
@@ -112,18 +178,39 @@ struct Encoded {
     descriptors: Vec<f32>,
 }
 
-/// The chunks to run and what chose them.
-struct ChunkPlan {
-    single_pass: bool,
+/// The chunks to run and what chose them: what the plan decides and every later stage reads.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ChunkLayout {
+    /// True when everything runs as one VGGT pass.
+    pub single_pass: bool,
     /// The chunks as run (anchors first).
-    chunks: Vec<Vec<usize>>,
+    pub chunks: Vec<Vec<usize>>,
     /// The chunks after the first search, before the pose-aware refinement.
-    initial: Vec<Vec<usize>>,
-    anchors: Vec<usize>,
-    /// The similarity and the partition it gave, when the run partitioned.
+    pub initial: Vec<Vec<usize>>,
+    pub anchors: Vec<usize>,
+    /// J of the final partition, when one was searched.
+    pub objective: Option<f64>,
+    pub tau: Option<f64>,
+}
+
+/// The layout and, when the run partitioned, the similarity and the partition it gave (which
+/// the refinement searches from).
+struct ChunkPlan {
+    layout: ChunkLayout,
     partition: Option<(Similarity, partition::Plan)>,
-    objective: Option<f64>,
-    tau: Option<f64>,
+}
+
+/// Everything before the other chunks: the final layout, chunk 0's final predictions and the
+/// token cache the other chunks read.
+pub struct Planned {
+    pub layout: ChunkLayout,
+    /// `[N, N]` descriptor cosine similarity, when the run partitioned.
+    pub similarity: Option<Vec<f32>>,
+    /// Chunk 0's predictions, in chunk order: the reference every other chunk aligns to.
+    pub reference: Vec<FramePrediction>,
+    pub cache: TokenCache,
+    pub record: RunRecord,
+    pub image_size: ImageSize,
 }
 
 /// Runs DA-VGGT over all of the model's frames. `progress` receives every stage event.
@@ -138,23 +225,76 @@ pub fn reconstruct(
     let mut run = Run {
         model,
         opts,
-        seconds: BTreeMap::new(),
-        peaks: BTreeMap::new(),
-        live_peak: None,
-        notes: Vec::new(),
-        progress,
+        rep: Reporter::new(RunRecord::default(), progress),
     };
-    let encoded = encode(&mut run, n)?;
-    let mut plan = plan_chunks(&mut run, &encoded, n)?;
-    let mut p0 = reference_chunk(&mut run, &encoded.cache, &plan)?;
-    refine(&mut run, &mut plan, &p0)?;
-    let (frames, chunking) = other_chunks(&mut run, &encoded.cache, &plan, &mut p0, n)?;
-    let recon = assemble(&mut run, frames, chunking, &plan)?;
-    let summary = summarize(run, &plan, &encoded, &recon, n, t_all);
+    let (encoded, plan, mut p0) = plan_stages(&mut run, n)?;
+    let layout = &plan.layout;
+    let kk = layout.chunks.len();
+    let t = run.start(Stage::Chunks, kk as u64);
+    final_reference(&mut run, &encoded.cache, layout, &mut p0)?;
+    run.rep.advance(Stage::Chunks, 1);
+    let (model, rep, cache) = (&mut *run.model, &mut run.rep, &encoded.cache);
+    let (merger, merge_s) = align_chunks(layout, opts, n, p0, &mut |ci, frames| {
+        let p = run_cached_chunk(model, cache, frames)
+            .with_context(|| format!("running chunk {ci}"))?;
+        rep.advance(Stage::Chunks, ci as u64 + 1);
+        Ok(p)
+    })?;
+    run.peak(Stage::Chunks);
+    run.finish(Stage::Chunks, t);
+    let merged = finish_merge(&mut run.rep, merger, Some(merge_s))?;
+    let photos = photos(run.model, n)?;
+    let similarity = plan.partition.as_ref().map(|(s, _)| s.matrix().to_vec());
+    let recon = assemble(merged, layout, similarity, photos);
+    run.rep.record.token_cache = encoded.cache.stats();
+    let size = run.model.image_size();
+    let total = t_all.elapsed().as_secs_f64();
+    let summary = summarize(run.rep.record, layout, opts, &recon, size, total);
     Ok((recon, summary))
 }
 
-fn check_options(opts: &ReconstructOptions, n: usize) -> Result<()> {
+/// Every stage up to the other chunks: encode, partition, the reference chunk 0 and the
+/// refinement, with chunk 0 run again when the refinement changed it (`rechunk_all`).
+pub fn plan(
+    model: &mut dyn ChunkModel,
+    opts: &ReconstructOptions,
+    progress: &mut dyn FnMut(&Event),
+) -> Result<Planned> {
+    let n = model.frames();
+    check_options(opts, n)?;
+    let mut run = Run {
+        model,
+        opts,
+        rep: Reporter::new(RunRecord::default(), progress),
+    };
+    let (encoded, plan, mut p0) = plan_stages(&mut run, n)?;
+    if plan.layout.chunks[0] != plan.layout.initial[0] {
+        let t = run.start(Stage::ReferenceChunk, 1);
+        final_reference(&mut run, &encoded.cache, &plan.layout, &mut p0)?;
+        run.peak(Stage::ReferenceChunk);
+        run.finish(Stage::ReferenceChunk, t);
+    }
+    run.rep.record.token_cache = encoded.cache.stats();
+    Ok(Planned {
+        similarity: plan.partition.as_ref().map(|(s, _)| s.matrix().to_vec()),
+        layout: plan.layout,
+        reference: p0,
+        cache: encoded.cache,
+        record: run.rep.record,
+        image_size: run.model.image_size(),
+    })
+}
+
+fn plan_stages(run: &mut Run, n: usize) -> Result<(Encoded, ChunkPlan, Vec<FramePrediction>)> {
+    let encoded = encode(run, n)?;
+    let mut plan = plan_chunks(run, &encoded, n)?;
+    let p0 = reference_chunk(run, &encoded.cache, &plan.layout)?;
+    refine(run, &mut plan, &p0)?;
+    Ok((encoded, plan, p0))
+}
+
+/// Checks the options against `n` frames before any work.
+pub fn check_options(opts: &ReconstructOptions, n: usize) -> Result<()> {
     ensure!(n >= 1, "no frames to reconstruct");
     ensure!(opts.chunk_size >= 1, "--chunk-size must be at least 1");
     ensure!(
@@ -201,7 +341,7 @@ fn encode(run: &mut Run, n: usize) -> Result<Encoded> {
         run.model.release_device_memory();
         // The descriptor is the mean over the patch tokens, from the exact (f32) tokens.
         descriptors.extend(partition::mean_pool(&enc.tokens, enc.patches, enc.dim));
-        run.advance(Stage::Encode, (batch[batch.len() - 1] + 1) as u64);
+        run.rep.advance(Stage::Encode, (batch[batch.len() - 1] + 1) as u64);
     }
     let cache = cache.expect("n ≥ 1 frames were encoded");
     run.peak(Stage::Encode);
@@ -238,15 +378,15 @@ fn plan_chunks(run: &mut Run, encoded: &Encoded, n: usize) -> Result<ChunkPlan> 
     let t = run.start(Stage::Partition, 1);
     let k = partition::split::num_chunks(n, opts.chunk_size, opts.k_rule);
     let single_pass = opts.partition == PartitionMode::None || k <= 1;
-    let mut plan = ChunkPlan {
+    let mut layout = ChunkLayout {
         single_pass,
         chunks: Vec::new(),
         initial: Vec::new(),
         anchors: Vec::new(),
-        partition: None,
         objective: None,
         tau: None,
     };
+    let mut searched = None;
     let plan_chunks = if single_pass {
         if opts.partition != PartitionMode::None {
             run.note(format!(
@@ -257,7 +397,7 @@ fn plan_chunks(run: &mut Run, encoded: &Encoded, n: usize) -> Result<ChunkPlan> 
         // Input order, the anchor first: with anchor 0 this is exactly a direct VGGT call.
         let mut c = vec![opts.anchor];
         c.extend((0..n).filter(|&f| f != opts.anchor));
-        plan.anchors = vec![opts.anchor];
+        layout.anchors = vec![opts.anchor];
         vec![c]
     } else {
         let dim = encoded.descriptors.len() / n;
@@ -265,33 +405,35 @@ fn plan_chunks(run: &mut Run, encoded: &Encoded, n: usize) -> Result<ChunkPlan> 
             .model
             .similarity(Descriptors::new(encoded.descriptors.clone(), n, dim)?)?;
         let (p, report) = partition::partition(&s, &partition_config(opts))?;
-        plan.objective = Some(report.objective);
-        plan.anchors = select_anchors(&s, opts.anchor, opts.anchors);
+        layout.objective = Some(report.objective);
+        layout.anchors = select_anchors(&s, opts.anchor, opts.anchors);
         let chunks = p.chunks.clone();
-        plan.partition = Some((s, p));
+        searched = Some((s, p));
         chunks
     };
-    if plan.anchors.len() < opts.anchors && !single_pass {
-        run.note(format!("only {} anchor(s) available", plan.anchors.len()));
+    if layout.anchors.len() < opts.anchors && !single_pass {
+        run.note(format!("only {} anchor(s) available", layout.anchors.len()));
     }
-    plan.chunks = with_extra_anchors(&plan_chunks, &plan.anchors);
-    plan.initial = plan.chunks.clone();
+    layout.chunks = with_extra_anchors(&plan_chunks, &layout.anchors);
+    layout.initial = layout.chunks.clone();
     run.peak(Stage::Partition);
     run.finish(Stage::Partition, t);
     // The similarity's blocks are pooled; chunk runs should not carry them.
     run.model.release_device_memory();
-    Ok(plan)
+    Ok(ChunkPlan {
+        layout,
+        partition: searched,
+    })
 }
 
 /// 3. The reference chunk 0.
 fn reference_chunk(
     run: &mut Run,
     cache: &TokenCache,
-    plan: &ChunkPlan,
+    layout: &ChunkLayout,
 ) -> Result<Vec<FramePrediction>> {
     let t = run.start(Stage::ReferenceChunk, 1);
-    let p0 = run
-        .run_chunk(cache, &plan.chunks[0])
+    let p0 = run_cached_chunk(run.model, cache, &layout.chunks[0])
         .context("running the reference chunk 0")?;
     run.peak(Stage::ReferenceChunk);
     run.finish(Stage::ReferenceChunk, t);
@@ -312,7 +454,7 @@ fn refine(run: &mut Run, plan: &mut ChunkPlan, p0: &[FramePrediction]) -> Result
     let centres: Vec<[f64; 3]> = partition.chunks[0]
         .iter()
         .map(|f| {
-            let j = plan.chunks[0]
+            let j = plan.layout.chunks[0]
                 .iter()
                 .position(|g| g == f)
                 .expect("in chunk 0");
@@ -325,120 +467,134 @@ fn refine(run: &mut Run, plan: &mut ChunkPlan, p0: &[FramePrediction]) -> Result
         opts.rechunk_all || refined.chunks[0] == partition.chunks[0],
         "the refinement changed the frozen chunk 0"
     );
-    plan.objective = Some(report.objective);
-    plan.tau = report.refine.as_ref().map(|r| r.tau);
-    plan.chunks = with_extra_anchors(&refined.chunks, &plan.anchors);
+    plan.layout.objective = Some(report.objective);
+    plan.layout.tau = report.refine.as_ref().map(|r| r.tau);
+    plan.layout.chunks = with_extra_anchors(&refined.chunks, &plan.layout.anchors);
     run.peak(Stage::Refine);
     run.finish(Stage::Refine, t);
     Ok(())
 }
 
-/// 5. Every other chunk, merged into chunk 0's world as it finishes (chunk 0 again first when
-///    the refinement changed it).
-fn other_chunks(
+/// Chunk 0 run again when the refinement changed its frames (only with `rechunk_all`): the new
+/// chunk 0 becomes the reference, as the authors' all-chunk path does. An unchanged chunk 0 would
+/// give the same bytes again, so it is kept.
+fn final_reference(
     run: &mut Run,
     cache: &TokenCache,
-    plan: &ChunkPlan,
+    layout: &ChunkLayout,
     p0: &mut Vec<FramePrediction>,
-    n: usize,
-) -> Result<(Vec<FramePrediction>, Chunking)> {
-    let opts = run.opts;
-    let kk = plan.chunks.len();
-    let t = run.start(Stage::Chunks, kk as u64);
-    if plan.chunks[0] != plan.initial[0] {
-        // Only with `rechunk_all`: the new chunk 0 is run again and becomes the reference, as the
-        // authors' all-chunk path does. An unchanged chunk 0 would give the same bytes again.
-        *p0 = run
-            .run_chunk(cache, &plan.chunks[0])
+) -> Result<()> {
+    if layout.chunks[0] != layout.initial[0] {
+        *p0 = run_cached_chunk(run.model, cache, &layout.chunks[0])
             .context("running the re-chunked reference chunk 0")?;
     }
-    run.advance(Stage::Chunks, 1);
-    let mut merge_s = 0.0;
+    Ok(())
+}
+
+/// 5. Chunk 0's predictions and then every other chunk as `chunk(index, frames)` delivers it
+///    (run here, or read from a file), each aligned into chunk 0's world as it arrives, so host
+///    memory holds the result and chunk 0, never every chunk. Returns the merger, to be
+///    finished, and the seconds spent aligning.
+pub fn align_chunks(
+    layout: &ChunkLayout,
+    opts: &ReconstructOptions,
+    n: usize,
+    reference: Vec<FramePrediction>,
+    chunk: &mut dyn FnMut(usize, &[usize]) -> Result<Vec<FramePrediction>>,
+) -> Result<(Merger, f64)> {
     let tm = Instant::now();
     let mut merger = Merger::new(
         n,
-        &plan.anchors,
+        &layout.anchors,
         opts.align,
         opts.fit,
-        &plan.chunks[0],
-        std::mem::take(p0),
+        &layout.chunks[0],
+        reference,
     )?;
-    merge_s += tm.elapsed().as_secs_f64();
-    for (ci, frames) in plan.chunks.iter().enumerate().skip(1) {
-        let p = run
-            .run_chunk(cache, frames)
-            .with_context(|| format!("running chunk {ci}"))?;
+    let mut merge_s = tm.elapsed().as_secs_f64();
+    for (ci, frames) in layout.chunks.iter().enumerate().skip(1) {
+        let p = chunk(ci, frames)?;
         let tm = Instant::now();
         merger.add_chunk(ci, frames, &p)?;
         merge_s += tm.elapsed().as_secs_f64();
-        run.advance(Stage::Chunks, ci as u64 + 1);
     }
-    run.peak(Stage::Chunks);
-    run.finish(Stage::Chunks, t);
-    let t = run.start(Stage::Merge, 1);
+    Ok((merger, merge_s))
+}
+
+/// 6. The merge: every frame in input order. `aligned_in_chunks` is the alignment time spent
+///    inside the chunk loop, reported as the merge's rather than the chunks'.
+pub fn finish_merge(
+    rep: &mut Reporter,
+    merger: Merger,
+    aligned_in_chunks: Option<f64>,
+) -> Result<(Vec<FramePrediction>, Chunking)> {
+    let t = rep.start(Stage::Merge, 1);
     let merged = merger.finish()?;
-    run.finish(Stage::Merge, t);
-    // Alignment ran inside the chunk loop; report it as its own stage and keep Chunks honest.
-    *run.seconds.entry(Stage::Merge.name().into()).or_default() += merge_s;
-    if let Some(c) = run.seconds.get_mut(Stage::Chunks.name()) {
-        *c = (*c - merge_s).max(0.0);
+    rep.finish(Stage::Merge, t);
+    if let Some(merge_s) = aligned_in_chunks {
+        let seconds = &mut rep.record.seconds;
+        *seconds.entry(Stage::Merge.name().into()).or_default() += merge_s;
+        if let Some(c) = seconds.get_mut(Stage::Chunks.name()) {
+            *c = (*c - merge_s).max(0.0);
+        }
     }
     Ok(merged)
 }
 
-/// The merged frames with their photos, in chunk 0's world.
-fn assemble(
-    run: &mut Run,
-    frames: Vec<FramePrediction>,
-    mut chunking: Chunking,
-    plan: &ChunkPlan,
-) -> Result<Reconstruction> {
-    chunking.similarity = plan.partition.as_ref().map(|(s, _)| s.matrix().to_vec());
-    let photos = (0..frames.len())
-        .map(|i| run.model.photo(i))
-        .collect::<Result<Vec<_>>>()?;
+/// Every frame's photo, as the model's frame source gives it.
+fn photos(model: &dyn ChunkModel, n: usize) -> Result<Vec<Photo>> {
+    (0..n).map(|i| model.photo(i)).collect()
+}
+
+/// 7. The merged frames with their photos, in chunk 0's world.
+pub fn assemble(
+    (frames, mut chunking): (Vec<FramePrediction>, Chunking),
+    layout: &ChunkLayout,
+    similarity: Option<Vec<f32>>,
+    photos: Vec<Photo>,
+) -> Reconstruction {
+    chunking.similarity = similarity;
     let mut recon = Reconstruction::new(frames, photos);
     recon.world_frame = WorldFrame::Aligned(format!(
         "chunk 0's VGGT world: the camera of its first frame, the anchor frame {} (OpenCV axes: x right, y down, z forward), as VGGT predicts it; every other chunk aligned into it",
-        plan.anchors[0]
+        layout.anchors[0]
     ));
     recon.chunking = chunking;
-    Ok(recon)
+    recon
 }
 
-fn summarize(
-    run: Run,
-    plan: &ChunkPlan,
-    encoded: &Encoded,
+/// The run's figures and what it did.
+pub fn summarize(
+    record: RunRecord,
+    layout: &ChunkLayout,
+    opts: &ReconstructOptions,
     recon: &Reconstruction,
-    n: usize,
-    t_all: Instant,
+    image_size: ImageSize,
+    total_seconds: f64,
 ) -> Summary {
-    let opts = run.opts;
-    let size = run.model.image_size();
-    let chunk_sizes: Vec<usize> = plan.chunks.iter().map(Vec::len).collect();
+    let chunk_sizes: Vec<usize> = layout.chunks.iter().map(Vec::len).collect();
     Summary {
-        frames: n,
-        image_size: size,
-        chunk_count: plan.chunks.len(),
-        initial_chunks: plan.initial.clone(),
-        chunks: plan.chunks.clone(),
-        tau: plan.tau,
+        frames: recon.frames.len(),
+        image_size,
+        chunk_count: layout.chunks.len(),
+        initial_chunks: layout.initial.clone(),
+        chunks: layout.chunks.clone(),
+        tau: layout.tau,
         frame_slots: chunk_sizes.iter().sum(),
         chunk_sizes,
         partition: opts.partition,
         align: opts.align,
-        anchors: plan.anchors.clone(),
+        anchors: layout.anchors.clone(),
         seed: opts.seed,
-        single_pass: plan.single_pass,
-        notes: run.notes,
-        objective: plan.objective,
-        seconds: run.seconds,
-        total_seconds: t_all.elapsed().as_secs_f64(),
-        peak_gpu_bytes: run.peaks.values().copied().max(),
-        peak_live_gpu_bytes: run.live_peak,
-        stage_peak_gpu_bytes: run.peaks,
-        token_cache: encoded.cache.stats(),
+        single_pass: layout.single_pass,
+        notes: record.notes,
+        objective: layout.objective,
+        seconds: record.seconds,
+        total_seconds,
+        peak_gpu_bytes: record.peaks.values().copied().max(),
+        peak_live_gpu_bytes: record.live_peak,
+        stage_peak_gpu_bytes: record.peaks,
+        token_cache: record.token_cache,
         alignment: recon.chunking.alignment.clone(),
     }
 }
