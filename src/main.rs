@@ -24,6 +24,13 @@ enum Command {
     Partition(cli::partition::Args),
     /// DA-VGGT over a folder of photos: cameras, depth, points, exports.
     Reconstruct(cli::reconstruct::Args),
+    /// Staged reconstruction, first stage: everything before the other chunks, into a work
+    /// directory.
+    Plan(cli::plan::Args),
+    /// Staged reconstruction: run chunks of a plan (in any order, on any machine).
+    RunChunk(cli::run_chunk::Args),
+    /// Staged reconstruction, last stage: align and merge the chunks, then export.
+    Merge(cli::merge::Args),
     /// Benchmarks (kernels, model stages, partitioner).
     Bench(cli::bench::Args),
     /// Run the tiny VGGT fixture on this device and compare every output with the official one.
@@ -99,6 +106,9 @@ fn run() -> anyhow::Result<()> {
         Command::Preprocess(a) => cli::preprocess::run(a),
         Command::Partition(a) => cli::partition::run(a),
         Command::Reconstruct(a) => cli::reconstruct::run(a),
+        Command::Plan(a) => cli::plan::run(a),
+        Command::RunChunk(a) => cli::run_chunk::run(a),
+        Command::Merge(a) => cli::merge::run(a),
         Command::Bench(a) => cli::bench::run(a),
         Command::Selftest(a) => cli::selftest::run(a),
     };

@@ -132,7 +132,10 @@ impl Run<'_> {
     }
     /// The stage's device high-water mark (each stage is its own measurement window).
     fn peak(&mut self, stage: Stage) {
-        let (p, l) = (self.model.peak_gpu_bytes(), self.model.peak_live_gpu_bytes());
+        let (p, l) = (
+            self.model.peak_gpu_bytes(),
+            self.model.peak_live_gpu_bytes(),
+        );
         self.rep.record.add_peaks(stage, p, l);
     }
     fn finish(&mut self, stage: Stage, t: Instant) {
@@ -341,7 +344,8 @@ fn encode(run: &mut Run, n: usize) -> Result<Encoded> {
         run.model.release_device_memory();
         // The descriptor is the mean over the patch tokens, from the exact (f32) tokens.
         descriptors.extend(partition::mean_pool(&enc.tokens, enc.patches, enc.dim));
-        run.rep.advance(Stage::Encode, (batch[batch.len() - 1] + 1) as u64);
+        run.rep
+            .advance(Stage::Encode, (batch[batch.len() - 1] + 1) as u64);
     }
     let cache = cache.expect("n ≥ 1 frames were encoded");
     run.peak(Stage::Encode);

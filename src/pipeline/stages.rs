@@ -16,38 +16,43 @@ use super::summary::Summary;
 use super::work::{ChunkMeta, ChunkState, FORMAT, Manifest, Provenance, WorkDir};
 use crate::scene::{Photo, Reconstruction};
 
-/// What a plan found on arrival.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum PlanOutcome {
-    /// Planned now.
-    Planned,
-    /// The work directory already held a plan of the same inputs, model and settings.
-    AlreadyPlanned,
+/// The plan already in `work` when it is one of `provenance` (the device aside: a plan
+/// repeated on another device is the same plan); `None` when there is none or `force` replaces
+/// it. Another plan is refused unless `force`, so a typo does not discard finished chunks.
+pub fn existing_plan(
+    work: &WorkDir,
+    provenance: &Provenance,
+    force: bool,
+) -> Result<Option<Manifest>> {
+    if force || !work.manifest_path().exists() {
+        return Ok(None);
+    }
+    let old = work
+        .read_manifest()
+        .map_err(|e| e.context("pass --force to replace it"))?;
+    let same = Provenance {
+        device: old.provenance.device.clone(),
+        ..provenance.clone()
+    };
+    if old.provenance == same {
+        return Ok(Some(old));
+    }
+    bail!(
+        "{} holds a plan of other inputs, model or settings; pass --force to replace it (its chunk results then count as stale)",
+        work.root().display()
+    )
 }
 
 /// The plan stage: frames, descriptors, partition, chunk 0 (saved as its result), soft poses,
-/// refinement; every chunk's tokens, then `plan.json` last, so an interrupted plan leaves no
-/// plan to run. A work directory holding a plan of the same provenance is left as it is
-/// (unless `force`); one holding another plan is refused (unless `force`).
+/// refinement; every chunk's tokens, then `plan.json` last. Any earlier `plan.json` is removed
+/// first, so an interrupted plan leaves no plan to run rather than an old one beside new
+/// tokens.
 pub fn plan_work(
     model: &mut dyn ChunkModel,
     provenance: Provenance,
     work: &WorkDir,
-    force: bool,
     progress: &mut dyn FnMut(&Event),
-) -> Result<(Manifest, PlanOutcome)> {
-    if work.manifest_path().exists() && !force {
-        match work.read_manifest() {
-            Ok(old) if old.provenance == provenance => return Ok((old, PlanOutcome::AlreadyPlanned)),
-            Ok(_) => bail!(
-                "{} holds a plan of other inputs, model or settings; pass --force to replace it (its chunk results then count as stale)",
-                work.root().display()
-            ),
-            Err(e) => {
-                return Err(e.context("pass --force to replace it"));
-            }
-        }
-    }
+) -> Result<Manifest> {
     work.remove_manifest()?;
     let opts = &provenance.options;
     let planned = run::plan(model, opts, progress)?;
@@ -106,7 +111,7 @@ pub fn plan_work(
         provenance,
     };
     work.write_manifest(&manifest)?;
-    Ok((manifest, PlanOutcome::Planned))
+    Ok(manifest)
 }
 
 /// Refuses a work directory whose inputs no longer are the plan's: every input's size (a
@@ -124,7 +129,9 @@ pub fn check_inputs(m: &Manifest, hashed: impl IntoIterator<Item = usize>) -> Re
 /// What a chunk job did.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum ChunkOutcome {
-    Ran { seconds: f64 },
+    Ran {
+        seconds: f64,
+    },
     /// A result of this plan was already there.
     AlreadyDone,
 }
@@ -148,7 +155,8 @@ pub fn run_work_chunk(
     let tokens = work.read_tokens(k, &m.token_sha256[k], frames.len())?;
     model.reset_peak_gpu_bytes();
     let t = Instant::now();
-    let p = run::run_chunk(model, &tokens, &frames).with_context(|| format!("running chunk {k}"))?;
+    let p =
+        run::run_chunk(model, &tokens, &frames).with_context(|| format!("running chunk {k}"))?;
     let seconds = t.elapsed().as_secs_f64();
     let meta = ChunkMeta {
         format: FORMAT.into(),
@@ -223,8 +231,7 @@ pub fn merge_work(
     })?;
     let aligned = t.elapsed().as_secs_f64();
     let merged = run::finish_merge(&mut rep, merger, None)?;
-    *rep
-        .record
+    *rep.record
         .seconds
         .entry(Stage::Merge.name().into())
         .or_default() += aligned;

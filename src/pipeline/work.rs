@@ -41,8 +41,8 @@ pub struct InputFile {
 impl InputFile {
     /// Hashes `path` (named as the user named it).
     pub fn read(path: &Path) -> Result<InputFile> {
-        let absolute = std::path::absolute(path)
-            .with_context(|| format!("resolving {}", path.display()))?;
+        let absolute =
+            std::path::absolute(path).with_context(|| format!("resolving {}", path.display()))?;
         let d = fingerprint::file_digest(path)?;
         Ok(InputFile {
             path: path.display().to_string(),
@@ -321,9 +321,10 @@ impl WorkDir {
                 self.root.display()
             );
         }
-        let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
-        let v: serde_json::Value = serde_json::from_str(&text)
-            .with_context(|| format!("{} is not JSON", p.display()))?;
+        let text =
+            std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
+        let v: serde_json::Value =
+            serde_json::from_str(&text).with_context(|| format!("{} is not JSON", p.display()))?;
         let format = v.get("format").and_then(|f| f.as_str()).unwrap_or("none");
         ensure!(
             format == FORMAT,
@@ -370,12 +371,20 @@ impl WorkDir {
             ),
             TokenDtype::F32 => (
                 Dtype::F32,
-                tokens.tokens.iter().flat_map(|&v| v.to_le_bytes()).collect(),
+                tokens
+                    .tokens
+                    .iter()
+                    .flat_map(|&v| v.to_le_bytes())
+                    .collect(),
             ),
         };
         let shape = vec![tokens.frames, tokens.patches, tokens.dim];
         let meta = serde_json::json!({ "chunk": k }).to_string();
-        write_safetensors(&self.tokens_path(k), &[("tokens", dt, shape, &bytes)], &meta)
+        write_safetensors(
+            &self.tokens_path(k),
+            &[("tokens", dt, shape, &bytes)],
+            &meta,
+        )
     }
 
     /// Chunk `k`'s tokens as f32, checked against the plan's SHA-256 of the file.
@@ -464,7 +473,12 @@ impl WorkDir {
         let points = p.iter().all(|f| f.world_points.is_some());
         let mut tensors: Vec<(&str, Dtype, Vec<usize>, &[u8])> = vec![
             ("extrinsic", Dtype::F64, vec![s, 3, 4], &extrinsic),
-            ("intrinsics_fx_fy_cx_cy", Dtype::F64, vec![s, 4], &intrinsics),
+            (
+                "intrinsics_fx_fy_cx_cy",
+                Dtype::F64,
+                vec![s, 4],
+                &intrinsics,
+            ),
             ("depth", Dtype::F32, vec![s, h, w], &depth),
             ("depth_conf", Dtype::F32, vec![s, h, w], &depth_conf),
         ];
@@ -544,11 +558,8 @@ impl WorkDir {
         };
         let extrinsic: Vec<f64> =
             bytemuck::pod_collect_to_vec(&get("extrinsic", Dtype::F64, &[frames, 3, 4])?);
-        let intr: Vec<f64> = bytemuck::pod_collect_to_vec(&get(
-            "intrinsics_fx_fy_cx_cy",
-            Dtype::F64,
-            &[frames, 4],
-        )?);
+        let intr: Vec<f64> =
+            bytemuck::pod_collect_to_vec(&get("intrinsics_fx_fy_cx_cy", Dtype::F64, &[frames, 4])?);
         let depth: Vec<f32> =
             bytemuck::pod_collect_to_vec(&get("depth", Dtype::F32, &[frames, h, w])?);
         let depth_conf: Vec<f32> =
@@ -556,11 +567,7 @@ impl WorkDir {
         let has_points = st.tensor("world_points").is_ok();
         let (wp, wpc): (Vec<f32>, Vec<f32>) = if has_points {
             (
-                bytemuck::pod_collect_to_vec(&get(
-                    "world_points",
-                    Dtype::F32,
-                    &[frames, h, w, 3],
-                )?),
+                bytemuck::pod_collect_to_vec(&get("world_points", Dtype::F32, &[frames, h, w, 3])?),
                 bytemuck::pod_collect_to_vec(&get(
                     "world_points_conf",
                     Dtype::F32,
@@ -626,7 +633,8 @@ fn write_safetensors(
 fn read_meta(path: &Path) -> Result<String> {
     let mut f = std::fs::File::open(path)?;
     let mut len = [0u8; 8];
-    f.read_exact(&mut len).context("too short for safetensors")?;
+    f.read_exact(&mut len)
+        .context("too short for safetensors")?;
     let n = u64::from_le_bytes(len);
     let size = f.metadata()?.len();
     ensure!(n <= size - 8, "not a safetensors file");

@@ -1,0 +1,76 @@
+//! The model on the chosen device behind a `ChunkModel`, for the commands that run chunks
+//! (`reconstruct`, `plan`, `run-chunk`).
+
+use anyhow::Result;
+use davggt::model::{Config, Vggt, Weights};
+use davggt::ops::host::Host;
+use davggt::pipeline::{ChunkBackend, ChunkModel, FrameSource, VggtChunkModel};
+
+use super::device::{Device, DeviceArgs};
+
+/// Opens the device, builds VGGT on it over `source` and hands it to `f`; `largest_pass` (the
+/// most frames one VGGT pass takes) is refused now if it cannot fit, rather than mid-run.
+/// `f` is also told the device in words (another device gives other bits).
+pub fn with_chunk_model<R>(
+    device: &DeviceArgs,
+    cfg: &Config,
+    weights: &Weights,
+    source: Box<dyn FrameSource>,
+    largest_pass: usize,
+    f: impl FnOnce(&mut dyn ChunkModel, &str) -> Result<R>,
+) -> Result<R> {
+    let f16 = if device.f16_weights {
+        ", f16 weights"
+    } else {
+        ""
+    };
+    Ok(match device.open()? {
+        Device::Cpu(host) => {
+            let profiled = host.clone();
+            let name = format!("cpu{f16}");
+            let r = build::<Host, R>(host, cfg, weights, source, None, largest_pass, &name, f)?;
+            if let Some(p) = profiled.profile_report() {
+                eprintln!("{p}");
+            }
+            r
+        }
+        Device::Gpu(gpu) => {
+            let limit = gpu.limits.max_buffer_size;
+            let name = format!("gpu: {} ({:?}){f16}", gpu.info.name, gpu.info.backend);
+            let profiled = gpu.clone();
+            let r = build(
+                gpu,
+                cfg,
+                weights,
+                source,
+                Some(limit),
+                largest_pass,
+                &name,
+                f,
+            )?;
+            if let Some(p) = profiled.profile() {
+                eprintln!("{}", p.report());
+            }
+            r
+        }
+    })
+}
+
+#[allow(clippy::too_many_arguments)]
+fn build<B: ChunkBackend, R>(
+    backend: B,
+    cfg: &Config,
+    weights: &Weights,
+    source: Box<dyn FrameSource>,
+    limit: Option<u64>,
+    largest_pass: usize,
+    name: &str,
+    f: impl FnOnce(&mut dyn ChunkModel, &str) -> Result<R>,
+) -> Result<R> {
+    let mut model = Vggt::new(&backend, cfg, weights)?;
+    model.opts.max_tensor_bytes = limit;
+    let size = source.size();
+    model.check_sizes(largest_pass, size.height, size.width)?;
+    let mut chunk_model = VggtChunkModel::new(backend, model, source)?;
+    f(&mut chunk_model, name)
+}
