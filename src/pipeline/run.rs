@@ -495,6 +495,10 @@ fn final_reference(
     Ok(())
 }
 
+/// Where a chunk's predictions come from: `(chunk index, its frames)` → the predictions in
+/// chunk order.
+pub type ChunkSource<'a> = dyn FnMut(usize, &[usize]) -> Result<Vec<FramePrediction>> + 'a;
+
 /// 5. Chunk 0's predictions and then every other chunk as `chunk(index, frames)` delivers it
 ///    (run here, or read from a file), each aligned into chunk 0's world as it arrives, so host
 ///    memory holds the result and chunk 0, never every chunk. Returns the merger, to be
@@ -504,7 +508,7 @@ pub fn align_chunks(
     opts: &ReconstructOptions,
     n: usize,
     reference: Vec<FramePrediction>,
-    chunk: &mut dyn FnMut(usize, &[usize]) -> Result<Vec<FramePrediction>>,
+    chunk: &mut ChunkSource,
 ) -> Result<(Merger, f64)> {
     let tm = Instant::now();
     let mut merger = Merger::new(

@@ -22,3 +22,4 @@ mod preprocess;
 mod reconstruct_cli;
 mod results_files;
 mod shaders_validate;
+mod stages;
