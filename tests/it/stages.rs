@@ -147,7 +147,7 @@ fn assert_same_results(a: &Path, b: &Path) {
 }
 
 #[test]
-fn staged_route_gives_reconstructs_bytes_in_any_chunk_order() {
+fn staged_route_gives_reconstructs_bytes_in_any_order_and_at_once() {
     let Some(m) = model() else {
         return;
     };
@@ -185,9 +185,32 @@ fn staged_route_gives_reconstructs_bytes_in_any_chunk_order() {
     ok(&merge(&w1, &staged));
     assert_same_results(&direct, &staged);
 
-    // Forward order in one job: the same chunk files, byte for byte.
+    // Every chunk at once, chunk 2 twice over: the same predictions, byte for byte.
     ok(&plan(&samples(), &w2, &m, &[]));
-    ok(&run_chunks(&w2, &m, &["--chunks", "1-3"]));
+    let w = w2.display().to_string();
+    let jobs: Vec<_> = ["1", "2", "3", "2"]
+        .iter()
+        .map(|k| {
+            crate::common::davggt_cmd()
+                .args(["run-chunk", &w, "--chunk", k, "--device", "cpu"])
+                .args(&m)
+                .stdout(std::process::Stdio::piped())
+                .stderr(std::process::Stdio::piped())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    for j in jobs {
+        ok(&j.wait_with_output().unwrap());
+    }
+    let again = ok(&run_chunks(&w2, &m, &["--chunks", "1-3"]));
+    assert_eq!(again.matches("already done").count(), 3, "{again}");
+    let left: Vec<_> = std::fs::read_dir(w2.join("chunks"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .filter(|n| !n.ends_with(".safetensors"))
+        .collect();
+    assert!(left.is_empty(), "temporary files left: {left:?}");
     assert_eq!(json(&w2.join("plan.json"))["plan_id"], planned["plan_id"]);
     for k in 0..4 {
         let f = format!("chunks/{k}.safetensors");
