@@ -26,6 +26,13 @@ enum Command {
     Reconstruct(cli::reconstruct::Args),
     /// Draw a results folder (points and camera frustums) into a PNG, headless.
     Render(cli::render::Args),
+    /// Staged reconstruction, first stage: everything before the other chunks, into a work
+    /// directory.
+    Plan(cli::plan::Args),
+    /// Staged reconstruction: run chunks of a plan (in any order, on any machine).
+    RunChunk(cli::run_chunk::Args),
+    /// Staged reconstruction, last stage: align and merge the chunks, then export.
+    Merge(cli::merge::Args),
     /// Benchmarks (kernels, model stages, partitioner).
     Bench(cli::bench::Args),
     /// Run the tiny VGGT fixture on this device and compare every output with the official one.
@@ -102,6 +109,9 @@ fn run() -> anyhow::Result<()> {
         Command::Partition(a) => cli::partition::run(a),
         Command::Reconstruct(a) => cli::reconstruct::run(a),
         Command::Render(a) => cli::render::run(a),
+        Command::Plan(a) => cli::plan::run(a),
+        Command::RunChunk(a) => cli::run_chunk::run(a),
+        Command::Merge(a) => cli::merge::run(a),
         Command::Bench(a) => cli::bench::run(a),
         Command::Selftest(a) => cli::selftest::run(a),
     };

@@ -24,3 +24,4 @@ mod reconstruct_cli;
 mod render;
 mod results_files;
 mod shaders_validate;
+mod stages;
