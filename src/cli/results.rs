@@ -156,7 +156,7 @@ impl ResultsArgs {
             None => summary.total_seconds + export_s + preview_s,
         };
         let mut doc = serde_json::to_value(&summary).context("serialising the summary")?;
-        doc["preview"] = preview.clone().into();
+        doc["preview"] = preview.into();
         let doc = serde_json::to_string_pretty(&doc).context("serialising the summary")?;
         davggt::io::atomic::write_bytes(&self.out.join("summary.json"), doc.as_bytes())?;
 
