@@ -71,6 +71,26 @@ enum RechunkArg {
 }
 
 impl PipelineArgs {
+    /// The checks on the photos that need no model, for the commands that start a run
+    /// (`reconstruct`, `plan`): the preprocessing options, the photos found, the anchor among
+    /// them. Returns the preprocessing and the photos in input order.
+    pub fn checked_inputs(
+        &self,
+        images: &[String],
+    ) -> anyhow::Result<(PreprocessOptions, Vec<std::path::PathBuf>)> {
+        let pre = self.preprocess();
+        pre.validate()?;
+        let paths = davggt::io::images::discover(images)?;
+        if self.anchor >= paths.len() {
+            anyhow::bail!(
+                "--anchor {} is out of range for {} image(s)",
+                self.anchor,
+                paths.len()
+            );
+        }
+        Ok((pre, paths))
+    }
+
     pub fn preprocess(&self) -> PreprocessOptions {
         PreprocessOptions {
             mode: self.mode.into(),

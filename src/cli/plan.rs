@@ -5,8 +5,7 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::{Result, bail};
-use davggt::io::images;
+use anyhow::Result;
 use davggt::pipeline::sources::PreprocessedFrames;
 use davggt::pipeline::stages;
 use davggt::pipeline::work::{InputFile, ModelIdentity, Provenance, WeightsIdentity, WorkDir};
@@ -56,19 +55,11 @@ pub fn model_identity(model: &ModelArgs, seed: u64) -> Result<ModelIdentity> {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let weights_file = a.model.weights_file()?;
     check_creatable(&a.work, "--work")?;
-    let pre = a.pipeline.preprocess();
-    pre.validate()?;
     let cfg = a.model.config()?;
-    let paths = images::discover(&a.images)?;
-    if a.pipeline.anchor >= paths.len() {
-        bail!(
-            "--anchor {} is out of range for {} image(s)",
-            a.pipeline.anchor,
-            paths.len()
-        );
-    }
+    let (pre, paths) = a.pipeline.checked_inputs(&a.images)?;
+    // Last of the cheap checks: on first use it downloads the weights from the Hub.
+    let weights_file = a.model.weights_file()?;
     let opts = a.pipeline.options();
     let seed = a.pipeline.seed;
     let provenance = Provenance {

@@ -6,8 +6,7 @@
 use std::io::IsTerminal;
 use std::time::Instant;
 
-use anyhow::{Result, bail};
-use davggt::io::images;
+use anyhow::Result;
 use davggt::pipeline::sources::PreprocessedFrames;
 use davggt::pipeline::{self, Event};
 
@@ -39,17 +38,8 @@ pub struct Args {
 pub fn run(a: Args) -> Result<()> {
     // Cheap checks first.
     a.results.check()?;
-    let pre = a.pipeline.preprocess();
-    pre.validate()?;
     let cfg = a.model.config()?;
-    let paths = images::discover(&a.images)?;
-    if a.pipeline.anchor >= paths.len() {
-        bail!(
-            "--anchor {} is out of range for {} image(s)",
-            a.pipeline.anchor,
-            paths.len()
-        );
-    }
+    let (pre, paths) = a.pipeline.checked_inputs(&a.images)?;
     // Last of them: on first use it downloads the weights from the Hub.
     let weights_file = a.model.weights_file()?;
 
