@@ -1,7 +1,7 @@
 //! Model description: the VGGT-1B defaults and a reader for the fixtures' `config.json`
 //! (format `vggt-golden-config/1`, official constructor argument names).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use serde_json::Value;
@@ -68,12 +68,232 @@ pub struct DptConfig {
     pub activation: Activation,
 }
 
-/// The track head is not run; its config only shapes the expected key list.
+/// The track head (`vggt/heads/track_head.py`): a DPT feature extractor (features only, at
+/// `1 / down_ratio` of the image, no position embedding) and `BaseTrackerPredictor` with its
+/// `EfficientUpdateFormer`. Field names are the official constructor arguments.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrackConfig {
     pub dim_in: usize,
+    pub patch_size: usize,
+    /// The feature extractor's width, which is also the tracker's `latent_dim`.
     pub features: usize,
     pub out_channels: [usize; 4],
+    pub intermediate_layer_idx: [usize; 4],
+    pub down_ratio: usize,
+    pub iters: usize,
+    pub predict_conf: bool,
+    /// The tracker's coordinate stride (feature-map pixels per image pixel).
+    pub stride: usize,
+    pub corr_levels: usize,
+    pub corr_radius: usize,
+    pub hidden_size: usize,
+    /// Blocks of each kind in the update transformer.
+    pub depth: usize,
+    pub use_spaceatt: bool,
+    pub max_scale: f32,
+    pub num_heads: usize,
+    pub num_virtual_tracks: usize,
+    pub mlp_ratio: f64,
+}
+
+impl TrackConfig {
+    /// `TrackHead(dim_in = 2·1024, patch_size = 14)` with its defaults, as VGGT-1B builds it.
+    pub fn vggt_1b() -> TrackConfig {
+        TrackConfig {
+            dim_in: 2048,
+            patch_size: 14,
+            features: 128,
+            out_channels: [256, 512, 1024, 1024],
+            intermediate_layer_idx: [4, 11, 17, 23],
+            down_ratio: 2,
+            iters: 4,
+            predict_conf: true,
+            stride: 2,
+            corr_levels: 7,
+            corr_radius: 4,
+            hidden_size: 384,
+            depth: 6,
+            use_spaceatt: true,
+            max_scale: 518.0,
+            num_heads: 8,
+            num_virtual_tracks: 64,
+            mlp_ratio: 4.0,
+        }
+    }
+
+    /// Width of the update transformer's input: flow embedding (`latent + 4`), correlation
+    /// features and track features (`latent` each).
+    pub fn transformer_dim(&self) -> usize {
+        3 * self.features + 4
+    }
+
+    /// Correlation features per track and frame.
+    pub fn corr_dim(&self) -> usize {
+        self.corr_levels * (2 * self.corr_radius + 1).pow(2)
+    }
+
+    pub fn mlp_hidden(&self) -> usize {
+        (self.hidden_size as f64 * self.mlp_ratio) as usize
+    }
+
+    /// Checks what the modules need of each other, against the model the head reads.
+    pub fn validate(&self, aggregator_depth: usize, patch_size: usize) -> Result<()> {
+        let t = self;
+        if t.patch_size != patch_size {
+            bail!(
+                "track head: patch_size {} differs from the model's {patch_size}",
+                t.patch_size
+            );
+        }
+        if let Some(&l) = t
+            .intermediate_layer_idx
+            .iter()
+            .find(|&&l| l >= aggregator_depth)
+        {
+            bail!(
+                "track head reads aggregator layer {l} but the aggregator has {aggregator_depth} layers"
+            );
+        }
+        if t.features == 0 || !t.features.is_multiple_of(4) {
+            bail!(
+                "track head: features {} must be a positive multiple of 4 (the flow embedding splits it in sin/cos pairs per axis)",
+                t.features
+            );
+        }
+        if t.hidden_size == 0 || t.num_heads == 0 || !t.hidden_size.is_multiple_of(t.num_heads) {
+            bail!(
+                "track head: hidden_size {} is not divisible by {} heads",
+                t.hidden_size,
+                t.num_heads
+            );
+        }
+        if !t.transformer_dim().is_multiple_of(4) {
+            bail!("track head: the position embedding needs a transformer width divisible by 4");
+        }
+        if t.down_ratio == 0 || t.stride == 0 || t.corr_levels == 0 || t.iters == 0 || t.depth == 0
+        {
+            bail!("track head: down_ratio, stride, corr_levels, iters and depth must be positive");
+        }
+        if t.use_spaceatt && t.num_virtual_tracks == 0 {
+            bail!("track head: space attention needs at least one virtual track");
+        }
+        if !(t.max_scale.is_finite() && t.max_scale > 0.0) {
+            bail!("track head: max_scale must be a positive number");
+        }
+        Ok(())
+    }
+
+    /// Reads the track head's description (`vggt-track-config/1`: a `track_head` object with the
+    /// `TrackHead` arguments, `feature_extractor` and `tracker` objects). Returns the config and
+    /// the `base_model` paths it names (config, weights), resolved against the file's folder.
+    pub fn from_json_file(path: &Path) -> Result<(TrackConfig, Option<(PathBuf, PathBuf)>)> {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let (cfg, base) =
+            TrackConfig::from_json_str(&text).with_context(|| format!("in {}", path.display()))?;
+        let dir = path.parent().unwrap_or(Path::new("."));
+        Ok((cfg, base.map(|(c, w)| (dir.join(c), dir.join(w)))))
+    }
+
+    pub fn from_json_str(text: &str) -> Result<(TrackConfig, Option<(String, String)>)> {
+        let v: Value = serde_json::from_str(text).context("track config is not valid JSON")?;
+        match v.get("format").and_then(Value::as_str) {
+            Some("vggt-track-config/1") => {}
+            Some(other) => bail!("track config format \"{other}\" is not \"vggt-track-config/1\""),
+            None => bail!("track config has no \"format\" field; expected \"vggt-track-config/1\""),
+        }
+        let t = obj(&v, "track_head")?;
+        let fe = obj(t, "feature_extractor")?;
+        let tr = obj(t, "tracker")?;
+        let d = TrackConfig::vggt_1b();
+        let opt_uint = |o: &Value, k: &str, default: usize| -> Result<usize> {
+            match o.get(k) {
+                None => Ok(default),
+                Some(x) => x
+                    .as_u64()
+                    .map(|x| x as usize)
+                    .with_context(|| format!("track config: {k} is not a non-negative integer")),
+            }
+        };
+        let opt_f64 = |o: &Value, k: &str, default: f64| -> Result<f64> {
+            match o.get(k) {
+                None => Ok(default),
+                Some(x) => x
+                    .as_f64()
+                    .with_context(|| format!("track config: {k} is not a number")),
+            }
+        };
+        let opt_bool = |o: &Value, k: &str, default: bool| -> Result<bool> {
+            match o.get(k) {
+                None => Ok(default),
+                Some(x) => x
+                    .as_bool()
+                    .with_context(|| format!("track config: {k} is not true or false")),
+            }
+        };
+        let four = |o: &Value, k: &str, default: [usize; 4]| -> Result<[usize; 4]> {
+            let Some(a) = o.get(k) else {
+                return Ok(default);
+            };
+            let xs: Vec<usize> = a
+                .as_array()
+                .with_context(|| format!("track config: {k} is not a list"))?
+                .iter()
+                .map(|x| x.as_u64().map(|x| x as usize))
+                .collect::<Option<_>>()
+                .with_context(|| format!("track config: {k} must hold integers"))?;
+            xs.try_into()
+                .map_err(|_| anyhow::anyhow!("track config: {k} must have 4 entries"))
+        };
+        if !opt_bool(fe, "feature_only", true)? {
+            bail!("track config: the feature extractor must be feature_only");
+        }
+        if opt_bool(fe, "pos_embed", false)? {
+            bail!(
+                "track config: a feature extractor with pos_embed is not supported (TrackHead builds it without)"
+            );
+        }
+        let features = opt_uint(fe, "features", d.features)?;
+        let latent = opt_uint(tr, "latent_dim", features)?;
+        if latent != features {
+            bail!(
+                "track config: tracker.latent_dim {latent} differs from feature_extractor.features {features} (TrackHead ties them)"
+            );
+        }
+        let cfg = TrackConfig {
+            dim_in: opt_uint(t, "dim_in", d.dim_in)?,
+            patch_size: opt_uint(t, "patch_size", d.patch_size)?,
+            features,
+            out_channels: four(fe, "out_channels", d.out_channels)?,
+            intermediate_layer_idx: four(fe, "intermediate_layer_idx", d.intermediate_layer_idx)?,
+            down_ratio: opt_uint(fe, "down_ratio", d.down_ratio)?,
+            iters: opt_uint(t, "iters", d.iters)?,
+            predict_conf: opt_bool(t, "predict_conf", d.predict_conf)?,
+            stride: opt_uint(t, "stride", d.stride)?,
+            corr_levels: opt_uint(tr, "corr_levels", d.corr_levels)?,
+            corr_radius: opt_uint(tr, "corr_radius", d.corr_radius)?,
+            hidden_size: opt_uint(tr, "hidden_size", d.hidden_size)?,
+            depth: opt_uint(tr, "depth", d.depth)?,
+            use_spaceatt: opt_bool(tr, "use_spaceatt", d.use_spaceatt)?,
+            max_scale: opt_f64(tr, "max_scale", d.max_scale as f64)? as f32,
+            num_heads: opt_uint(tr, "num_heads", d.num_heads)?,
+            num_virtual_tracks: opt_uint(tr, "num_virtual_tracks", d.num_virtual_tracks)?,
+            mlp_ratio: opt_f64(tr, "mlp_ratio", d.mlp_ratio)?,
+        };
+        let base = match v.get("base_model") {
+            None | Some(Value::Null) => None,
+            Some(b) => {
+                let s = |k: &str| -> Result<String> {
+                    b.get(k)
+                        .and_then(Value::as_str)
+                        .map(str::to_string)
+                        .with_context(|| format!("track config: base_model.{k} is not a path"))
+                };
+                Some((s("config")?, s("weights")?))
+            }
+        };
+        Ok((cfg, base))
+    }
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -135,11 +355,7 @@ impl Config {
             },
             depth: dpt(2, Activation::Exp),
             point: dpt(4, Activation::InvLog),
-            track: Some(TrackConfig {
-                dim_in: 2048,
-                features: 128,
-                out_channels: [256, 512, 1024, 1024],
-            }),
+            track: Some(TrackConfig::vggt_1b()),
         }
     }
 
@@ -305,6 +521,9 @@ impl Config {
                 dim_in: uint(t, "dim_in").unwrap_or(2 * aggregator.embed_dim),
                 features: uint(t, "features").unwrap_or(128),
                 out_channels: depth.out_channels,
+                intermediate_layer_idx: depth.intermediate_layer_idx,
+                patch_size: depth.patch_size,
+                ..TrackConfig::vggt_1b()
             }),
         };
         let c = Config {

@@ -120,12 +120,25 @@ pub struct DptHead<B: Backend> {
     pub layer_rn: Vec<Conv2d<B>>,
     pub refinenet: Vec<Fusion<B>>,
     pub output_conv1: Conv2d<B>,
-    pub output_conv2_0: Conv2d<B>,
-    pub output_conv2_2: Conv2d<B>,
+    /// `output_conv2.0` and `output_conv2.2`; absent in a features-only head.
+    pub output_conv2: Option<(Conv2d<B>, Conv2d<B>)>,
+    /// Whether the UV position embedding is added (the track head's extractor has none).
+    pub pos_embed: bool,
 }
 
 impl<B: Backend> DptHead<B> {
     pub fn new(b: &B, w: &Weights, name: &str, cfg: &DptConfig) -> Result<Self> {
+        Self::build(b, w, name, cfg, false)
+    }
+
+    /// A `feature_only` DPT without position embedding (the track head's feature extractor):
+    /// `output_conv1` keeps the width and there is no `output_conv2`. Only `forward_features`
+    /// runs on it.
+    pub fn features_only(b: &B, w: &Weights, name: &str, cfg: &DptConfig) -> Result<Self> {
+        Self::build(b, w, name, cfg, true)
+    }
+
+    fn build(b: &B, w: &Weights, name: &str, cfg: &DptConfig, features_only: bool) -> Result<Self> {
         let p = |s: &str| format!("{name}.{s}");
         let wb = |s: &str| -> Result<(B::T, B::T)> {
             Ok((
@@ -150,14 +163,20 @@ impl<B: Backend> DptHead<B> {
                 .map(|i| Fusion::new(b, w, &p(&format!("scratch.refinenet{i}")), i != 4))
                 .collect::<Result<_>>()?,
             output_conv1: Conv2d::new(b, w, &p("scratch.output_conv1"), true, 1, 1)?,
-            output_conv2_0: Conv2d::new(b, w, &p("scratch.output_conv2.0"), true, 1, 1)?,
-            output_conv2_2: Conv2d::new(b, w, &p("scratch.output_conv2.2"), true, 1, 0)?,
+            output_conv2: if features_only {
+                None
+            } else {
+                Some((
+                    Conv2d::new(b, w, &p("scratch.output_conv2.0"), true, 1, 1)?,
+                    Conv2d::new(b, w, &p("scratch.output_conv2.2"), true, 1, 0)?,
+                ))
+            },
+            pos_embed: !features_only,
         })
     }
 
-    /// `layers[ℓ]` = aggregator output `[n, P, 2C]` for this head's level ℓ (n frames), image
-    /// `h × w`. Returns (values `[n, h·w, od − 1]` activated, confidence `[n, h·w]`).
-    pub fn forward(
+    /// The fused feature map after `output_conv1` (NCHW at 8× the patch grid).
+    fn fused(
         &self,
         b: &B,
         layers: &[&B::T; 4],
@@ -165,7 +184,7 @@ impl<B: Backend> DptHead<B> {
         h: usize,
         w: usize,
         taps: &mut Taps<B::T>,
-    ) -> Result<(B::T, B::T)> {
+    ) -> Result<B::T> {
         let ps = self.cfg.patch_size;
         let (ph, pw) = (h / ps, w / ps);
         let aspect = w as f64 / h as f64;
@@ -180,8 +199,12 @@ impl<B: Backend> DptHead<B> {
             let x = b.transpose12(&x)?;
             let x = b.reshape(&x, &[n, oc, ph, pw])?;
             taps.put(format!("{name}.project.{l}"), &x);
-            let pe = b.upload(&uv_embed(oc, ph, pw, aspect), &[oc, ph, pw])?;
-            let x = b.add_broadcast(&x, &pe)?;
+            let x = if self.pos_embed {
+                let pe = b.upload(&uv_embed(oc, ph, pw, aspect), &[oc, ph, pw])?;
+                b.add_broadcast(&x, &pe)?
+            } else {
+                x
+            };
             let x = match l {
                 0 => b.conv_transpose2d(&x, &self.resize0.0, Some(&self.resize0.1))?,
                 1 => b.conv_transpose2d(&x, &self.resize1.0, Some(&self.resize1.1))?,
@@ -214,6 +237,49 @@ impl<B: Backend> DptHead<B> {
         taps.put(format!("{name}.refinenet1"), &f1);
         let o = self.output_conv1.forward(b, &f1)?;
         taps.put(format!("{name}.output_conv1"), &o);
+        Ok(o)
+    }
+
+    /// The features-only output: the fused map resized (bilinear, align_corners) to
+    /// `⌊patch grid · patch_size / down_ratio⌋`, NCHW `[n, features, h', w']`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn forward_features(
+        &self,
+        b: &B,
+        layers: &[&B::T; 4],
+        patch_start: usize,
+        h: usize,
+        w: usize,
+        down_ratio: usize,
+        taps: &mut Taps<B::T>,
+    ) -> Result<B::T> {
+        let o = self.fused(b, layers, patch_start, h, w, taps)?;
+        let ps = self.cfg.patch_size;
+        let (ph, pw) = (h / ps, w / ps);
+        let ho = ph * ps / down_ratio.max(1);
+        let wo = pw * ps / down_ratio.max(1);
+        Ok(b.resize_bilinear(&o, ho, wo)?)
+    }
+
+    /// `layers[ℓ]` = aggregator output `[n, P, 2C]` for this head's level ℓ (n frames), image
+    /// `h × w`. Returns (values `[n, h·w, od − 1]` activated, confidence `[n, h·w]`).
+    pub fn forward(
+        &self,
+        b: &B,
+        layers: &[&B::T; 4],
+        patch_start: usize,
+        h: usize,
+        w: usize,
+        taps: &mut Taps<B::T>,
+    ) -> Result<(B::T, B::T)> {
+        let Some((output_conv2_0, output_conv2_2)) = &self.output_conv2 else {
+            anyhow::bail!("{}: a features-only DPT has no output head", self.name);
+        };
+        let o = self.fused(b, layers, patch_start, h, w, taps)?;
+        let ps = self.cfg.patch_size;
+        let (ph, pw) = (h / ps, w / ps);
+        let aspect = w as f64 / h as f64;
+        let name = &self.name;
         let o = b.resize_bilinear(&o, ph * ps, pw * ps)?;
         let c2 = self.cfg.features / 2;
         let pe = b.upload(
@@ -222,9 +288,9 @@ impl<B: Backend> DptHead<B> {
         )?;
         let o = b.add_broadcast(&o, &pe)?;
         taps.put(format!("{name}.output_conv2_in"), &o);
-        let o = self.output_conv2_0.forward(b, &o)?;
+        let o = output_conv2_0.forward(b, &o)?;
         let o = relu(b, &o)?;
-        let o = self.output_conv2_2.forward(b, &o)?;
+        let o = output_conv2_2.forward(b, &o)?;
         taps.put(format!("{name}.output_conv2_raw"), &o);
         let sh = b.shape(&o);
         let (n, od) = (sh[0], sh[1]);

@@ -10,10 +10,12 @@ pub mod dino;
 pub mod dpt;
 pub mod flops;
 pub mod layers;
+pub mod track;
 pub mod vggt;
 pub mod weights;
 
-pub use config::Config;
+pub use config::{Config, TrackConfig};
+pub use track::{TrackHead, TrackOutputs};
 pub use vggt::{HostOutputs, Predictions, Vggt, VggtOptions};
 pub use weights::Weights;
 

@@ -23,6 +23,8 @@ pub struct VggtOptions {
     pub dpt_chunk: usize,
     /// Keep every aggregator layer, not only those the heads read.
     pub keep_all_layers: bool,
+    /// Aggregator layers to keep besides the heads' (e.g. a track head's).
+    pub also_keep: Vec<usize>,
     /// Refuse inputs whose largest intermediate tensor exceeds this (the device's buffer limit).
     pub max_tensor_bytes: Option<u64>,
 }
@@ -33,6 +35,7 @@ impl Default for VggtOptions {
             dino_chunk: 8,
             dpt_chunk: 8,
             keep_all_layers: false,
+            also_keep: Vec::new(),
             max_tensor_bytes: None,
         }
     }
@@ -194,7 +197,16 @@ impl<B: Backend> Vggt<B> {
         if self.opts.keep_all_layers {
             (0..self.cfg.aggregator.depth).collect()
         } else {
-            self.cfg.layers_needed()
+            let mut v = self.cfg.layers_needed();
+            v.extend(
+                self.opts
+                    .also_keep
+                    .iter()
+                    .filter(|&&l| l < self.cfg.aggregator.depth),
+            );
+            v.sort_unstable();
+            v.dedup();
+            v
         }
     }
 

@@ -10,7 +10,7 @@ use std::sync::Arc;
 use anyhow::{Context, Result, bail};
 use memmap2::Mmap;
 
-use super::config::{Config, DptConfig};
+use super::config::{Config, DptConfig, TrackConfig};
 
 /// What a parameter is; decides its random initialisation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -206,37 +206,37 @@ pub fn expected_keys(cfg: &Config) -> Vec<Spec> {
     dpt_head(&mut k, "depth_head", &cfg.depth);
     dpt_head(&mut k, "point_head", &cfg.point);
     if let Some(t) = &cfg.track {
-        k.dpt(
-            "track_head.feature_extractor",
-            t.dim_in,
-            t.features,
-            t.out_channels,
-            None,
-        );
-        track_tracker(&mut k, t.features);
+        track_head(&mut k, t);
     }
     k.0
 }
 
-/// `track_head.tracker` (BaseTrackerPredictor with its fixed hyper-parameters: hidden 384,
-/// 7 correlation levels of radius 4, 6 blocks of each kind, 64 virtual tracks).
-fn track_tracker(k: &mut KeyList, latent: usize) {
+/// `track_head.*`: the feature extractor (a DPT without output_conv2) and
+/// `BaseTrackerPredictor` with its `EfficientUpdateFormer`.
+fn track_head(k: &mut KeyList, t: &TrackConfig) {
+    k.dpt(
+        "track_head.feature_extractor",
+        t.dim_in,
+        t.features,
+        t.out_channels,
+        None,
+    );
     let p = "track_head.tracker";
-    let hidden = 384;
-    let corr = 7 * 9 * 9;
-    // Transformer input: correlation features (latent) ‖ track features (latent) ‖ flow
-    // embedding (2·64 sin/cos + the displacement twice).
-    let flow = 2 * 64 + 4;
-    let tin = 2 * latent + flow;
+    let latent = t.features;
+    let hidden = t.hidden_size;
+    let mlp = t.mlp_hidden();
+    let tin = t.transformer_dim();
     k.push(format!("{p}.query_ref_token"), &[1, 2, tin], Kind::Token);
-    k.linear(&format!("{p}.corr_mlp.fc1"), hidden, corr);
+    k.linear(&format!("{p}.corr_mlp.fc1"), hidden, t.corr_dim());
     k.linear(&format!("{p}.corr_mlp.fc2"), latent, hidden);
     let u = format!("{p}.updateformer");
-    k.push(
-        format!("{u}.virual_tracks"),
-        &[1, 64, 1, hidden],
-        Kind::Token,
-    );
+    if t.use_spaceatt {
+        k.push(
+            format!("{u}.virual_tracks"),
+            &[1, t.num_virtual_tracks, 1, hidden],
+            Kind::Token,
+        );
+    }
     k.norm(&format!("{u}.input_norm"), tin);
     k.linear(&format!("{u}.input_transform"), hidden, tin);
     k.norm(&format!("{u}.output_norm"), hidden);
@@ -250,32 +250,48 @@ fn track_tracker(k: &mut KeyList, latent: usize) {
         k.push(format!("{q}.in_proj_bias"), &[3 * hidden], Kind::Bias);
         k.linear(&format!("{q}.out_proj"), hidden, hidden);
     };
-    for stack in ["time_blocks", "space_virtual_blocks"] {
-        for i in 0..6 {
+    let self_stacks: &[&str] = if t.use_spaceatt {
+        &["time_blocks", "space_virtual_blocks"]
+    } else {
+        &["time_blocks"]
+    };
+    for stack in self_stacks {
+        for i in 0..t.depth {
             let b = format!("{u}.{stack}.{i}");
             k.norm(&format!("{b}.norm1"), hidden);
             k.norm(&format!("{b}.norm2"), hidden);
             attn(k, &format!("{b}.attn"));
-            k.linear(&format!("{b}.mlp.fc1"), 4 * hidden, hidden);
-            k.linear(&format!("{b}.mlp.fc2"), hidden, 4 * hidden);
+            k.linear(&format!("{b}.mlp.fc1"), mlp, hidden);
+            k.linear(&format!("{b}.mlp.fc2"), hidden, mlp);
         }
     }
-    for stack in ["space_point2virtual_blocks", "space_virtual2point_blocks"] {
-        for i in 0..6 {
-            let b = format!("{u}.{stack}.{i}");
-            k.norm(&format!("{b}.norm1"), hidden);
-            k.norm(&format!("{b}.norm_context"), hidden);
-            k.norm(&format!("{b}.norm2"), hidden);
-            attn(k, &format!("{b}.cross_attn"));
-            k.linear(&format!("{b}.mlp.fc1"), 4 * hidden, hidden);
-            k.linear(&format!("{b}.mlp.fc2"), hidden, 4 * hidden);
+    if t.use_spaceatt {
+        for stack in ["space_point2virtual_blocks", "space_virtual2point_blocks"] {
+            for i in 0..t.depth {
+                let b = format!("{u}.{stack}.{i}");
+                k.norm(&format!("{b}.norm1"), hidden);
+                k.norm(&format!("{b}.norm_context"), hidden);
+                k.norm(&format!("{b}.norm2"), hidden);
+                attn(k, &format!("{b}.cross_attn"));
+                k.linear(&format!("{b}.mlp.fc1"), mlp, hidden);
+                k.linear(&format!("{b}.mlp.fc2"), hidden, mlp);
+            }
         }
     }
     k.norm(&format!("{p}.fmap_norm"), latent);
     k.norm(&format!("{p}.ffeat_norm"), latent);
     k.linear(&format!("{p}.ffeat_updater.0"), latent, latent);
     k.linear(&format!("{p}.vis_predictor.0"), 1, latent);
-    k.linear(&format!("{p}.conf_predictor.0"), 1, latent);
+    if t.predict_conf {
+        k.linear(&format!("{p}.conf_predictor.0"), 1, latent);
+    }
+}
+
+/// Every tensor of the track head for `t`, with shapes.
+pub fn track_keys(t: &TrackConfig) -> Vec<Spec> {
+    let mut k = KeyList(Vec::new());
+    track_head(&mut k, t);
+    k.0
 }
 
 /// Keys the model never reads: accepted when present, ignored.
@@ -582,6 +598,59 @@ impl Weights {
             source: Source::File(file),
             specs: expected.into_iter().map(|s| (s.name.clone(), s)).collect(),
         })
+    }
+
+    /// Opens a checkpoint for the track head alone: every `track_head.*` tensor `t` needs must
+    /// be there with its shape (other tensors, e.g. the rest of `model.safetensors`, are left
+    /// unread).
+    pub fn open_track(path: &Path, t: &TrackConfig) -> Result<Weights> {
+        let file = WeightFile::open(path)?;
+        let expected = track_keys(t);
+        let mut m = Mismatch::default();
+        for s in &expected {
+            match file.entries.get(&s.name) {
+                None => m.missing.push(s.name.clone()),
+                Some(e) => {
+                    if e.shape != s.shape {
+                        m.shape
+                            .push((s.name.clone(), e.shape.clone(), s.shape.clone()));
+                    }
+                    if !matches!(e.dtype.as_str(), "F32" | "F16" | "BF16") {
+                        m.dtype.push((s.name.clone(), e.dtype.clone()));
+                    }
+                }
+            }
+        }
+        if !m.is_empty() {
+            bail!(
+                "{} does not hold the track head of this configuration:\n{m}",
+                file.path.display()
+            );
+        }
+        if let Some((name, i)) = expected.iter().find_map(|s| {
+            let e = file.entries.get(&s.name)?;
+            first_non_finite(&e.dtype, &file.mmap[e.start..e.end]).map(|i| (&s.name, i))
+        }) {
+            bail!(
+                "{}: weight {name} holds a non-finite value (element {i}); the checkpoint is damaged",
+                file.path.display()
+            );
+        }
+        Ok(Weights {
+            source: Source::File(file),
+            specs: expected.into_iter().map(|s| (s.name.clone(), s)).collect(),
+        })
+    }
+
+    /// Seeded random track-head weights (no checkpoint; for benchmarks).
+    pub fn random_track(t: &TrackConfig, seed: u64) -> Weights {
+        Weights {
+            source: Source::Random { seed },
+            specs: track_keys(t)
+                .into_iter()
+                .map(|s| (s.name.clone(), s))
+                .collect(),
+        }
     }
 
     pub fn random(cfg: &Config, seed: u64) -> Weights {

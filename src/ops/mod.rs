@@ -12,10 +12,12 @@ pub mod cpu;
 mod error;
 pub mod host;
 pub mod shapes;
+pub mod tracking;
 
 use std::sync::Arc;
 
 pub use error::{OpError, Result};
+pub use tracking::Padding;
 
 /// Elementwise functions.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -244,4 +246,63 @@ pub trait Backend {
     fn l2_normalize(&self, x: &Self::T) -> Result<Self::T>;
     /// `x · xᵀ` for `x` `[N, d]` → `[N, N]` (cosine similarity of normalised rows).
     fn gram(&self, x: &Self::T) -> Result<Self::T>;
+    // The track head's operations. The defaults run the host reference on downloaded operands
+    // (`ops::tracking`); a backend with kernels for them overrides these.
+
+    /// Bilinear samples of a channels-last `map` `[B, H, W, C]` at pixel `points` `[B, P, 2]`
+    /// (`grid_sample`, align_corners = true) → `[B, P, C]`.
+    fn sample_points(&self, map: &Self::T, points: &Self::T, padding: Padding) -> Result<Self::T> {
+        let (ms, ps) = (self.shape(map), self.shape(points));
+        let (b, _, _, c, p) = tracking::sample_points_shapes(&ms, &ps)?;
+        let out = tracking::sample_points(
+            &self.download(map)?,
+            &ms,
+            &self.download(points)?,
+            &ps,
+            padding,
+        )?;
+        self.upload(&out, &[b, p, c])
+    }
+
+    /// One pyramid level's correlation windows around each track (see
+    /// [`tracking::corr_windows`]): `map` `[S, H, W, C]`, `feats` `[N, S, C]`, `coords`
+    /// `[N, S, 2]` (level-0 pixels, multiplied by `scale`) → `[N, S, (2r + 1)²]`.
+    fn corr_windows(
+        &self,
+        map: &Self::T,
+        feats: &Self::T,
+        coords: &Self::T,
+        radius: usize,
+        scale: f32,
+    ) -> Result<Self::T> {
+        let (ms, fs, cs) = (self.shape(map), self.shape(feats), self.shape(coords));
+        let (s, _, _, _, n) = tracking::corr_windows_shapes(&ms, &fs, &cs)?;
+        let out = tracking::corr_windows(
+            &self.download(map)?,
+            &ms,
+            &self.download(feats)?,
+            &fs,
+            &self.download(coords)?,
+            &cs,
+            radius,
+            scale,
+        )?;
+        self.upload(&out, &[n, s, (2 * radius + 1) * (2 * radius + 1)])
+    }
+
+    /// 2×2 average pooling, stride 2, of `[B, H, W, C]`.
+    fn avg_pool2(&self, map: &Self::T) -> Result<Self::T> {
+        let (out, shape) = tracking::avg_pool2(&self.download(map)?, &self.shape(map))?;
+        self.upload(&out, &shape)
+    }
+
+    /// Multi-head attention of `q` `[B, Lq, C]` over `kv` `[B, Lk, 2C]` (keys then values)
+    /// → `[B, Lq, C]`.
+    fn cross_attention(&self, q: &Self::T, kv: &Self::T, heads: usize) -> Result<Self::T> {
+        let (qs, ks) = (self.shape(q), self.shape(kv));
+        tracking::cross_attention_shapes(&qs, &ks, heads)?;
+        let out =
+            tracking::cross_attention(&self.download(q)?, &qs, &self.download(kv)?, &ks, heads)?;
+        self.upload(&out, &qs)
+    }
 }

@@ -25,3 +25,4 @@ mod render;
 mod results_files;
 mod shaders_validate;
 mod stages;
+mod track_parity;
