@@ -24,6 +24,8 @@ enum Command {
     Partition(cli::partition::Args),
     /// DA-VGGT over a folder of photos: cameras, depth, points, exports.
     Reconstruct(cli::reconstruct::Args),
+    /// Follow points of the first photo through the others (VGGT's track head).
+    Track(cli::track::Args),
     /// Draw a results folder (points and camera frustums) into a PNG, headless.
     Render(cli::render::Args),
     /// Staged reconstruction, first stage: everything before the other chunks, into a work
@@ -109,6 +111,7 @@ fn run() -> anyhow::Result<()> {
         Command::Partition(a) => cli::partition::run(a),
         Command::Reconstruct(a) => cli::reconstruct::run(a),
         Command::Render(a) => cli::render::run(a),
+        Command::Track(a) => cli::track::run(a),
         Command::Plan(a) => cli::plan::run(a),
         Command::RunChunk(a) => cli::run_chunk::run(a),
         Command::Merge(a) => cli::merge::run(a),

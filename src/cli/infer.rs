@@ -12,6 +12,7 @@ use davggt::partition::descriptors;
 
 use super::device::{Device, DeviceArgs};
 use super::model_args::ModelArgs;
+use super::track_args::TrackArgs;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -34,6 +35,13 @@ pub struct Args {
     seed: u64,
     #[command(flatten)]
     device: DeviceArgs,
+    #[command(flatten)]
+    track: TrackArgs,
+    /// Run the track head on these points of frame 0, in model-input pixels: `x,y;x,y;…` or a
+    /// file (one `x,y` per line, or JSON `[[x, y], …]`). Without it, a track option takes the
+    /// points from the `query_points` [N, 2] tensor of `--input-tensor`.
+    #[arg(long)]
+    query_points: Option<String>,
     /// Frames per DINO / DPT batch (at least 1).
     #[arg(long, default_value_t = 8, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
     frames_chunk: usize,
@@ -60,9 +68,43 @@ pub fn run(a: Args) -> Result<()> {
     } else {
         bail!("give --images DIR|FILES… or --input-tensor T.safetensors");
     };
+    let tracking = a.track.given() || a.query_points.is_some();
+    let track = if tracking {
+        let t = a.track.config(&cfg)?;
+        let queries = match (&a.query_points, &a.input_tensor) {
+            (Some(q), _) => davggt::io::query_points::from_arg(q)?,
+            (None, Some(path)) => {
+                let q = tensorfile::read_one(path, "query_points").with_context(|| {
+                    "the track head needs query points: give --query-points or a query_points tensor"
+                })?;
+                if q.shape.len() != 2 || q.shape[1] != 2 {
+                    bail!(
+                        "{}: query_points must be [N, 2] (pixel x, y); got {:?}",
+                        path.display(),
+                        q.shape
+                    );
+                }
+                q.data.chunks_exact(2).map(|p| [p[0], p[1]]).collect()
+            }
+            (None, None) => bail!("the track head needs query points: give --query-points"),
+        };
+        davggt::model::TrackHead::<davggt::ops::cpu::Cpu>::check_queries(
+            &queries,
+            images.shape[2],
+            images.shape[3],
+        )?;
+        let w = a.track.weights(&t, file.as_deref(), a.seed)?;
+        Some(Tracking {
+            cfg: t,
+            weights: w,
+            queries,
+        })
+    } else {
+        None
+    };
     match a.device.open()? {
         Device::Cpu(host) => {
-            let r = go(&host, &a, &cfg, &weights, &images, None);
+            let r = go(&host, &a, &cfg, &weights, &images, track.as_ref(), None);
             if let Some(p) = host.profile_report() {
                 eprintln!("{p}");
             }
@@ -70,7 +112,15 @@ pub fn run(a: Args) -> Result<()> {
         }
         Device::Gpu(gpu) => {
             let limit = gpu.limits.max_buffer_size;
-            let r = go(&gpu, &a, &cfg, &weights, &images, Some(limit));
+            let r = go(
+                &gpu,
+                &a,
+                &cfg,
+                &weights,
+                &images,
+                track.as_ref(),
+                Some(limit),
+            );
             if let Some(p) = gpu.profile() {
                 eprintln!("{}", p.report());
             }
@@ -79,16 +129,30 @@ pub fn run(a: Args) -> Result<()> {
     }
 }
 
+/// The track head to run after the model, and where.
+struct Tracking {
+    cfg: davggt::model::TrackConfig,
+    weights: Weights,
+    queries: Vec<[f32; 2]>,
+}
+
 fn go<B: Backend>(
     b: &B,
     a: &Args,
     cfg: &Config,
     weights: &Weights,
     images: &tensorfile::HostTensor,
+    track: Option<&Tracking>,
     limit: Option<u64>,
 ) -> Result<()> {
     let t0 = Instant::now();
     let mut model = Vggt::new(b, cfg, weights)?;
+    let head = track
+        .map(|t| {
+            model.opts.also_keep = t.cfg.intermediate_layer_idx.to_vec();
+            davggt::model::TrackHead::new(b, &t.weights, &t.cfg)
+        })
+        .transpose()?;
     model.opts.keep_all_layers = a.dump_all_layers;
     model.opts.dino_chunk = a.frames_chunk;
     model.opts.dpt_chunk = a.frames_chunk;
@@ -114,8 +178,32 @@ fn go<B: Backend>(
             p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8]
         );
     }
+    let mut tracked = Vec::new();
+    if let (Some(head), Some(t)) = (&head, track) {
+        let t2 = Instant::now();
+        let mut taps = if a.dump.is_some() {
+            davggt::model::Taps::collect()
+        } else {
+            davggt::model::Taps::off()
+        };
+        let out = head.forward(
+            b,
+            &pred,
+            cfg.aggregator.patch_start_idx(),
+            &t.queries,
+            &mut taps,
+        )?;
+        eprintln!(
+            "track head: {} point(s) over {s} frame(s), {} iteration(s), in {:.2} s",
+            out.points,
+            out.iterations,
+            t2.elapsed().as_secs_f64()
+        );
+        tracked = track_tensors(b, &t.queries, &out, taps)?;
+    }
     if let Some(out) = &a.dump {
-        let tensors = dump_tensors(b, cfg, images, &pred, &host)?;
+        let mut tensors = dump_tensors(b, cfg, images, &pred, &host)?;
+        tensors.extend(tracked);
         let mut meta = BTreeMap::new();
         meta.insert("generator".into(), "davggt infer".into());
         meta.insert("backend".into(), b.name());
@@ -153,6 +241,41 @@ pub fn dump_tensors<B: Backend>(
         tensors.push((name.to_string(), shape, data));
     }
     Ok(tensors)
+}
+
+/// The track head's outputs and first-iteration taps under the official fixture's names and
+/// shapes (batch axes of 1 where the official tensors have them).
+fn track_tensors<B: Backend>(
+    b: &B,
+    queries: &[[f32; 2]],
+    out: &davggt::model::TrackOutputs,
+    taps: davggt::model::Taps<B::T>,
+) -> Result<Vec<NamedTensor>> {
+    let (s, n) = (out.frames, out.points);
+    let mut v = vec![
+        ("query_points".to_string(), vec![n, 2], queries.concat()),
+        ("track".to_string(), vec![s, n, 2], out.track.clone()),
+        (
+            "track_iters".to_string(),
+            vec![out.iterations, s, n, 2],
+            out.track_iters.clone(),
+        ),
+        ("vis".to_string(), vec![s, n], out.vis.clone()),
+    ];
+    if let Some(c) = &out.conf {
+        v.push(("conf".to_string(), vec![s, n], c.clone()));
+    }
+    for (name, t) in taps.0.unwrap_or_default() {
+        let mut shape = b.shape(&t);
+        if matches!(
+            name.as_str(),
+            "track.feature_maps" | "track.iter0.transformer_input" | "track.iter0.delta"
+        ) {
+            shape.insert(0, 1);
+        }
+        v.push((name, shape, b.download(&t)?));
+    }
+    Ok(v)
 }
 
 type Named = (&'static str, Vec<usize>, Vec<f32>);

@@ -24,3 +24,5 @@ pub mod render;
 pub mod results;
 pub mod run_chunk;
 pub mod selftest;
+pub mod track;
+pub mod track_args;

@@ -5,5 +5,7 @@ pub mod export;
 pub mod fingerprint;
 pub mod hub;
 pub mod images;
+pub mod point_tracks;
 pub mod preprocess;
+pub mod query_points;
 pub mod tensorfile;

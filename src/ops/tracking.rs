@@ -313,3 +313,180 @@ pub fn cross_attention(
     }
     Ok(out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ops::Backend;
+    use crate::ops::cpu::Cpu;
+
+    fn lcg(n: usize, seed: u64) -> Vec<f32> {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        (0..n).map(|_| rng.random_range(-1.0f32..1.0)).collect()
+    }
+
+    /// A map whose channel c holds `a_c·x + b_c·y + c` at pixel (x, y).
+    fn affine_map(h: usize, w: usize, c: usize) -> Vec<f32> {
+        let mut m = vec![0f32; h * w * c];
+        for y in 0..h {
+            for x in 0..w {
+                for k in 0..c {
+                    m[(y * w + x) * c + k] = (k + 1) as f32 * x as f32 - 0.5 * y as f32 + k as f32;
+                }
+            }
+        }
+        m
+    }
+
+    #[test]
+    fn bilinear_samples_reproduce_an_affine_map_and_pad_as_grid_sample() {
+        let (h, w, c) = (9, 13, 3);
+        let m = affine_map(h, w, c);
+        let pts = [
+            [0.0f32, 0.0],
+            [3.25, 4.5],
+            [12.0, 8.0],
+            [11.9, 0.1],
+            [-2.0, 4.0],
+            [5.0, 20.0],
+        ];
+        let flat: Vec<f32> = pts.concat();
+        let border = sample_points(
+            &m,
+            &[1, h, w, c],
+            &flat,
+            &[1, pts.len(), 2],
+            Padding::Border,
+        )
+        .unwrap();
+        let zeros =
+            sample_points(&m, &[1, h, w, c], &flat, &[1, pts.len(), 2], Padding::Zeros).unwrap();
+        let f = |x: f32, y: f32, k: usize| (k + 1) as f32 * x - 0.5 * y + k as f32;
+        for (i, p) in pts.iter().enumerate() {
+            let (cx, cy) = (p[0].clamp(0.0, 12.0), p[1].clamp(0.0, 8.0));
+            for k in 0..c {
+                let b = border[i * c + k];
+                assert!((b - f(cx, cy, k)).abs() < 1e-4, "border {p:?} {k}: {b}");
+                if i < 4 {
+                    assert!((zeros[i * c + k] - f(p[0], p[1], k)).abs() < 1e-4);
+                }
+            }
+        }
+        // Outside by whole pixels: zero padding reads nothing.
+        assert!(zeros[4 * c..].iter().all(|&v| v == 0.0));
+        // Half a pixel out: half the weight.
+        let one = vec![1f32; h * w];
+        let z = sample_points(
+            &one,
+            &[1, h, w, 1],
+            &[-0.5, 2.0],
+            &[1, 1, 2],
+            Padding::Zeros,
+        )
+        .unwrap();
+        assert_eq!(z, vec![0.5]);
+        // An axis of size 1 reads its one pixel wherever the point is.
+        let row: Vec<f32> = (0..w).map(|x| x as f32).collect();
+        let s =
+            sample_points(&row, &[1, 1, w, 1], &[4.5, 7.0], &[1, 1, 2], Padding::Zeros).unwrap();
+        assert_eq!(s, vec![4.5]);
+    }
+
+    #[test]
+    fn correlation_windows_follow_the_official_order_and_scale() {
+        // One channel of ones on an affine map: each window element is the map at its point / 1.
+        let (h, w) = (11, 14);
+        let m = affine_map(h, w, 1);
+        let (s, n, r) = (2, 3, 2);
+        let feats = vec![1f32; n * s];
+        let coords: Vec<f32> = (0..n * s)
+            .flat_map(|i| [6.0 + 0.3 * i as f32, 5.0 - 0.2 * i as f32])
+            .collect();
+        let map2: Vec<f32> = m.iter().chain(m.iter()).copied().collect();
+        let scale = 0.75;
+        let out = corr_windows(
+            &map2,
+            &[s, h, w, 1],
+            &feats,
+            &[n, s, 1],
+            &coords,
+            &[n, s, 2],
+            r,
+            scale,
+        )
+        .unwrap();
+        let win = (2 * r + 1) * (2 * r + 1);
+        for row in 0..n * s {
+            for k in 0..win {
+                // Element k moves x by k / (2r+1) − r and y by k % (2r+1) − r.
+                let x = coords[row * 2] * scale + (k / (2 * r + 1)) as f32 - r as f32;
+                let y = coords[row * 2 + 1] * scale + (k % (2 * r + 1)) as f32 - r as f32;
+                let want = x - 0.5 * y;
+                assert!((out[row * win + k] - want).abs() < 1e-4, "{row} {k}");
+            }
+        }
+        // With C channels the dot product is divided by √C.
+        let c = 4;
+        let mc: Vec<f32> = lcg(h * w * c, 3);
+        let fc = lcg(c, 4);
+        let o = corr_windows(
+            &mc,
+            &[1, h, w, c],
+            &fc,
+            &[1, 1, c],
+            &[5.0, 6.0],
+            &[1, 1, 2],
+            0,
+            1.0,
+        )
+        .unwrap();
+        let at = (6 * w + 5) * c;
+        let dot: f32 = (0..c).map(|k| mc[at + k] * fc[k]).sum();
+        assert!((o[0] - dot / 2.0).abs() < 1e-5);
+    }
+
+    #[test]
+    fn pooling_drops_an_odd_edge() {
+        let (h, w) = (5, 3);
+        let m: Vec<f32> = (0..h * w).map(|i| i as f32).collect();
+        let (o, shape) = avg_pool2(&m, &[1, h, w, 1]).unwrap();
+        assert_eq!(shape, vec![1, 2, 1, 1]);
+        assert_eq!(
+            o,
+            vec![
+                (0.0 + 1.0 + 3.0 + 4.0) / 4.0,
+                (6.0 + 7.0 + 9.0 + 10.0) / 4.0
+            ]
+        );
+        assert!(avg_pool2(&[1.0], &[1, 1, 1, 1]).is_err());
+    }
+
+    #[test]
+    fn cross_attention_over_the_same_sequence_is_self_attention() {
+        let (b, l, c, heads) = (2, 5, 12, 3);
+        let qkv = lcg(b * l * 3 * c, 9);
+        let mut q = Vec::new();
+        let mut kv = Vec::new();
+        for row in qkv.chunks_exact(3 * c) {
+            q.extend_from_slice(&row[..c]);
+            kv.extend_from_slice(&row[c..]);
+        }
+        let got = cross_attention(&q, &[b, l, c], &kv, &[b, l, 2 * c], heads).unwrap();
+        let cpu = Cpu;
+        let t = cpu.upload(&qkv, &[b, l, 3 * c]).unwrap();
+        let want = cpu
+            .download(&cpu.attention(&t, heads, None, None).unwrap())
+            .unwrap();
+        for (g, w) in got.iter().zip(&want) {
+            assert!((g - w).abs() < 1e-5, "{g} vs {w}");
+        }
+        // Different lengths, and a single key: every query gets that key's value.
+        let kv1 = lcg(2 * c, 5);
+        let one = cross_attention(&q[..l * c], &[1, l, c], &kv1, &[1, 1, 2 * c], heads).unwrap();
+        for row in one.chunks_exact(c) {
+            assert_eq!(row, &kv1[c..]);
+        }
+        assert!(cross_attention(&q, &[b, l, c], &kv, &[b, l, c], heads).is_err());
+    }
+}

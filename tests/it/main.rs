@@ -25,4 +25,5 @@ mod render;
 mod results_files;
 mod shaders_validate;
 mod stages;
+mod track_cli;
 mod track_parity;
