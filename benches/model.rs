@@ -1,6 +1,6 @@
 //! `cargo bench --bench model`: the code of `davggt bench model`, one frame at 518×392 unless the
 //! same variables say otherwise: `DAVGGT_BENCH_FRAMES`, `DAVGGT_BENCH_SIZE`,
-//! `DAVGGT_BENCH_REPEAT`, `DAVGGT_BENCH_F16`, `DAVGGT_BENCH_REFERENCE`.
+//! `DAVGGT_BENCH_REPEAT`, `DAVGGT_BENCH_TRACK`, `DAVGGT_BENCH_F16`, `DAVGGT_BENCH_REFERENCE`.
 
 mod common;
 
@@ -8,28 +8,7 @@ use anyhow::Result;
 use davggt::bench::model::{self, ModelOptions};
 
 fn main() -> Result<()> {
-    let defaults = ModelOptions::default();
-    let frames = match std::env::var("DAVGGT_BENCH_FRAMES") {
-        Ok(v) => {
-            model::parse_frames(&v).map_err(|e| anyhow::anyhow!("DAVGGT_BENCH_FRAMES: {e}"))?
-        }
-        Err(_) => defaults.frames,
-    };
-    let size = match std::env::var("DAVGGT_BENCH_SIZE") {
-        Ok(v) => {
-            model::parse_size(&v).map_err(|e| anyhow::anyhow!("DAVGGT_BENCH_SIZE={v}: {e}"))?
-        }
-        Err(_) => defaults.size,
-    };
-    let repeat = std::env::var("DAVGGT_BENCH_REPEAT")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(defaults.repeat);
-    let opts = ModelOptions {
-        frames,
-        size,
-        repeat,
-    };
+    let opts = ModelOptions::from_vars(|k| std::env::var(k).ok())?;
     let flag = |k: &str| std::env::var(k).is_ok_and(|v| v == "1");
     if flag("DAVGGT_BENCH_REFERENCE") {
         return model::reference(&opts);

@@ -9,7 +9,7 @@ use std::time::Instant;
 use anyhow::Result;
 
 use crate::gpu::Gpu;
-use crate::model::{Config, Taps, Vggt, flops};
+use crate::model::{Config, Taps, TrackHead, Vggt, flops};
 use crate::ops::Backend;
 use crate::ops::cpu::Cpu;
 use crate::ops::host::Host;
@@ -23,6 +23,8 @@ pub struct ModelOptions {
     /// Runs of each frame count: the first pays the first touch of fresh buffers, later ones show
     /// the steady state of a long reconstruction.
     pub repeat: usize,
+    /// Query points for VGGT-1B's track head (random weights) after the other heads; 0: none.
+    pub track_queries: usize,
 }
 
 impl Default for ModelOptions {
@@ -31,7 +33,41 @@ impl Default for ModelOptions {
             frames: vec![1],
             size: (392, 518),
             repeat: 1,
+            track_queries: 0,
         }
+    }
+}
+
+impl ModelOptions {
+    /// The options from variables named as the `DAVGGT_BENCH_*` environment of `davggt bench
+    /// model` and `cargo bench` (`get` looks one up; the library reads no environment itself):
+    /// `DAVGGT_BENCH_FRAMES` (comma list), `DAVGGT_BENCH_SIZE` (`HxW`), `DAVGGT_BENCH_REPEAT`,
+    /// `DAVGGT_BENCH_TRACK` (query points for the track head; 0 or unset: no track head).
+    pub fn from_vars(get: impl Fn(&str) -> Option<String>) -> Result<ModelOptions> {
+        let d = ModelOptions::default();
+        let frames = match get("DAVGGT_BENCH_FRAMES") {
+            Some(v) => parse_frames(&v).map_err(|e| anyhow::anyhow!("DAVGGT_BENCH_FRAMES: {e}"))?,
+            None => d.frames,
+        };
+        let size = match get("DAVGGT_BENCH_SIZE") {
+            Some(v) => parse_size(&v).map_err(|e| anyhow::anyhow!("DAVGGT_BENCH_SIZE={v}: {e}"))?,
+            None => d.size,
+        };
+        let repeat = get("DAVGGT_BENCH_REPEAT")
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(d.repeat);
+        let track_queries = match get("DAVGGT_BENCH_TRACK") {
+            Some(v) => v.trim().parse().map_err(|_| {
+                anyhow::anyhow!("DAVGGT_BENCH_TRACK={v}: expected a number of query points")
+            })?,
+            None => d.track_queries,
+        };
+        Ok(ModelOptions {
+            frames,
+            size,
+            repeat,
+            track_queries,
+        })
     }
 }
 
@@ -141,6 +177,12 @@ fn bench<B: Backend>(b: &B, hk: &Hooks<'_>, opts: &ModelOptions) -> Result<()> {
         t.elapsed().as_secs_f64(),
         (hk.peak)().map_or("n/a".into(), |p| format!("{:.2} GB", p as f64 / 1e9))
     );
+    let track = if opts.track_queries > 0 {
+        let t = cfg.track.clone().expect("VGGT-1B has a track head");
+        Some(TrackHead::random(b, &t, 0)?)
+    } else {
+        None
+    };
     // Warm-up on a small input so shader compilation is not timed.
     let (h, w) = opts.size;
     let official_size = (h, w) == (392, 518);
@@ -192,7 +234,12 @@ fn bench<B: Backend>(b: &B, hk: &Hooks<'_>, opts: &ModelOptions) -> Result<()> {
             Ok(())
         })?;
         let tokens = tokens.unwrap();
-        let keep = cfg.layers_needed();
+        let mut keep = cfg.layers_needed();
+        if let Some(t) = &track {
+            keep.extend(t.cfg.intermediate_layer_idx);
+            keep.sort_unstable();
+            keep.dedup();
+        }
         let mut layers = Vec::new();
         stage("aggregator", flops::aggregator(&cfg, s, h, w), &mut || {
             layers = model
@@ -221,6 +268,48 @@ fn bench<B: Backend>(b: &B, hk: &Hooks<'_>, opts: &ModelOptions) -> Result<()> {
                 )?;
                 Ok(())
             })?;
+        }
+        if let Some(head) = &track {
+            let t = &head.cfg;
+            let l = t.intermediate_layer_idx;
+            let mut fmaps = None;
+            stage(
+                "track feats",
+                flops::track_features(t, s, h, w),
+                &mut || {
+                    fmaps = Some(head.features.forward_features(
+                        b,
+                        &[layer(l[0]), layer(l[1]), layer(l[2]), layer(l[3])],
+                        ps,
+                        h,
+                        w,
+                        t.down_ratio,
+                        &mut Taps::off(),
+                    )?);
+                    Ok(())
+                },
+            )?;
+            let fmaps = fmaps.unwrap();
+            // An even grid of queries over the frame.
+            let side = (opts.track_queries as f64).sqrt().ceil() as usize;
+            let queries: Vec<[f32; 2]> = (0..opts.track_queries)
+                .map(|i| {
+                    let (r, c) = (i / side, i % side);
+                    [
+                        (c as f32 + 0.5) * w as f32 / side as f32,
+                        (r as f32 + 0.5) * h as f32 / side as f32,
+                    ]
+                })
+                .collect();
+            stage(
+                "tracker",
+                flops::tracker(t, s, opts.track_queries),
+                &mut || {
+                    head.tracker
+                        .forward(b, &fmaps, &queries, t.iters, &mut Taps::off())?;
+                    Ok(())
+                },
+            )?;
         }
         println!(
             "\n{s} frame(s) of {w}×{h} (W×H){}:",

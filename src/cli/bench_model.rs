@@ -5,6 +5,8 @@
 //! `DAVGGT_BENCH_SIZE=HxW` (default `392x518`),
 //! `DAVGGT_BENCH_REPEAT=N` (each frame count N times: the first run pays the first touch of
 //! fresh buffers, later ones show the steady state of a long reconstruction),
+//! `DAVGGT_BENCH_TRACK=N` (VGGT-1B's track head too, random weights, on an even grid of N
+//! query points: its feature extractor and its tracker as two more stages),
 //! `DAVGGT_BENCH_F16=1` (same as `--f16-weights`), `DAVGGT_BENCH_REFERENCE=1` (the plain-loop
 //! reference backend), `DAVGGT_PROFILE=1` (GPU: a per-kernel time table after each stage;
 //! every launch then waits for the previous one, so stage times grow a little).
@@ -15,28 +17,7 @@ use davggt::bench::model::{self, ModelOptions};
 use super::device::{Device, DeviceArgs};
 
 pub fn run(device: &DeviceArgs) -> Result<()> {
-    let defaults = ModelOptions::default();
-    let frames = match std::env::var("DAVGGT_BENCH_FRAMES") {
-        Ok(v) => {
-            model::parse_frames(&v).map_err(|e| anyhow::anyhow!("DAVGGT_BENCH_FRAMES: {e}"))?
-        }
-        Err(_) => defaults.frames,
-    };
-    let size = match std::env::var("DAVGGT_BENCH_SIZE") {
-        Ok(v) => {
-            model::parse_size(&v).map_err(|e| anyhow::anyhow!("DAVGGT_BENCH_SIZE={v}: {e}"))?
-        }
-        Err(_) => defaults.size,
-    };
-    let repeat = std::env::var("DAVGGT_BENCH_REPEAT")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(defaults.repeat);
-    let opts = ModelOptions {
-        frames,
-        size,
-        repeat,
-    };
+    let opts = ModelOptions::from_vars(|k| std::env::var(k).ok())?;
     let flag = |k: &str| std::env::var(k).is_ok_and(|v| v == "1");
     if flag("DAVGGT_BENCH_REFERENCE") {
         return model::reference(&opts);
