@@ -186,6 +186,17 @@ pub struct Reconstruction {
     /// What one world unit is. VGGT's is arbitrary (normalised by the training data), not metres.
     pub units: String,
     pub chunking: Chunking,
+    /// Points followed through the frames by the track head (empty unless asked for).
+    pub point_tracks: Vec<PointTrack>,
+}
+
+/// A point followed through frames by the track head: sub-pixel observations in model-input
+/// pixels (pixel centres at integers), at most one per frame, the first being the query in the
+/// frame it was chosen in.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PointTrack {
+    /// `(frame, [x, y])`.
+    pub observations: Vec<(u32, [f32; 2])>,
 }
 
 pub const VGGT_UNITS: &str = "arbitrary (VGGT's predicted scale; not metric)";
@@ -199,6 +210,7 @@ impl Reconstruction {
             world_frame: WorldFrame::FirstCamera,
             units: VGGT_UNITS.to_string(),
             chunking: Chunking::default(),
+            point_tracks: Vec::new(),
         }
     }
 

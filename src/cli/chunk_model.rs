@@ -2,13 +2,21 @@
 //! (`reconstruct`, `plan`, `run-chunk`).
 
 use anyhow::Result;
-use davggt::model::{Config, Vggt, Weights};
+use davggt::model::{Config, TrackConfig, TrackHead, Vggt, Weights};
 use davggt::ops::host::Host;
 use davggt::pipeline::{ChunkBackend, ChunkModel, FrameSource, VggtChunkModel};
 
 use super::device::{Device, DeviceArgs};
 
-/// Opens the device, builds VGGT on it over `source` and hands it to `f`; `largest_pass` (the
+/// A track head to run in every chunk, on `queries` of each chunk's first frame.
+pub struct TrackerSpec {
+    pub cfg: TrackConfig,
+    pub weights: Weights,
+    pub queries: Vec<[f32; 2]>,
+}
+
+/// Opens the device, builds VGGT on it over `source` (with the track head of `tracker` when
+/// given) and hands it to `f`; `largest_pass` (the
 /// most frames one VGGT pass takes) is refused now if it cannot fit, rather than mid-run.
 /// `f` is also told the device in words (another device gives other bits).
 pub fn with_chunk_model<R>(
@@ -17,6 +25,7 @@ pub fn with_chunk_model<R>(
     weights: &Weights,
     source: Box<dyn FrameSource>,
     largest_pass: usize,
+    tracker: Option<TrackerSpec>,
     f: impl FnOnce(&mut dyn ChunkModel, &str) -> Result<R>,
 ) -> Result<R> {
     let f16 = if device.f16_weights {
@@ -28,7 +37,17 @@ pub fn with_chunk_model<R>(
         Device::Cpu(host) => {
             let profiled = host.clone();
             let name = format!("cpu{f16}");
-            let r = build::<Host, R>(host, cfg, weights, source, None, largest_pass, &name, f)?;
+            let r = build::<Host, R>(
+                host,
+                cfg,
+                weights,
+                source,
+                None,
+                largest_pass,
+                tracker,
+                &name,
+                f,
+            )?;
             if let Some(p) = profiled.profile_report() {
                 eprintln!("{p}");
             }
@@ -45,6 +64,7 @@ pub fn with_chunk_model<R>(
                 source,
                 Some(limit),
                 largest_pass,
+                tracker,
                 &name,
                 f,
             )?;
@@ -64,6 +84,7 @@ fn build<B: ChunkBackend, R>(
     source: Box<dyn FrameSource>,
     limit: Option<u64>,
     largest_pass: usize,
+    tracker: Option<TrackerSpec>,
     name: &str,
     f: impl FnOnce(&mut dyn ChunkModel, &str) -> Result<R>,
 ) -> Result<R> {
@@ -72,5 +93,9 @@ fn build<B: ChunkBackend, R>(
     let size = source.size();
     model.check_sizes(largest_pass, size.height, size.width)?;
     let mut chunk_model = VggtChunkModel::new(backend, model, source)?;
+    if let Some(t) = tracker {
+        let head = TrackHead::new(&chunk_model.backend, &t.weights, &t.cfg)?;
+        chunk_model = chunk_model.with_tracker(head, t.queries)?;
+    }
     f(&mut chunk_model, name)
 }

@@ -95,6 +95,7 @@ pub fn run(a: Args) -> Result<()> {
         &weights,
         Box::new(frames),
         largest,
+        None,
         |model, device| {
             let provenance = Provenance {
                 device: device.to_string(),

@@ -10,12 +10,14 @@ use anyhow::Result;
 use davggt::pipeline::sources::PreprocessedFrames;
 use davggt::pipeline::{self, Event};
 
-use super::chunk_model::with_chunk_model;
+use super::chunk_model::{TrackerSpec, with_chunk_model};
 use super::device::DeviceArgs;
 use super::model_args::ModelArgs;
 use super::pipeline_args::PipelineArgs;
 use super::progress::Bars;
 use super::results::ResultsArgs;
+use super::track_args::TrackArgs;
+use davggt::pipeline::point_tracks::{TrackFilter, grid_queries, join_chunk_tracks};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -33,12 +35,47 @@ pub struct Args {
     /// No progress bars.
     #[arg(long)]
     no_progress: bool,
+    /// Also follow a grid of points of the anchor frame through every chunk with VGGT's track
+    /// head, and add them to the COLMAP model as multi-view tracks beside the geometric ones.
+    #[arg(long)]
+    tracks: bool,
+    /// Points per side of that grid (`--tracks`).
+    #[arg(long, default_value_t = 16, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=64))]
+    track_grid: usize,
+    /// Least visibility probability of a tracked observation (`--tracks`).
+    #[arg(long, default_value_t = TrackFilter::default().min_vis)]
+    track_min_vis: f32,
+    /// Least confidence probability of a tracked observation (`--tracks`).
+    #[arg(long, default_value_t = TrackFilter::default().min_conf)]
+    track_min_conf: f32,
+    #[command(flatten)]
+    track: TrackArgs,
 }
 
 pub fn run(a: Args) -> Result<()> {
     // Cheap checks first.
     a.results.check()?;
     let cfg = a.model.config()?;
+    if a.track.given() && !a.tracks {
+        anyhow::bail!("--track-config, --track-weights and --track-iters apply with --tracks");
+    }
+    let filter = TrackFilter {
+        min_vis: a.track_min_vis,
+        min_conf: a.track_min_conf,
+    };
+    for (name, v) in [
+        ("--track-min-vis", filter.min_vis),
+        ("--track-min-conf", filter.min_conf),
+    ] {
+        if !(0.0..=1.0).contains(&v) {
+            anyhow::bail!("{name} {v} is not a probability in [0, 1]");
+        }
+    }
+    let track_cfg = if a.tracks {
+        Some(a.track.config(&cfg)?)
+    } else {
+        None
+    };
     let (pre, paths) = a.pipeline.checked_inputs(&a.images)?;
     // Last of them: on first use it downloads the weights from the Hub.
     let weights_file = a.model.weights_file()?;
@@ -48,6 +85,15 @@ pub fn run(a: Args) -> Result<()> {
     let t_pre = t0.elapsed().as_secs_f64();
     let seed = a.pipeline.seed;
     let weights = a.model.weights(weights_file.as_deref(), seed, &cfg)?;
+    let tracker = match track_cfg {
+        Some(t) => Some(TrackerSpec {
+            weights: a.track.weights(&t, weights_file.as_deref(), seed)?,
+            queries: grid_queries(davggt::pipeline::FrameSource::size(&frames), a.track_grid),
+            cfg: t,
+        }),
+        None => None,
+    };
+    let tracking = tracker.is_some();
     let opts = a.pipeline.options();
     let largest = opts.largest_pass(paths.len());
     let mut on_event = progress_printer(a.no_progress);
@@ -57,7 +103,24 @@ pub fn run(a: Args) -> Result<()> {
         &weights,
         Box::new(frames),
         largest,
-        |m, _| pipeline::reconstruct(m, &opts, &mut on_event),
+        tracker,
+        |m, _| {
+            let (mut recon, summary) = pipeline::reconstruct(m, &opts, &mut on_event)?;
+            if tracking {
+                recon.point_tracks = join_chunk_tracks(&summary.chunks, &m.chunk_tracks(), filter);
+                let obs: usize = recon
+                    .point_tracks
+                    .iter()
+                    .map(|t| t.observations.len())
+                    .sum();
+                eprintln!(
+                    "track head: {} of {} grid points kept in two or more frames ({obs} observations)",
+                    recon.point_tracks.len(),
+                    a.track_grid * a.track_grid
+                );
+            }
+            Ok((recon, summary))
+        },
     )?;
     drop(weights);
     summary.seconds.insert("preprocess".into(), t_pre);

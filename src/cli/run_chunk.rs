@@ -129,6 +129,7 @@ pub fn run(a: Args) -> Result<()> {
         &weights,
         Box::new(source),
         largest,
+        None,
         |model, device| {
             for &k in &todo {
                 match stages::run_work_chunk(model, &work, &m, k, device, a.force)? {

@@ -2,6 +2,7 @@
 
 use anyhow::{Result, ensure};
 
+use crate::model::TrackOutputs;
 use crate::partition::{Descriptors, Similarity};
 use crate::scene::{FramePrediction, ImageSize, Photo};
 
@@ -13,6 +14,14 @@ pub struct EncodedFrames {
     pub patches: usize,
     pub dim: usize,
     pub tokens: Vec<f32>,
+}
+
+/// The track head's output for one chunk: its query points are in the chunk's first frame.
+#[derive(Debug, Clone)]
+pub struct ChunkTracks {
+    /// Input frames in chunk order.
+    pub frames: Vec<usize>,
+    pub tracks: TrackOutputs,
 }
 
 /// Checks a chunk's predictions against its frames and the input size, so the merge can index
@@ -49,6 +58,21 @@ pub trait ChunkModel {
     /// Aggregator + camera + depth (+ point) heads from cached tokens `[S, Np, C]` of the chunk's
     /// frames in chunk order (the first is the reference frame).
     fn run_chunk(&mut self, tokens: &EncodedFrames) -> Result<Vec<FramePrediction>>;
+    /// [`ChunkModel::run_chunk`] told which input frames the tokens are (in chunk order), so a
+    /// model that also tracks points can file its tracks under the chunk's frames.
+    fn run_chunk_of(
+        &mut self,
+        tokens: &EncodedFrames,
+        frames: &[usize],
+    ) -> Result<Vec<FramePrediction>> {
+        let _ = frames;
+        self.run_chunk(tokens)
+    }
+    /// The track head's tracks of every chunk run so far (a chunk run twice: its last run),
+    /// when the model tracks points.
+    fn chunk_tracks(&self) -> Vec<ChunkTracks> {
+        Vec::new()
+    }
     /// The photo frame `i` came from; a frame without one gets a mid-grey stand-in named by its
     /// index.
     fn photo(&self, i: usize) -> Result<Photo> {

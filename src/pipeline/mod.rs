@@ -20,6 +20,7 @@ pub mod cache;
 pub mod chunk_model;
 pub mod merge;
 pub mod options;
+pub mod point_tracks;
 pub mod progress;
 pub mod run;
 pub mod sources;
@@ -31,7 +32,7 @@ pub mod vggt_chunk_model;
 pub mod work;
 
 pub use cache::{CacheStats, TokenCache, TokenDtype};
-pub use chunk_model::{ChunkModel, EncodedFrames};
+pub use chunk_model::{ChunkModel, ChunkTracks, EncodedFrames};
 pub use options::{AlignMode, PartitionMode, ReconstructOptions};
 pub use progress::{Event, Stage};
 pub use run::{ChunkLayout, Planned, RunRecord, plan, reconstruct, run_chunk, select_anchors};

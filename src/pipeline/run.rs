@@ -159,7 +159,7 @@ pub fn run_chunk(
         tokens.frames,
         frames.len()
     );
-    let p = model.run_chunk(tokens)?;
+    let p = model.run_chunk_of(tokens, frames)?;
     check_chunk(&p, frames.len(), model.image_size())?;
     // As the authors' `empty_cache`: each chunk starts from the weights alone.
     model.release_device_memory();

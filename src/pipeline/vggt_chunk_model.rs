@@ -7,8 +7,8 @@
 
 use anyhow::{Context, Result, ensure};
 
-use super::chunk_model::{ChunkModel, EncodedFrames};
-use crate::model::Vggt;
+use super::chunk_model::{ChunkModel, ChunkTracks, EncodedFrames};
+use crate::model::{Taps, TrackHead, Vggt};
 use crate::ops::{Backend, DeviceMemory};
 use crate::partition::{Descriptors, Similarity, SimilarityBackend};
 use crate::scene::{FramePrediction, ImageSize, Photo};
@@ -73,6 +73,25 @@ pub struct VggtChunkModel<B: Backend> {
     pub backend: B,
     pub model: Vggt<B>,
     pub source: Box<dyn FrameSource>,
+    /// The track head and its query points (in each chunk's first frame), when points are
+    /// tracked; each chunk's tracks are kept.
+    pub tracker: Option<ChunkTracker<B>>,
+}
+
+pub struct ChunkTracker<B: Backend> {
+    pub head: TrackHead<B>,
+    pub queries: Vec<[f32; 2]>,
+    found: Vec<ChunkTracks>,
+}
+
+impl<B: Backend> ChunkTracker<B> {
+    pub fn new(head: TrackHead<B>, queries: Vec<[f32; 2]>) -> Self {
+        ChunkTracker {
+            head,
+            queries,
+            found: Vec::new(),
+        }
+    }
 }
 
 impl<B: ChunkBackend> VggtChunkModel<B> {
@@ -90,7 +109,17 @@ impl<B: ChunkBackend> VggtChunkModel<B> {
             backend,
             model,
             source,
+            tracker: None,
         })
+    }
+
+    /// Tracks `queries` of each chunk's first frame with `head` in every chunk run.
+    pub fn with_tracker(mut self, head: TrackHead<B>, queries: Vec<[f32; 2]>) -> Result<Self> {
+        let s = self.source.size();
+        TrackHead::<B>::check_queries(&queries, s.height, s.width)?;
+        self.model.opts.also_keep = head.cfg.intermediate_layer_idx.to_vec();
+        self.tracker = Some(ChunkTracker::new(head, queries));
+        Ok(self)
     }
 }
 
@@ -130,34 +159,21 @@ impl<B: ChunkBackend> ChunkModel for VggtChunkModel<B> {
     }
 
     fn run_chunk(&mut self, tokens: &EncodedFrames) -> Result<Vec<FramePrediction>> {
-        let ImageSize {
-            width: w,
-            height: h,
-        } = self.source.size();
-        let b = &self.backend;
-        let t = b.upload(&tokens.tokens, &[tokens.frames, tokens.patches, tokens.dim])?;
-        let p = self.model.forward_from_tokens(b, &t, h, w)?;
-        let s = tokens.frames;
-        // Only what the merge needs comes back: the aggregated tokens stay on the device and are
-        // freed with `p`.
-        let last = p
-            .pose_enc_list
-            .last()
-            .context("the camera head returned no pose encoding")?;
-        let pose = b.download(last)?;
-        ensure!(
-            pose.len() == s * 9,
-            "pose encoding of {} values",
-            pose.len()
-        );
-        crate::scene::split_frames(
-            &pose,
-            &b.download(&p.depth)?,
-            &b.download(&p.depth_conf)?,
-            &b.download(&p.world_points)?,
-            &b.download(&p.world_points_conf)?,
-            (h, w),
-        )
+        self.run_tokens(tokens, None)
+    }
+
+    fn run_chunk_of(
+        &mut self,
+        tokens: &EncodedFrames,
+        frames: &[usize],
+    ) -> Result<Vec<FramePrediction>> {
+        self.run_tokens(tokens, Some(frames))
+    }
+
+    fn chunk_tracks(&self) -> Vec<ChunkTracks> {
+        self.tracker
+            .as_ref()
+            .map_or(Vec::new(), |t| t.found.clone())
     }
 
     fn photo(&self, i: usize) -> Result<Photo> {
@@ -182,5 +198,59 @@ impl<B: ChunkBackend> ChunkModel for VggtChunkModel<B> {
 
     fn release_device_memory(&mut self) {
         self.backend.trim();
+    }
+}
+
+impl<B: ChunkBackend> VggtChunkModel<B> {
+    /// Aggregator and heads on a chunk's tokens, and the track head when there is one and the
+    /// chunk's frames are known.
+    fn run_tokens(
+        &mut self,
+        tokens: &EncodedFrames,
+        frames: Option<&[usize]>,
+    ) -> Result<Vec<FramePrediction>> {
+        let ImageSize {
+            width: w,
+            height: h,
+        } = self.source.size();
+        let b = &self.backend;
+        let t = b.upload(&tokens.tokens, &[tokens.frames, tokens.patches, tokens.dim])?;
+        let p = self.model.forward_from_tokens(b, &t, h, w)?;
+        if let (Some(tr), Some(frames)) = (&mut self.tracker, frames) {
+            let tracks = tr.head.forward(
+                b,
+                &p,
+                self.model.cfg.aggregator.patch_start_idx(),
+                &tr.queries,
+                &mut Taps::off(),
+            )?;
+            // A chunk run again (a re-chunked reference) keeps its last tracks only.
+            tr.found.retain(|c| c.frames != frames);
+            tr.found.push(ChunkTracks {
+                frames: frames.to_vec(),
+                tracks,
+            });
+        }
+        let s = tokens.frames;
+        // Only what the merge needs comes back: the aggregated tokens stay on the device and are
+        // freed with `p`.
+        let last = p
+            .pose_enc_list
+            .last()
+            .context("the camera head returned no pose encoding")?;
+        let pose = b.download(last)?;
+        ensure!(
+            pose.len() == s * 9,
+            "pose encoding of {} values",
+            pose.len()
+        );
+        crate::scene::split_frames(
+            &pose,
+            &b.download(&p.depth)?,
+            &b.download(&p.depth_conf)?,
+            &b.download(&p.world_points)?,
+            &b.download(&p.world_points_conf)?,
+            (h, w),
+        )
     }
 }

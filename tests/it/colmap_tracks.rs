@@ -49,6 +49,17 @@ fn export_to(recon: &Reconstruction, opts: &ExportOptions) -> (tempfile::TempDir
     (t, out)
 }
 
+/// The text model of a results folder, checked to say what the binary one says.
+fn text_equal_to_binary(out: &Path) -> CModel {
+    let text = read_colmap_text(&out.join("sparse/0"));
+    assert_eq!(
+        text,
+        read_colmap_bin(&out.join("sparse/0")),
+        "text vs binary"
+    );
+    text
+}
+
 fn with_tracks(tracks: ColmapTracks) -> ExportOptions {
     ExportOptions {
         colmap_binary: true,
@@ -131,12 +142,7 @@ fn geometric_tracks_link_overlapping_views_and_reproject() {
             ..with_tracks(ColmapTracks::Geometric)
         };
         let (_t, out) = export_to(&recon, &opts);
-        let text = read_colmap_text(&out.join("sparse/0"));
-        assert_eq!(
-            text,
-            read_colmap_bin(&out.join("sparse/0")),
-            "text vs binary"
-        );
+        let text = text_equal_to_binary(&out);
         let (worst, mean) = check_model(&text);
         let mean_len = mean_track_length(&text);
         eprintln!(
@@ -422,5 +428,70 @@ fn colmap_analyses_and_bundle_adjusts_the_exported_tracks() {
             &["model_analyzer", "--path", adjusted.to_str().unwrap()],
         );
         assert!(analysed_mean_track_length(&after) > 1.5, "{after}");
+    }
+}
+
+/// Track-head tracks become extra 3-D points: each at its query's unprojection in the frame it
+/// was chosen in, observed at its sub-pixel positions (here the exact projections of that point,
+/// plus one observation on padding-free ground outside every photo, which is dropped); a point
+/// whose query fails the point selection, or that keeps one observation, is left out.
+#[test]
+fn head_tracks_become_points_observed_at_their_subpixel_positions() {
+    let mut recon = plane_scene();
+    // Every pixel with a positive depth passes the selection, but one made invalid.
+    let opts = ExportOptions {
+        conf_filter: ConfFilter::None,
+        ..with_tracks(ColmapTracks::Geometric)
+    };
+    let w0 = recon.frames[0].width;
+    recon.frames[0].depth[30 * w0 + 40] = -1.0;
+    let base = {
+        let (_t, out) = export_to(&recon, &opts);
+        read_colmap_text(&out.join("sparse/0"))
+    };
+    // Queries of frame 0 at sub-pixel positions, followed into every frame by projection.
+    let queries = [[10.3f32, 7.6], [20.5, 18.25], [33.9, 25.1]];
+    let mut want_xyz = Vec::new();
+    for q in queries {
+        let f0 = &recon.frames[0];
+        let (u, v) = (q[0].round() as usize, q[1].round() as usize);
+        let d = f0.depth[v * f0.width + u] as f64;
+        let x = f0.camera.unproject(q[0] as f64, q[1] as f64, d);
+        want_xyz.push(x);
+        let mut obs = vec![(0u32, q)];
+        for (j, f) in recon.frames.iter().enumerate().skip(1) {
+            if let Some((p, _)) = f.camera.project(x) {
+                obs.push((j as u32, [p.x as f32, p.y as f32]));
+            }
+        }
+        // Far outside every photo: not an observation.
+        obs.push((FRAMES as u32 - 1, [-500.0, 3.0]));
+        obs.dedup_by_key(|o| o.0);
+        recon
+            .point_tracks
+            .push(davggt::scene::PointTrack { observations: obs });
+    }
+    // A query on the invalid pixel, one outside the model image, and a track seen once.
+    recon.point_tracks.push(davggt::scene::PointTrack {
+        observations: vec![(0, [40.2, 29.9]), (1, [40.0, 30.0])],
+    });
+    recon.point_tracks.push(davggt::scene::PointTrack {
+        observations: vec![(0, [-7.0, 3.0]), (1, [4.0, 4.0])],
+    });
+    recon.point_tracks.push(davggt::scene::PointTrack {
+        observations: vec![(0, [5.0, 5.0])],
+    });
+    let (_t, out) = export_to(&recon, &opts);
+    let text = text_equal_to_binary(&out);
+    let (_, _) = check_model(&text);
+    assert_eq!(text.pts.len(), base.pts.len() + queries.len());
+    for (p, x) in text.pts[base.pts.len()..].iter().zip(&want_xyz) {
+        for k in 0..3 {
+            assert!((p.xyz[k] - x[k]).abs() < 1e-9, "{:?} vs {x:?}", p.xyz);
+        }
+        // Every frame sees the plane point; the far-off observation was dropped.
+        assert_eq!(p.track.len(), FRAMES, "{:?}", p.track);
+        // Observed at the exact projections: what is left is the f32 rounding of positions.
+        assert!(p.err < 1e-3, "ERROR {}", p.err);
     }
 }

@@ -198,3 +198,111 @@ fn bad_points_are_refused_before_the_model_and_nothing_is_written() {
         assert!(!out.exists(), "{extra:?} wrote {}", out.display());
     }
 }
+
+/// `reconstruct --tracks`: the grid of the anchor frame tracked through both chunks adds
+/// multi-view points to the COLMAP model (the fixture head's random weights give low
+/// probabilities, so the filters are opened); everything else is unchanged.
+#[test]
+fn reconstruct_with_tracks_adds_track_points_to_the_colmap_model() {
+    let Some(margs) = model_args() else { return };
+    let samples = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/sample");
+    let dir = tempfile::tempdir().unwrap();
+    let run = |out: &Path, tracks: bool| {
+        let mut args: Vec<String> = vec!["reconstruct".into(), samples.display().to_string()];
+        args.extend(
+            [
+                "--size",
+                "112",
+                "--chunk-size",
+                "4",
+                "--no-progress",
+                "--colmap-binary",
+            ]
+            .map(String::from),
+        );
+        args.extend(["--out".into(), out.display().to_string()]);
+        // The model's flags, without the track head's unless tracking.
+        let keep = if tracks { 8 } else { 4 };
+        args.extend(margs[..keep].iter().cloned());
+        args.extend(["--device".into(), "cpu".into()]);
+        if tracks {
+            args.extend(
+                [
+                    "--tracks",
+                    "--track-grid",
+                    "4",
+                    "--track-min-vis",
+                    "0",
+                    "--track-min-conf",
+                    "0",
+                ]
+                .map(String::from),
+            );
+        }
+        let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+        let o = davggt(&refs);
+        let e = String::from_utf8_lossy(&o.stderr).to_string();
+        assert!(o.status.success(), "{e}");
+        e
+    };
+    let plain = dir.path().join("plain");
+    let tracked = dir.path().join("tracked");
+    run(&plain, false);
+    let e = run(&tracked, true);
+    let line = e
+        .lines()
+        .find(|l| l.starts_with("track head:"))
+        .unwrap_or_else(|| panic!("{e}"));
+    // With the filters open every grid point is seen in every frame of both chunks.
+    assert!(line.contains("16 of 16 grid points kept"), "{line}");
+    assert!(
+        line.contains(&format!("({} observations)", 16 * 8)),
+        "{line}"
+    );
+    let a = crate::common::readers::read_colmap_text(&plain.join("sparse/0"));
+    let b = crate::common::readers::read_colmap_text(&tracked.join("sparse/0"));
+    assert_eq!(
+        b,
+        crate::common::readers::read_colmap_bin(&tracked.join("sparse/0"))
+    );
+    assert_eq!(a.cams, b.cams);
+    assert_eq!(
+        a.pts[..],
+        b.pts[..a.pts.len()],
+        "the geometric points are unchanged"
+    );
+    let added = &b.pts[a.pts.len()..];
+    // Grid points on confident anchor pixels (the export's selection) became points.
+    assert!(
+        !added.is_empty() && added.len() <= 16,
+        "{} added",
+        added.len()
+    );
+    for p in added {
+        assert!(p.track.len() >= 2);
+        let imgs: std::collections::HashSet<u32> = p.track.iter().map(|t| t.0).collect();
+        assert_eq!(imgs.len(), p.track.len(), "one observation per image");
+        for &(img, idx) in &p.track {
+            assert_eq!(b.imgs[img as usize - 1].pts[idx as usize].2, p.id as i64);
+        }
+    }
+    // The PLY and the other files are the same bytes.
+    for f in ["points.ply", "cameras.json"] {
+        assert_eq!(
+            std::fs::read(plain.join(f)).unwrap(),
+            std::fs::read(tracked.join(f)).unwrap(),
+            "{f}"
+        );
+    }
+    // The head's options need --tracks.
+    let o = davggt(&[
+        "reconstruct",
+        samples.to_str().unwrap(),
+        "--random-weights",
+        "--track-iters",
+        "2",
+        "--out",
+        dir.path().join("never").to_str().unwrap(),
+    ]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("apply with --tracks"));
+}

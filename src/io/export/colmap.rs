@@ -280,7 +280,82 @@ pub fn build_model(
             track,
         });
     }
+    if tracks != ColmapTracks::Omitted {
+        add_head_tracks(&mut model, recon, pc, sel, &intr);
+    }
     Ok(model)
+}
+
+/// The track head's point tracks as more 3-D points, after the others: each at its query's
+/// unprojection (the query pixel's own position at the nearest pixel's depth) in the frame it was
+/// chosen in, which must pass the point selection there; observed at the head's sub-pixel
+/// positions that fall on the photos (not on padding). Points left with fewer than two
+/// observations are skipped, as for the geometric tracks.
+fn add_head_tracks(
+    model: &mut ColmapModel,
+    recon: &Reconstruction,
+    pc: &PointCloud,
+    sel: &PointSelection,
+    intr: &[camera::Intrinsics],
+) {
+    for t in &recon.point_tracks {
+        let Some(&(rf, [qx, qy])) = t.observations.first() else {
+            continue;
+        };
+        let ri = rf as usize;
+        let Some(f) = recon.frames.get(ri) else {
+            continue;
+        };
+        let (u, v) = (qx.round(), qy.round());
+        if u < 0.0 || v < 0.0 || u >= f.width as f32 || v >= f.height as f32 {
+            continue;
+        }
+        let (u, v) = (u as u32, v as u32);
+        if !super::points::passes_selection(recon, sel, pc.threshold, ri, u, v) {
+            continue;
+        }
+        let d = f.depth[v as usize * f.width + u as usize] as f64;
+        let xyz = f.camera.unproject(qx as f64, qy as f64, d);
+        let on_photo: Vec<(usize, DVec2)> = t
+            .observations
+            .iter()
+            .filter_map(|&(fi, [x, y])| {
+                let photo = recon.photos.get(fi as usize)?;
+                let at = photo
+                    .window
+                    .model_to_original(DVec2::new(x as f64 + 0.5, y as f64 + 0.5));
+                let (w, h) = (photo.original_size.0 as f64, photo.original_size.1 as f64);
+                (at.x >= 0.0 && at.y >= 0.0 && at.x <= w && at.y <= h).then_some((fi as usize, at))
+            })
+            .collect();
+        if on_photo.len() < 2 || on_photo[0].0 != ri {
+            continue;
+        }
+        let error = on_photo
+            .iter()
+            .map(|(fi, at)| {
+                match camera::project(&intr[*fi], &recon.frames[*fi].camera.extrinsic, xyz) {
+                    Some((px, _)) => (px - *at).length(),
+                    None => f64::INFINITY,
+                }
+            })
+            .sum::<f64>()
+            / on_photo.len() as f64;
+        let id = model.points.len() as u64 + 1;
+        let mut track = Vec::with_capacity(on_photo.len());
+        for (fi, at) in &on_photo {
+            let img = &mut model.images[*fi];
+            track.push((img.id, img.points2d.len() as u32));
+            img.points2d.push((at.x, at.y, id as i64));
+        }
+        model.points.push(ColmapPoint {
+            id,
+            xyz: xyz.to_array(),
+            rgb: recon.photos[ri].colors[v as usize * f.width + u as usize],
+            error: if error.is_finite() { error } else { -1.0 },
+            track,
+        });
+    }
 }
 
 /// The confidence-weighted mean of the track's exported points: with depths that disagree by up
