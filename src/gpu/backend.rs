@@ -1,8 +1,12 @@
 //! [`Backend`] on the GPU: each method is one launcher in `gpu::kernels`.
 
-use super::kernels::{attention, conv, elementwise, layout, matmul, norm, reduce, resize};
+use super::kernels::{
+    attention, conv, elementwise, layout, matmul, norm, reduce, resize, tracking,
+};
 use super::{Gpu, GpuError, Tensor};
-use crate::ops::{Backend, Binary, DeviceMemory, Epilogue, OpError, QkNorm, Result, Rope, Unary};
+use crate::ops::{
+    Backend, Binary, DeviceMemory, Epilogue, OpError, Padding, QkNorm, Result, Rope, Unary,
+};
 
 impl DeviceMemory for Gpu {
     fn peak_bytes(&self) -> Option<u64> {
@@ -132,5 +136,26 @@ impl Backend for Gpu {
     }
     fn gram(&self, x: &Tensor) -> Result<Tensor> {
         Ok(reduce::gram(self, x)?)
+    }
+    fn sample_points(&self, map: &Tensor, points: &Tensor, padding: Padding) -> Result<Tensor> {
+        Ok(tracking::sample_points(self, map, points, padding)?)
+    }
+    fn corr_windows(
+        &self,
+        map: &Tensor,
+        feats: &Tensor,
+        coords: &Tensor,
+        radius: usize,
+        scale: f32,
+    ) -> Result<Tensor> {
+        Ok(tracking::corr_windows(
+            self, map, feats, coords, radius, scale,
+        )?)
+    }
+    fn avg_pool2(&self, map: &Tensor) -> Result<Tensor> {
+        Ok(tracking::avg_pool2(self, map)?)
+    }
+    fn cross_attention(&self, q: &Tensor, kv: &Tensor, heads: usize) -> Result<Tensor> {
+        Ok(tracking::cross_attention(self, q, kv, heads)?)
     }
 }

@@ -210,11 +210,9 @@ pub fn corr_windows(
     Ok(out)
 }
 
-/// 2×2 average pooling with stride 2 of `[B, H, W, C]` → `[B, ⌊H/2⌋, ⌊W/2⌋, C]` (an odd last
-/// row or column is dropped, as `F.avg_pool2d`).
-pub fn avg_pool2(map: &[f32], shape: &[usize]) -> Result<(Vec<f32>, Vec<usize>)> {
+/// The output shape of [`avg_pool2`]: `[B, ⌊H/2⌋, ⌊W/2⌋, C]`.
+pub fn avg_pool2_shape(shape: &[usize]) -> Result<Vec<usize>> {
     let (b, h, w, c) = check_map("avg_pool2", shape)?;
-    check_len("avg_pool2", "map", map, shape)?;
     let (ho, wo) = (h / 2, w / 2);
     if ho == 0 || wo == 0 {
         return Err(err(
@@ -222,6 +220,16 @@ pub fn avg_pool2(map: &[f32], shape: &[usize]) -> Result<(Vec<f32>, Vec<usize>)>
             format!("a {h}×{w} map is too small to pool by 2"),
         ));
     }
+    Ok(vec![b, ho, wo, c])
+}
+
+/// 2×2 average pooling with stride 2 of `[B, H, W, C]` → `[B, ⌊H/2⌋, ⌊W/2⌋, C]` (an odd last
+/// row or column is dropped, as `F.avg_pool2d`).
+pub fn avg_pool2(map: &[f32], shape: &[usize]) -> Result<(Vec<f32>, Vec<usize>)> {
+    let (b, h, w, c) = check_map("avg_pool2", shape)?;
+    check_len("avg_pool2", "map", map, shape)?;
+    let out_shape = avg_pool2_shape(shape)?;
+    let (ho, wo) = (out_shape[1], out_shape[2]);
     let mut out = vec![0f32; b * ho * wo * c];
     for bi in 0..b {
         for y in 0..ho {
@@ -241,7 +249,7 @@ pub fn avg_pool2(map: &[f32], shape: &[usize]) -> Result<(Vec<f32>, Vec<usize>)>
             }
         }
     }
-    Ok((out, vec![b, ho, wo, c]))
+    Ok((out, out_shape))
 }
 
 /// Shapes of [`cross_attention`]: `(B, Lq, Lk, C, head_dim)`.

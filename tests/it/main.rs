@@ -14,6 +14,7 @@ mod interrupts;
 mod kernels_dense;
 mod kernels_reduce;
 mod kernels_spatial;
+mod kernels_tracking;
 mod layers;
 mod model_errors;
 mod model_parity;

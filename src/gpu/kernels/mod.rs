@@ -8,3 +8,4 @@ pub mod matmul;
 pub mod norm;
 pub mod reduce;
 pub mod resize;
+pub mod tracking;
