@@ -271,17 +271,18 @@ fn corr_windows4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocatio
 }
 
 // ---------------------------------------------------------------------------------------------
-// avg_pool2: [B, H, W, C] → [B, H/2, W/2, C] (floor); one invocation per output value, summed
-// in the reference's order so the result is the same bits.
+// avg_pool2: [B, H, W, C] → [B, H/2, W/2, C] (floor); one invocation per output pixel, looping
+// over its channels (vec4s in avg_pool2_4), so the index arithmetic (integer divisions, which
+// llvmpipe scalarises) is paid once per pixel. Summed in the reference's order: the same bits.
 
 struct PoolParams {
     h: u32,
     w: u32,
-    c: u32,
+    c: u32,          // channels, in loads
     ho: u32,
     wo: u32,
-    total: u32,
-    shift_in: u32,
+    total: u32,      // output pixels in this launch
+    shift_in: u32,   // in loads
     shift_out: u32,
     row_groups: u32,
     _pad0: u32,
@@ -290,8 +291,21 @@ struct PoolParams {
 }
 
 @group(0) @binding(0) var<storage, read> pl_in: array<f32>;
+@group(0) @binding(0) var<storage, read> pl_in4: array<vec4<f32>>;
 @group(0) @binding(1) var<storage, read_write> pl_out: array<f32>;
+@group(0) @binding(1) var<storage, read_write> pl_out4: array<vec4<f32>>;
 @group(0) @binding(2) var<uniform> pl: PoolParams;
+
+// (first load of the pixel's top-left input, first load of its output).
+fn pool_pixel(i: u32) -> vec2<u32> {
+    let ox = i % pl.wo;
+    let oy = (i / pl.wo) % pl.ho;
+    let bl = i / (pl.wo * pl.ho);
+    return vec2<u32>(
+        pl.shift_in + ((bl * pl.h + 2u * oy) * pl.w + 2u * ox) * pl.c,
+        pl.shift_out + i * pl.c,
+    );
+}
 
 @compute @workgroup_size(WG)
 fn avg_pool2(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) li: u32) {
@@ -299,19 +313,32 @@ fn avg_pool2(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
     if i >= pl.total {
         return;
     }
-    let ch = i % pl.c;
-    let px = i / pl.c;
-    let ox = px % pl.wo;
-    let oy = (px / pl.wo) % pl.ho;
-    let bl = px / (pl.wo * pl.ho);
-    let p00 = pl.shift_in + ((bl * pl.h + 2u * oy) * pl.w + 2u * ox) * pl.c + ch;
-    let p10 = p00 + pl.w * pl.c;
-    pl_out[pl.shift_out + i] = (((pl_in[p00] + pl_in[p00 + pl.c]) + pl_in[p10]) + pl_in[p10 + pl.c]) / 4.0;
+    let at = pool_pixel(i);
+    let row = pl.w * pl.c;
+    for (var k = 0u; k < pl.c; k++) {
+        let p = at.x + k;
+        pl_out[at.y + k] = (((pl_in[p] + pl_in[p + pl.c]) + pl_in[p + row]) + pl_in[p + row + pl.c]) / 4.0;
+    }
+}
+
+@compute @workgroup_size(WG)
+fn avg_pool2_4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) li: u32) {
+    let i = linear_index(wid, li, pl.row_groups);
+    if i >= pl.total {
+        return;
+    }
+    let at = pool_pixel(i);
+    let row = pl.w * pl.c;
+    for (var k = 0u; k < pl.c; k++) {
+        let p = at.x + k;
+        pl_out4[at.y + k] = (((pl_in4[p] + pl_in4[p + pl.c]) + pl_in4[p + row]) + pl_in4[p + row + pl.c]) / 4.0;
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
 // cross_attention: q [B, Lq, C], kv [B, Lk, 2C] (keys then values, heads contiguous in each)
-// → [B, Lq, C]. One invocation per (batch, head, query) with its query and output in registers,
+// → [B, Lq, C]. One invocation per (batch, head, query), or per 4 queries in the vec4 variant,
+// with its queries and outputs in registers,
 // an online softmax over keys four at a time (the last block's missing keys get score −∞ and
 // read the last key again, so no load leaves the binding). Invocations of a workgroup share
 // batch and head where Lq allows, and so read the same keys.
@@ -404,49 +431,122 @@ fn cross_attention(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocat
     }
 }
 
+// The vec4 variant gives each invocation 4 consecutive queries of one (batch, head): every key
+// and value load serves all four (2 vec4 loads per 32 FMAs). Each query's arithmetic is the
+// single-query kernel's, in the same order.
+// (row of the first query, first load of key 0's head, the head's first channel load).
+fn attn_rows4(i: u32) -> vec3<u32> {
+    let blocks = (ca.lq + 3u) / 4u;
+    let qi = 4u * (i % blocks);
+    let bh = i / blocks;
+    let h = bh % ca.heads;
+    let bl = bh / ca.heads;
+    return vec3<u32>(bl * ca.lq + qi, bl * ca.lk * 2u * ca.c + h * ca.d, h * ca.d);
+}
+
+fn scores_of(q: vec4<f32>, k0: vec4<f32>, k1: vec4<f32>, k2: vec4<f32>, k3: vec4<f32>) -> vec4<f32> {
+    return vec4<f32>(dot(q, k0), dot(q, k1), dot(q, k2), dot(q, k3));
+}
+
+fn weighted(o: vec4<f32>, corr: f32, p: vec4<f32>, v0: vec4<f32>, v1: vec4<f32>, v2: vec4<f32>, v3: vec4<f32>) -> vec4<f32> {
+    var acc = o * corr;
+    acc = fma(vec4<f32>(p.x), v0, acc);
+    acc = fma(vec4<f32>(p.y), v1, acc);
+    acc = fma(vec4<f32>(p.z), v2, acc);
+    acc = fma(vec4<f32>(p.w), v3, acc);
+    return acc;
+}
+
+fn hsum(p: vec4<f32>) -> f32 {
+    return (p.x + p.y) + (p.z + p.w);
+}
+
+fn hmax(s: vec4<f32>) -> f32 {
+    return max(max(s.x, s.y), max(s.z, s.w));
+}
+
 @compute @workgroup_size(WG)
 fn cross_attention4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) li: u32) {
     let i = linear_index(wid, li, ca.row_groups);
     if i >= ca.total {
         return;
     }
-    let rows = attn_rows(i);
-    let qb = ca.shift_q + rows.x;
+    let rows = attn_rows4(i);
+    let head = rows.z;
+    // Rows of the four queries (the last ones repeat the last query where Lq runs out).
+    let last = (rows.x / ca.lq) * ca.lq + ca.lq - 1u;
+    let qr = min(vec4<u32>(rows.x) + vec4<u32>(0u, 1u, 2u, 3u), vec4<u32>(last));
+    let qb = ca.shift_q + qr * ca.c + head;
     let kbase = ca.shift_kv + rows.y;
-    var q: array<vec4<f32>, MAX_D4>;
-    var o: array<vec4<f32>, MAX_D4>;
+    var q0: array<vec4<f32>, MAX_D4>;
+    var q1: array<vec4<f32>, MAX_D4>;
+    var q2: array<vec4<f32>, MAX_D4>;
+    var q3: array<vec4<f32>, MAX_D4>;
+    var o0: array<vec4<f32>, MAX_D4>;
+    var o1: array<vec4<f32>, MAX_D4>;
+    var o2: array<vec4<f32>, MAX_D4>;
+    var o3: array<vec4<f32>, MAX_D4>;
     for (var t = 0u; t < ca.d; t++) {
-        q[t] = ca_q4[qb + t];
-        o[t] = vec4<f32>(0.0);
+        q0[t] = ca_q4[qb.x + t];
+        q1[t] = ca_q4[qb.y + t];
+        q2[t] = ca_q4[qb.z + t];
+        q3[t] = ca_q4[qb.w + t];
+        o0[t] = vec4<f32>(0.0);
+        o1[t] = vec4<f32>(0.0);
+        o2[t] = vec4<f32>(0.0);
+        o3[t] = vec4<f32>(0.0);
     }
-    var m = NEG;
-    var l = 0.0;
+    // Running max and sum, one lane per query.
+    var m = vec4<f32>(NEG);
+    var l = vec4<f32>(0.0);
     for (var j = 0u; j < ca.lk; j += 4u) {
         let r = key_block(kbase, j);
-        var s = vec4<f32>(0.0);
+        var s0 = vec4<f32>(0.0);
+        var s1 = vec4<f32>(0.0);
+        var s2 = vec4<f32>(0.0);
+        var s3 = vec4<f32>(0.0);
         for (var t = 0u; t < ca.d; t++) {
-            let qt = q[t];
-            s += vec4<f32>(dot(qt, ca_kv4[r.x + t]), dot(qt, ca_kv4[r.y + t]),
-                           dot(qt, ca_kv4[r.z + t]), dot(qt, ca_kv4[r.w + t]));
+            let k0 = ca_kv4[r.x + t];
+            let k1 = ca_kv4[r.y + t];
+            let k2 = ca_kv4[r.z + t];
+            let k3 = ca_kv4[r.w + t];
+            s0 += scores_of(q0[t], k0, k1, k2, k3);
+            s1 += scores_of(q1[t], k0, k1, k2, k3);
+            s2 += scores_of(q2[t], k0, k1, k2, k3);
+            s3 += scores_of(q3[t], k0, k1, k2, k3);
         }
-        s = present(s, j);
-        let mx = max(m, max(max(s.x, s.y), max(s.z, s.w)));
+        s0 = present(s0, j);
+        s1 = present(s1, j);
+        s2 = present(s2, j);
+        s3 = present(s3, j);
+        let mx = max(m, vec4<f32>(hmax(s0), hmax(s1), hmax(s2), hmax(s3)));
         let corr = exp(m - mx);
-        let p = exp(s - mx);
-        l = l * corr + ((p.x + p.y) + (p.z + p.w));
+        let p0 = exp(s0 - mx.x);
+        let p1 = exp(s1 - mx.y);
+        let p2 = exp(s2 - mx.z);
+        let p3 = exp(s3 - mx.w);
+        l = l * corr + vec4<f32>(hsum(p0), hsum(p1), hsum(p2), hsum(p3));
         let v = r + ca.c;
         for (var t = 0u; t < ca.d; t++) {
-            var acc = o[t] * corr;
-            acc = fma(vec4<f32>(p.x), ca_kv4[v.x + t], acc);
-            acc = fma(vec4<f32>(p.y), ca_kv4[v.y + t], acc);
-            acc = fma(vec4<f32>(p.z), ca_kv4[v.z + t], acc);
-            acc = fma(vec4<f32>(p.w), ca_kv4[v.w + t], acc);
-            o[t] = acc;
+            let v0 = ca_kv4[v.x + t];
+            let v1 = ca_kv4[v.y + t];
+            let v2 = ca_kv4[v.z + t];
+            let v3 = ca_kv4[v.w + t];
+            o0[t] = weighted(o0[t], corr.x, p0, v0, v1, v2, v3);
+            o1[t] = weighted(o1[t], corr.y, p1, v0, v1, v2, v3);
+            o2[t] = weighted(o2[t], corr.z, p2, v0, v1, v2, v3);
+            o3[t] = weighted(o3[t], corr.w, p3, v0, v1, v2, v3);
         }
         m = mx;
     }
     let inv = 1.0 / l;
+    // Only the queries that exist are written; the repeats computed the last one again.
+    let ob = ca.shift_out + qr * ca.c + head;
+    let n = min(4u, last + 1u - rows.x);
     for (var t = 0u; t < ca.d; t++) {
-        ca_out4[ca.shift_out + rows.x + t] = o[t] * inv;
+        ca_out4[ob.x + t] = o0[t] * inv.x;
+        if n > 1u { ca_out4[ob.y + t] = o1[t] * inv.y; }
+        if n > 2u { ca_out4[ob.z + t] = o2[t] * inv.z; }
+        if n > 3u { ca_out4[ob.w + t] = o3[t] * inv.w; }
     }
 }

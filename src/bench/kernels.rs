@@ -13,11 +13,31 @@ use crate::ops::{Backend, Epilogue};
 pub struct KernelOptions {
     /// Skip the largest attention (10,410 tokens: minutes on lavapipe).
     pub quick: bool,
-    /// Run only these sections (`linear`, `attention`, `conv`, `transfers`, `sgemm`); empty
+    /// Run only these sections (`linear`, `attention`, `conv`, `tracking`, `transfers`,
+    /// `sgemm`); empty
     /// runs all.
     pub only: Vec<String>,
     /// The adapter (and profiling, memory budget) to open.
     pub gpu: GpuOptions,
+}
+
+/// Best wall time of `reps` runs of `f` (each ends with a sync), after a warm-up run that also
+/// pays the shader JIT.
+pub(super) fn best_of(
+    gpu: &Gpu,
+    reps: usize,
+    f: &mut dyn FnMut() -> anyhow::Result<()>,
+) -> anyhow::Result<f64> {
+    f()?;
+    gpu.sync()?;
+    let mut best = f64::INFINITY;
+    for _ in 0..reps {
+        let t = Instant::now();
+        f()?;
+        gpu.sync()?;
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    Ok(best)
 }
 
 /// Best wall time of `reps` runs of `f` (each ends with a sync), after one warm-up run that
@@ -59,7 +79,14 @@ fn bench_linear(gpu: &Gpu, label: &str, shapes: &[(usize, usize, usize)]) -> any
 }
 
 /// The section names [`KernelOptions::only`] takes.
-pub const SECTIONS: &[&str] = &["linear", "attention", "conv", "transfers", "sgemm"];
+pub const SECTIONS: &[&str] = &[
+    "linear",
+    "attention",
+    "conv",
+    "tracking",
+    "transfers",
+    "sgemm",
+];
 
 /// The kernels on the default headless adapter.
 pub fn run(opts: &KernelOptions) -> anyhow::Result<()> {
@@ -163,6 +190,9 @@ pub fn run(opts: &KernelOptions) -> anyhow::Result<()> {
     }
     if on("conv") {
         bench_conv(&gpu)?;
+    }
+    if on("tracking") {
+        super::tracking::run(&gpu)?;
     }
     if on("transfers") {
         println!("transfers, 256 MiB");

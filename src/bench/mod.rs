@@ -6,6 +6,7 @@ pub mod host;
 pub mod kernels;
 pub mod model;
 pub mod partition;
+pub mod tracking;
 
 /// The DPT heads' convolutions as (in channels, out channels, kernel, height, width): a 3×3
 /// and a 1×1 at the first fusion level, the last 3×3 at full resolution.

@@ -2,7 +2,7 @@
 //! `--device cpu` (or `auto` on a machine without a GPU) [`davggt::bench::host`], the native CPU
 //! backend's ops. `DAVGGT_BENCH_QUICK=1` skips the largest attention (10,410 tokens: minutes on
 //! lavapipe); `DAVGGT_BENCH_ONLY=linear,conv` runs only those sections (`linear`, `attention`,
-//! `conv`, `transfers`, `sgemm`).
+//! `conv`, `tracking`, `transfers`, `sgemm`).
 
 use davggt::bench::kernels::KernelOptions;
 

@@ -297,7 +297,12 @@ fn avg_pool2_is_the_reference_bit_for_bit() {
                 Cpu.download(&want).unwrap(),
                 "{label}"
             );
-            assert_launched(&g, "tracking.avg_pool2", &label);
+            let kernel = if c % 4 == 0 {
+                "tracking.avg_pool2_4"
+            } else {
+                "tracking.avg_pool2"
+            };
+            assert_launched(&g, kernel, &label);
         }
     }
     // Batches split over bindings.
@@ -309,6 +314,10 @@ fn avg_pool2_is_the_reference_bit_for_bit() {
             .unwrap();
         let got = g.avg_pool2(&misaligned(&g, &x, &[b, h, w, c])).unwrap();
         assert_eq!(g.download(&got).unwrap(), Cpu.download(&want).unwrap());
+        assert!(assert_launched(&g, "tracking.avg_pool2", "misaligned avg_pool2") > 1);
+        let got = g.avg_pool2(&g.upload(&x, &[b, h, w, c]).unwrap()).unwrap();
+        assert_eq!(g.download(&got).unwrap(), Cpu.download(&want).unwrap());
+        assert!(assert_launched(&g, "tracking.avg_pool2_4", "split avg_pool2") > 1);
     }
 }
 
@@ -321,7 +330,8 @@ struct AttnCase {
     d: usize,
 }
 
-fn attn_case(g: &Gpu, a: AttnCase, align: bool) {
+/// Checks one case; returns the launches it took.
+fn attn_case(g: &Gpu, a: AttnCase, align: bool) -> u64 {
     let c = a.heads * a.d;
     let q = common::rand_vec(a.b * a.lq * c, 51 + a.d as u64);
     let kv = common::rand_vec(a.b * a.lk * 2 * c, 52 + a.lk as u64);
@@ -357,7 +367,7 @@ fn attn_case(g: &Gpu, a: AttnCase, align: bool) {
     } else {
         "tracking.cross_attention"
     };
-    assert_launched(g, kernel, &label);
+    assert_launched(g, kernel, &label)
 }
 
 #[test]
@@ -405,6 +415,13 @@ fn cross_attention_matches_the_reference_on_odd_shapes() {
             heads: 1,
             d: 128,
         },
+        AttnCase {
+            b: 2,
+            lq: 8,
+            lk: 4,
+            heads: 3,
+            d: 4,
+        },
     ];
     for g in both_classes(None) {
         for a in cases {
@@ -412,6 +429,7 @@ fn cross_attention_matches_the_reference_on_odd_shapes() {
         }
         attn_case(&g, cases[0], false);
         attn_case(&g, cases[1], false);
+        attn_case(&g, cases[6], false);
     }
 }
 
@@ -419,17 +437,14 @@ fn cross_attention_matches_the_reference_on_odd_shapes() {
 #[test]
 fn cross_attention_splits_batches_over_bindings() {
     for g in both_classes(Some(1 << 14)) {
-        attn_case(
-            &g,
-            AttnCase {
-                b: 5,
-                lq: 21,
-                lk: 37,
-                heads: 4,
-                d: 8,
-            },
-            true,
-        );
+        let a = AttnCase {
+            b: 5,
+            lq: 21,
+            lk: 37,
+            heads: 4,
+            d: 8,
+        };
+        assert!(attn_case(&g, a, true) > 1);
     }
 }
 

@@ -29,11 +29,9 @@ const SAMPLE: Kernel = kernel(
 const CORR_ACCESS: &[Access] = &[Access::Read, Access::Read, Access::Read, Access::ReadWrite];
 const CORR: Kernel = kernel("tracking.corr_windows", "corr_windows", CORR_ACCESS);
 const CORR4: Kernel = kernel("tracking.corr_windows4", "corr_windows4", CORR_ACCESS);
-const POOL: Kernel = kernel(
-    "tracking.avg_pool2",
-    "avg_pool2",
-    &[Access::Read, Access::ReadWrite],
-);
+const POOL_ACCESS: &[Access] = &[Access::Read, Access::ReadWrite];
+const POOL: Kernel = kernel("tracking.avg_pool2", "avg_pool2", POOL_ACCESS);
+const POOL4: Kernel = kernel("tracking.avg_pool2_4", "avg_pool2_4", POOL_ACCESS);
 const ATTN_ACCESS: &[Access] = &[Access::Read, Access::Read, Access::ReadWrite];
 const ATTN: Kernel = kernel("tracking.cross_attention", "cross_attention", ATTN_ACCESS);
 const ATTN4: Kernel = kernel("tracking.cross_attention4", "cross_attention4", ATTN_ACCESS);
@@ -200,24 +198,36 @@ pub fn avg_pool2(gpu: &Gpu, map: &Tensor) -> Result<Tensor> {
     for (b0, nb) in slices(b, per) {
         let bi = map.bind_elems(gpu, b0 * h * w * c, nb * h * w * c)?;
         let bo = out.bind_elems(gpu, b0 * ho * wo * c, nb * ho * wo * c)?;
-        let total = nb * ho * wo * c;
+        let vec4 = c.is_multiple_of(4)
+            && bi.elem_shift.is_multiple_of(4)
+            && bo.elem_shift.is_multiple_of(4);
+        let (k, lanes) = if vec4 { (&POOL4, 4) } else { (&POOL, 1) };
+        // One invocation per output pixel; each loops over the channels.
+        let total = nb * ho * wo;
+        if c / lanes > TRIP_BUDGET {
+            return Err(shape_err(
+                OP,
+                format!("{c} channels exceed the kernel's loop budget"),
+            ));
+        }
         let words = [
             u32_of(OP, h)?,
             u32_of(OP, w)?,
-            u32_of(OP, c)?,
+            u32_of(OP, c / lanes)?,
             u32_of(OP, ho)?,
             u32_of(OP, wo)?,
             u32_of(OP, total)?,
-            bi.elem_shift,
-            bo.elem_shift,
+            bi.elem_shift / lanes as u32,
+            bo.elem_shift / lanes as u32,
         ];
-        launch_linear(gpu, &POOL, OP, &[&bi, &bo], total, &words, &[])?;
+        launch_linear(gpu, k, OP, &[&bi, &bo], total, &words, &[])?;
     }
     Ok(out)
 }
 
 /// Multi-head attention of `q` `[B, Lq, C]` over `kv` `[B, Lk, 2C]` (keys then values) →
-/// `[B, Lq, C]`: one invocation per (batch, head, query).
+/// `[B, Lq, C]`: one invocation per (batch, head, query), or per 4 queries where head_dim
+/// and the bindings allow vec4 loads.
 pub fn cross_attention(gpu: &Gpu, q: &Tensor, kv: &Tensor, heads: usize) -> Result<Tensor> {
     const OP: &str = "cross_attention";
     let (b, lq, lk, c, d) =
@@ -250,8 +260,9 @@ pub fn cross_attention(gpu: &Gpu, q: &Tensor, kv: &Tensor, heads: usize) -> Resu
             && [&bq, &bkv, &bo]
                 .iter()
                 .all(|x| x.elem_shift.is_multiple_of(4));
-        let (k, lanes) = if vec4 { (&ATTN4, 4) } else { (&ATTN, 1) };
-        let total = nb * heads * lq;
+        // The vec4 kernel takes 4 queries per invocation.
+        let (k, lanes, per_inv) = if vec4 { (&ATTN4, 4, 4) } else { (&ATTN, 1, 1) };
+        let total = nb * heads * lq.div_ceil(per_inv);
         let words = [
             u32_of(OP, lq)?,
             u32_of(OP, lk)?,
