@@ -245,7 +245,7 @@ fn corr_case(g: &Gpu, s: usize, h: usize, w: usize, c: usize, radius: usize, ali
         let got = g.download(&got).unwrap();
         let atol = 4e-7 * (c as f32).sqrt();
         common::assert_close(&label, &got, &Cpu.download(&want).unwrap(), atol, 1e-5);
-        let kernel = if align && c % 4 == 0 {
+        let kernel = if align && c.is_multiple_of(4) {
             "tracking.corr_windows4"
         } else {
             "tracking.corr_windows"
@@ -297,7 +297,7 @@ fn avg_pool2_is_the_reference_bit_for_bit() {
                 Cpu.download(&want).unwrap(),
                 "{label}"
             );
-            let kernel = if c % 4 == 0 {
+            let kernel = if c.is_multiple_of(4) {
                 "tracking.avg_pool2_4"
             } else {
                 "tracking.avg_pool2"
@@ -362,7 +362,7 @@ fn attn_case(g: &Gpu, a: AttnCase, align: bool) -> u64 {
         2e-6,
         2e-5,
     );
-    let kernel = if align && a.d % 4 == 0 {
+    let kernel = if align && a.d.is_multiple_of(4) {
         "tracking.cross_attention4"
     } else {
         "tracking.cross_attention"
@@ -455,10 +455,7 @@ fn bad_shapes_are_refused_as_the_reference_refuses_them() {
     let z = |shape: &[usize]| vec![0.25f32; shape.iter().product()];
     let same =
         |what: &str, cpu: davggt::ops::Result<CpuTensor>, gpu: davggt::ops::Result<Tensor>| {
-            let (ce, ge) = (
-                cpu.err().expect("cpu refuses"),
-                gpu.err().expect("gpu refuses"),
-            );
+            let (ce, ge) = (cpu.expect_err("cpu refuses"), gpu.expect_err("gpu refuses"));
             assert_eq!(ce.to_string(), ge.to_string(), "{what}");
         };
     let (m, pts) = ([2, 5, 4, 3], [3, 6, 2]);
