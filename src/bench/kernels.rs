@@ -21,25 +21,6 @@ pub struct KernelOptions {
     pub gpu: GpuOptions,
 }
 
-/// Best wall time of `reps` runs of `f` (each ends with a sync), after a warm-up run that also
-/// pays the shader JIT.
-pub(super) fn best_of(
-    gpu: &Gpu,
-    reps: usize,
-    f: &mut dyn FnMut() -> anyhow::Result<()>,
-) -> anyhow::Result<f64> {
-    f()?;
-    gpu.sync()?;
-    let mut best = f64::INFINITY;
-    for _ in 0..reps {
-        let t = Instant::now();
-        f()?;
-        gpu.sync()?;
-        best = best.min(t.elapsed().as_secs_f64());
-    }
-    Ok(best)
-}
-
 /// Best wall time of `reps` runs of `f` (each ends with a sync), after one warm-up run that
 /// also pays the shader JIT.
 fn time(gpu: &Gpu, reps: usize, warm: bool, mut f: impl FnMut()) -> anyhow::Result<f64> {

@@ -28,3 +28,22 @@ fn rand(n: usize, seed: u64) -> Vec<f32> {
         })
         .collect()
 }
+
+/// Best wall time of `reps` runs of `f` (each ends with a sync), after a warm-up run that also
+/// pays the shader JIT.
+fn best_of(
+    gpu: &crate::gpu::Gpu,
+    reps: usize,
+    f: &mut dyn FnMut() -> anyhow::Result<()>,
+) -> anyhow::Result<f64> {
+    f()?;
+    gpu.sync()?;
+    let mut best = f64::INFINITY;
+    for _ in 0..reps {
+        let t = std::time::Instant::now();
+        f()?;
+        gpu.sync()?;
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    Ok(best)
+}

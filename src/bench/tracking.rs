@@ -30,7 +30,7 @@ pub fn run(gpu: &Gpu) -> anyhow::Result<()> {
         "tracking  S = {FRAMES} frames, N = {POINTS} tracks, C = {CHANNELS} at {}x{}, radius {RADIUS}, {LEVELS} levels",
         MAP.0, MAP.1
     );
-    let best = |f: &mut dyn FnMut() -> anyhow::Result<()>| super::kernels::best_of(gpu, 3, f);
+    let best = |f: &mut dyn FnMut() -> anyhow::Result<()>| super::best_of(gpu, 3, f);
     let (h, w, c) = (MAP.0, MAP.1, CHANNELS);
     let mut pyramid = vec![gpu.upload(&rand(FRAMES * h * w * c, 30), &[FRAMES, h, w, c])?];
     let (mut pool_k, mut pool_r) = (0.0, 0.0);
