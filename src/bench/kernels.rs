@@ -13,7 +13,8 @@ use crate::ops::{Backend, Epilogue};
 pub struct KernelOptions {
     /// Skip the largest attention (10,410 tokens: minutes on lavapipe).
     pub quick: bool,
-    /// Run only these sections (`linear`, `attention`, `conv`, `transfers`, `sgemm`); empty
+    /// Run only these sections (`linear`, `attention`, `conv`, `tracking`, `transfers`,
+    /// `sgemm`); empty
     /// runs all.
     pub only: Vec<String>,
     /// The adapter (and profiling, memory budget) to open.
@@ -59,7 +60,14 @@ fn bench_linear(gpu: &Gpu, label: &str, shapes: &[(usize, usize, usize)]) -> any
 }
 
 /// The section names [`KernelOptions::only`] takes.
-pub const SECTIONS: &[&str] = &["linear", "attention", "conv", "transfers", "sgemm"];
+pub const SECTIONS: &[&str] = &[
+    "linear",
+    "attention",
+    "conv",
+    "tracking",
+    "transfers",
+    "sgemm",
+];
 
 /// The kernels on the default headless adapter.
 pub fn run(opts: &KernelOptions) -> anyhow::Result<()> {
@@ -163,6 +171,9 @@ pub fn run(opts: &KernelOptions) -> anyhow::Result<()> {
     }
     if on("conv") {
         bench_conv(&gpu)?;
+    }
+    if on("tracking") {
+        super::tracking::run(&gpu)?;
     }
     if on("transfers") {
         println!("transfers, 256 MiB");

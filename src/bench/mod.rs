@@ -6,6 +6,7 @@ pub mod host;
 pub mod kernels;
 pub mod model;
 pub mod partition;
+pub mod tracking;
 
 /// The DPT heads' convolutions as (in channels, out channels, kernel, height, width): a 3×3
 /// and a 1×1 at the first fusion level, the last 3×3 at full resolution.
@@ -26,4 +27,23 @@ fn rand(n: usize, seed: u64) -> Vec<f32> {
             ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
         })
         .collect()
+}
+
+/// Best wall time of `reps` runs of `f` (each ends with a sync), after a warm-up run that also
+/// pays the shader JIT.
+fn best_of(
+    gpu: &crate::gpu::Gpu,
+    reps: usize,
+    f: &mut dyn FnMut() -> anyhow::Result<()>,
+) -> anyhow::Result<f64> {
+    f()?;
+    gpu.sync()?;
+    let mut best = f64::INFINITY;
+    for _ in 0..reps {
+        let t = std::time::Instant::now();
+        f()?;
+        gpu.sync()?;
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    Ok(best)
 }
