@@ -6,8 +6,9 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use davggt::io::tensorfile;
+use davggt::model::memory::{self, PassSizes};
 use davggt::model::{Config, Vggt, Weights};
-use davggt::ops::Backend;
+use davggt::ops::{Backend, DeviceMemory};
 use davggt::partition::descriptors;
 
 use super::device::{Device, DeviceArgs};
@@ -79,7 +80,7 @@ pub fn run(a: Args) -> Result<()> {
     }
 }
 
-fn go<B: Backend>(
+fn go<B: Backend + DeviceMemory>(
     b: &B,
     a: &Args,
     cfg: &Config,
@@ -107,6 +108,26 @@ fn go<B: Backend>(
         "{s} frame(s) of {h}×{w}: forward in {:.2} s",
         t1.elapsed().as_secs_f64()
     );
+    let sizes = PassSizes {
+        chunk_frames: s,
+        encode_frames: s,
+        dino_chunk: a.frames_chunk,
+        dpt_chunk: a.frames_chunk,
+        height: h,
+        width: w,
+    };
+    let on_host = b.peak_live_bytes().is_none();
+    let storage = super::memory_check::weight_storage(&a.device, &a.model, on_host);
+    let estimate = memory::estimate(cfg, &sizes, storage).device_peak();
+    let mib = |v: u64| v as f64 / (1 << 20) as f64;
+    match b.peak_live_bytes() {
+        Some(peak) => eprintln!(
+            "peak GPU memory: {:.1} MiB in live tensors; estimated {:.1} MiB",
+            mib(peak),
+            mib(estimate)
+        ),
+        None => eprintln!("estimated peak memory: {:.1} MiB", mib(estimate)),
+    }
     for f in 0..s {
         let p = &host.pose_enc()[f * 9..f * 9 + 9];
         println!(

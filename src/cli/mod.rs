@@ -12,6 +12,7 @@ pub mod infer;
 pub mod info;
 pub mod inspect;
 pub mod log_format;
+pub mod memory_check;
 pub mod merge;
 pub mod model_args;
 pub mod partition;

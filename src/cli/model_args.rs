@@ -73,6 +73,22 @@ impl ModelArgs {
         }
     }
 
+    /// The checkpoint when it is already a local file (`--weights` or `$DAVGGT_WEIGHTS` naming
+    /// one), without resolving or downloading anything.
+    pub fn local_weights(&self) -> Option<PathBuf> {
+        if self.random_weights {
+            return None;
+        }
+        let arg: OsString = match &self.weights {
+            Some(p) => p.clone().into(),
+            None => std::env::var_os(WEIGHTS_ENV).filter(|p| !p.is_empty())?,
+        };
+        match WeightsRef::from_arg(&arg).ok()? {
+            WeightsRef::Local(p) if p.is_file() => Some(p),
+            _ => None,
+        }
+    }
+
     /// facebook/VGGT-1B from the Hub, for VGGT-1B's config only (its weights fit no other).
     fn default_weights(&self) -> Result<PathBuf> {
         if let Some(c) = &self.config

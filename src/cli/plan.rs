@@ -12,6 +12,7 @@ use davggt::pipeline::work::{InputFile, ModelIdentity, Provenance, WeightsIdenti
 
 use super::chunk_model::with_chunk_model;
 use super::device::DeviceArgs;
+use super::memory_check::check_run_memory;
 use super::model_args::ModelArgs;
 use super::pipeline_args::PipelineArgs;
 use super::reconstruct::progress_printer;
@@ -58,6 +59,14 @@ pub fn run(a: Args) -> Result<()> {
     check_creatable(&a.work, "--work")?;
     let cfg = a.model.config()?;
     let (pre, paths) = a.pipeline.checked_inputs(&a.images)?;
+    check_run_memory(
+        &a.device,
+        &a.model,
+        &cfg,
+        &a.pipeline.options(),
+        &pre,
+        &paths,
+    )?;
     // Last of the cheap checks: on first use it downloads the weights from the Hub.
     let weights_file = a.model.weights_file()?;
     let opts = a.pipeline.options();

@@ -12,6 +12,7 @@ use davggt::pipeline::{self, Event};
 
 use super::chunk_model::with_chunk_model;
 use super::device::DeviceArgs;
+use super::memory_check::check_run_memory;
 use super::model_args::ModelArgs;
 use super::pipeline_args::PipelineArgs;
 use super::progress::Bars;
@@ -40,6 +41,14 @@ pub fn run(a: Args) -> Result<()> {
     a.results.check()?;
     let cfg = a.model.config()?;
     let (pre, paths) = a.pipeline.checked_inputs(&a.images)?;
+    let estimated_peak = check_run_memory(
+        &a.device,
+        &a.model,
+        &cfg,
+        &a.pipeline.options(),
+        &pre,
+        &paths,
+    )?;
     // Last of them: on first use it downloads the weights from the Hub.
     let weights_file = a.model.weights_file()?;
 
@@ -61,6 +70,7 @@ pub fn run(a: Args) -> Result<()> {
     )?;
     drop(weights);
     summary.seconds.insert("preprocess".into(), t_pre);
+    summary.estimated_peak_bytes = estimated_peak;
     a.results
         .write(&recon, summary, seed, Some(t0), a.model.random_weights)
 }

@@ -226,6 +226,18 @@ fn to_rgb(samples: &[u8], channels: usize, composite: bool) -> Vec<u8> {
 /// compressed file can hold a huge image; this is checked from the header, before decoding.
 pub const MAX_PIXELS: u64 = 2 * 89_478_485;
 
+/// Width and height of an image file as [`decode`] would return them (EXIF rotations
+/// applied), from its header alone; `None` when the header cannot be read (decoding the file
+/// then names the problem).
+pub fn header_size(path: &Path) -> Option<(usize, usize)> {
+    let reader = ImageReader::open(path).ok()?.with_guessed_format().ok()?;
+    let mut decoder = reader.into_decoder().ok()?;
+    let (w, h) = decoder.dimensions();
+    let turned = matches!(decoder.orientation().map(|o| o.to_exif()), Ok(5..=8));
+    let (w, h) = (w as usize, h as usize);
+    Some(if turned { (h, w) } else { (w, h) })
+}
+
 /// Decodes an image file into Pillow-equivalent 8-bit RGB (see the module documentation).
 pub fn decode(path: &Path) -> Result<RgbImage> {
     let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;

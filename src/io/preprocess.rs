@@ -226,6 +226,26 @@ pub fn resized_size(width: usize, height: usize, opts: &PreprocessOptions) -> [u
     }
 }
 
+/// The model input [width, height] the batch of `paths` is preprocessed to, from the files'
+/// headers alone (no pixel decoded): each image's crop or pad size, then the largest of each
+/// side, as the batch is padded. Images whose header cannot be read are left out.
+pub fn batch_size_from_headers(paths: &[PathBuf], opts: &PreprocessOptions) -> Option<[usize; 2]> {
+    let sizes: Vec<[usize; 2]> = paths
+        .par_iter()
+        .filter_map(|p| images::header_size(p))
+        .map(|(w, h)| {
+            let [rw, rh] = resized_size(w, h, opts);
+            match opts.mode {
+                PreprocessMode::Crop => [rw, rh.min(opts.size)],
+                PreprocessMode::Pad => [opts.size, opts.size],
+            }
+        })
+        .collect();
+    let w = sizes.iter().map(|s| s[0]).max()?;
+    let h = sizes.iter().map(|s| s[1]).max()?;
+    Some([w, h])
+}
+
 /// Resize and crop / pad one decoded image (`path` is only recorded and named in errors).
 pub fn preprocess_image(
     img: &RgbImage,

@@ -10,6 +10,7 @@ pub mod dino;
 pub mod dpt;
 pub mod flops;
 pub mod layers;
+pub mod memory;
 pub mod vggt;
 pub mod weights;
 

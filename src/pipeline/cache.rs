@@ -21,7 +21,7 @@ pub enum TokenDtype {
 }
 
 impl TokenDtype {
-    fn bytes(self) -> usize {
+    pub fn bytes(self) -> usize {
         match self {
             TokenDtype::F16 => 2,
             TokenDtype::F32 => 4,

@@ -4,7 +4,11 @@ use serde::{Deserialize, Serialize};
 
 use super::cache::TokenDtype;
 use crate::geometry::align::Sim3FitOptions;
+use crate::model::Config;
+use crate::model::memory::{self, MemoryEstimate, PassSizes, WeightStorage};
+use crate::model::vggt::VggtOptions;
 use crate::partition::{self, KRule, PartitionConfig, RngKind};
+use crate::scene::ImageSize;
 
 /// How chunks are brought into chunk 0's world.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -121,5 +125,42 @@ impl ReconstructOptions {
         } else {
             (n.div_ceil(k) + self.anchors).min(n)
         }
+    }
+
+    /// The peak memory of a run of `n` frames of `size` from the sizes alone: the weights under
+    /// `storage`, the largest stage of the largest pass, and, when the model shares the host's
+    /// memory (`on_host`), what the pipeline itself keeps through the run: the token cache (up
+    /// to its budget; the rest spills to disk), the decoded frames and the predictions held for
+    /// the export.
+    pub fn memory_estimate(
+        &self,
+        cfg: &Config,
+        n: usize,
+        size: ImageSize,
+        storage: WeightStorage,
+        on_host: bool,
+    ) -> MemoryEstimate {
+        let model = VggtOptions::default();
+        let sizes = PassSizes {
+            chunk_frames: self.largest_pass(n),
+            encode_frames: self.encode_batch.min(n.max(1)),
+            dino_chunk: model.dino_chunk,
+            dpt_chunk: model.dpt_chunk,
+            height: size.height,
+            width: size.width,
+        };
+        let mut e = memory::estimate(cfg, &sizes, storage);
+        if on_host {
+            let p = cfg.patch_size().max(1);
+            let np = (size.height / p) * (size.width / p);
+            let hw = (size.height * size.width) as u64;
+            let tokens =
+                (n * np * cfg.aggregator.embed_dim) as u64 * self.token_dtype.bytes() as u64;
+            // u8 RGB per frame; depth, its confidence, the points and theirs in f32.
+            let frames = n as u64 * 3 * hw;
+            let predictions = n as u64 * hw * 6 * 4;
+            e.host = tokens.min(self.token_budget_bytes) + frames + predictions;
+        }
+        e
     }
 }

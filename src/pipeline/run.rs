@@ -602,6 +602,7 @@ pub fn summarize(
         peak_gpu_bytes: record.peaks.values().copied().max(),
         peak_live_gpu_bytes: record.live_peak,
         stage_peak_gpu_bytes: record.peaks,
+        estimated_peak_bytes: None,
         token_cache: record.token_cache,
         alignment: recon.chunking.alignment.clone(),
     }

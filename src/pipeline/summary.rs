@@ -45,6 +45,11 @@ pub struct Summary {
     pub peak_live_gpu_bytes: Option<u64>,
     /// The high-water mark of each stage.
     pub stage_peak_gpu_bytes: BTreeMap<String, u64>,
+    /// The peak the sizes alone predicted before the run (weights and the largest stage, plus
+    /// the host-side memory on the CPU backend), shown beside the measured one. Not in the
+    /// JSON: a staged run, which never estimates, writes the same `summary.json`.
+    #[serde(skip)]
+    pub estimated_peak_bytes: Option<u64>,
     pub token_cache: CacheStats,
     pub alignment: Vec<ChunkAlignment>,
 }
@@ -95,7 +100,15 @@ impl Summary {
             if let Some(l) = self.peak_live_gpu_bytes {
                 s += &format!(" ({:.1} MiB in live tensors)", l as f64 / (1 << 20) as f64);
             }
+            if let Some(e) = self.estimated_peak_bytes {
+                s += &format!("; estimated {:.1} MiB", e as f64 / (1 << 20) as f64);
+            }
             s += "\n";
+        } else if let Some(e) = self.estimated_peak_bytes {
+            s += &format!(
+                "estimated peak memory: {:.1} MiB\n",
+                e as f64 / (1 << 20) as f64
+            );
         }
         if self.token_cache.frames_spilled > 0 {
             s += &format!(

@@ -329,3 +329,57 @@ fn small_usage_mistakes_are_named() {
         "frames-chunk",
     );
 }
+
+/// A run whose memory estimate exceeds its budget is refused from the sizes alone: before the
+/// weights are read, a frame decoded or the device opened, naming the estimate (the one the
+/// library makes for these 8 photos at their model size, 518×392) and the budget.
+#[test]
+fn a_run_over_its_memory_budget_is_refused_from_the_sizes() {
+    let Some((cfg_path, _)) = common::tiny() else {
+        return;
+    };
+    let t = tempfile::tempdir().unwrap();
+    let out = t.path().join("out");
+    let base = tiny_args(&out, "gpu").unwrap();
+    let cfg = davggt::model::Config::from_json_file(&cfg_path).unwrap();
+    let size = davggt::scene::ImageSize {
+        width: 518,
+        height: 392,
+    };
+    let estimate = davggt::pipeline::ReconstructOptions::default()
+        .memory_estimate(
+            &cfg,
+            8,
+            size,
+            davggt::model::memory::WeightStorage::F32,
+            false,
+        )
+        .device_peak();
+    let budget = estimate * 9 / 10;
+    let flag = budget.to_string();
+    let started = Instant::now();
+    let err = refused(&with(&base, &["--gpu-memory", &flag]), "needs an estimated");
+    let took = started.elapsed();
+    assert!(took < Duration::from_secs(1), "took {took:?}");
+    assert!(
+        err.contains(&format!("{estimate} bytes")) && err.contains(&format!("{budget} bytes")),
+        "{err}"
+    );
+    assert!(
+        err.contains("--gpu-memory") && err.contains("--chunk-size"),
+        "{err}"
+    );
+    assert!(listing(t.path()).is_empty(), "{:?}", listing(t.path()));
+    // The same budget from the environment is named as such.
+    let o = common::davggt_cmd()
+        .args(&base)
+        .env("DAVGGT_GPU_MEMORY", &flag)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("DAVGGT_GPU_MEMORY"),
+        "{err}"
+    );
+    assert!(listing(t.path()).is_empty());
+}

@@ -15,6 +15,7 @@ mod kernels_dense;
 mod kernels_reduce;
 mod kernels_spatial;
 mod layers;
+mod memory_estimate;
 mod model_errors;
 mod model_parity;
 mod partition;

@@ -177,7 +177,7 @@ impl Host {
 
     /// Whether a weight of this shape is a matrix the GEMMs read (kept in 16 bits when stored
     /// so), rather than a vector or a token table other ops read as f32.
-    fn is_matrix(shape: &[usize]) -> bool {
+    pub fn is_matrix(shape: &[usize]) -> bool {
         shape.len() >= 2 && shape[0] > 1 && shape.iter().product::<usize>() >= 4096
     }
 }
