@@ -253,3 +253,229 @@ fn the_partitioner_survives_hostile_descriptors_and_splits() {
         }
     }
 }
+
+/// A valid results folder's two files as the library writes them: `points` points of three
+/// frames (the PLY writer's layout: `x y z`, colour, `confidence`, `frame`) and three cameras.
+fn results_files(points: usize) -> (Vec<u8>, Vec<u8>) {
+    use davggt::io::export::{PointCloud, ply};
+    let pc = PointCloud {
+        xyz: (0..points)
+            .map(|i| [i as f64 * 0.1, -(i as f64) * 0.05, 2.0 + i as f64 * 0.01])
+            .collect(),
+        rgb: (0..points).map(|i| [i as u8, 100, 255 - i as u8]).collect(),
+        conf: (0..points).map(|i| 1.0 + i as f32).collect(),
+        frame: (0..points).map(|i| (i % 3) as u32).collect(),
+        pixel: vec![(0, 0); points],
+        threshold: None,
+    };
+    let frames: Vec<serde_json::Value> = (0..3)
+        .map(|i| {
+            let r = glam::DMat3::from_rotation_y(0.3 * i as f64);
+            serde_json::json!({
+                "index": i,
+                "extrinsic": (0..3).map(|row| {
+                    let rr = r.row(row);
+                    vec![rr.x, rr.y, rr.z, 0.1 * i as f64]
+                }).collect::<Vec<_>>(),
+                "intrinsic_original": [[120.0, 0.0, 80.0], [0.0, 120.0, 60.0], [0.0, 0.0, 1.0]],
+                "original_size": {"width": 160, "height": 120},
+            })
+        })
+        .collect();
+    let cams =
+        serde_json::to_vec_pretty(&serde_json::json!({"generator": "fuzz", "frames": frames}));
+    (ply::ply_bytes(&pc, "fuzz"), cams.unwrap())
+}
+
+/// PLY headers (over the valid body) whose claims are false: vertex counts past the data, far
+/// past any memory, negative or not numbers, elements before the vertices that claim the whole
+/// file, properties of other types, lists, other formats.
+fn lying_ply_headers(ply: &[u8]) -> Vec<Vec<u8>> {
+    let end = b"end_header\n";
+    let at = ply.windows(end.len()).position(|w| w == end).unwrap() + end.len();
+    let (header, body) = (std::str::from_utf8(&ply[..at]).unwrap(), &ply[at..]);
+    let count = header
+        .lines()
+        .find_map(|l| l.strip_prefix("element vertex "))
+        .unwrap()
+        .to_string();
+    let vertex = format!("element vertex {count}");
+    let mut edits: Vec<String> = [
+        "element vertex 0".to_string(),
+        format!("element vertex {}", count.parse::<u64>().unwrap() + 1),
+        "element vertex 1000000000000".into(),
+        format!("element vertex {}", u64::MAX),
+        format!("element vertex {}", u128::MAX),
+        "element vertex -1".into(),
+        "element vertex 1e6".into(),
+        "element vertex".into(),
+        format!("element face {}\nproperty uchar a\n{vertex}", u64::MAX / 2),
+        format!("element face 3\nproperty float a\n{vertex}"),
+    ]
+    .into_iter()
+    .map(|e| header.replace(&vertex, &e))
+    .collect();
+    for (from, to) in [
+        ("property float x", "property double x"),
+        ("property float x", "property list uchar int x"),
+        ("property float x", "property quad x"),
+        ("property float x", ""),
+        ("property float x", "property float x\nproperty float x"),
+        ("property float confidence", "property double confidence"),
+        ("property uint frame", "property float frame"),
+        ("property uint frame", "property char frame"),
+        ("binary_little_endian", "ascii"),
+        ("binary_little_endian 1.0", "binary_little_endian"),
+        ("format", "formt"),
+        ("end_header", "end_headr"),
+    ] {
+        edits.push(header.replacen(from, to, 1));
+    }
+    edits
+        .into_iter()
+        .map(|h| [h.as_bytes(), body].concat())
+        .collect()
+}
+
+/// The valid body with non-finite values in every float column and out-of-range frames.
+fn poisoned_ply_bodies(ply: &[u8], rng: &mut ChaCha8Rng) -> Vec<Vec<u8>> {
+    let end = b"end_header\n";
+    let at = ply.windows(end.len()).position(|w| w == end).unwrap() + end.len();
+    let header = std::str::from_utf8(&ply[..at]).unwrap();
+    // Byte offsets of each property within a record, from the header the writer made.
+    let mut offsets = Vec::new();
+    let mut stride = 0;
+    for l in header.lines() {
+        if let Some(p) = l.strip_prefix("property ") {
+            let (ty, name) = p.split_once(' ').unwrap();
+            let size = match ty {
+                "float" | "uint" | "int" => 4,
+                "double" => 8,
+                _ => 1,
+            };
+            offsets.push((name.to_string(), ty.to_string(), stride));
+            stride += size;
+        }
+    }
+    let records = (ply.len() - at) / stride;
+    let mut out = Vec::new();
+    for _ in 0..300 {
+        let mut v = ply.to_vec();
+        for _ in 0..rng.random_range(1..6) {
+            let (_, ty, off) = &offsets[rng.random_range(0..offsets.len())];
+            let at = at + rng.random_range(0..records) * stride + off;
+            let bytes: Vec<u8> = match ty.as_str() {
+                "float" => [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, f32::MAX, -0.0]
+                    [rng.random_range(0..5)]
+                .to_le_bytes()
+                .to_vec(),
+                "uint" => [u32::MAX, 3, 1 << 31][rng.random_range(0..3)]
+                    .to_le_bytes()
+                    .to_vec(),
+                _ => vec![rng.random()],
+            };
+            v[at..at + bytes.len()].copy_from_slice(&bytes);
+        }
+        out.push(v);
+    }
+    out
+}
+
+/// Removes a field somewhere in `v`, or changes a value's type.
+fn break_structure(v: &mut serde_json::Value, rng: &mut ChaCha8Rng) {
+    use serde_json::Value;
+    match v {
+        Value::Object(m) if !m.is_empty() && rng.random_bool(0.2) => {
+            let k = m.keys().nth(rng.random_range(0..m.len())).unwrap().clone();
+            m.remove(&k);
+        }
+        Value::Object(m) => m.values_mut().for_each(|x| break_structure(x, rng)),
+        Value::Array(a) if !a.is_empty() && rng.random_bool(0.1) => {
+            a.truncate(rng.random_range(0..a.len()));
+        }
+        Value::Array(a) => a.iter_mut().for_each(|x| break_structure(x, rng)),
+        _ if rng.random_bool(0.1) => *v = Value::from(vec![1, 2]),
+        _ => {}
+    }
+}
+
+/// Opens a results folder holding `ply` and `cams` (one of them hostile), and draws what it
+/// reads the way `render` does (bounds, the preview's view, each camera's view, the points
+/// and frustums): an error must name the hostile file; a success must hold no more points than
+/// the file's bytes can (a lying count allocated nothing it claimed).
+fn open_results(dir: &Path, ply: &[u8], cams: &[u8], hostile: &str) -> Option<String> {
+    use davggt::view::{Bounds, Drawing, SceneData, Style, ViewCamera};
+    std::fs::write(dir.join("points.ply"), ply).unwrap();
+    std::fs::write(dir.join("cameras.json"), cams).unwrap();
+    match SceneData::open(dir) {
+        Err(e) => {
+            let msg = format!("{e:#}");
+            assert!(
+                msg.contains(&dir.join(hostile).display().to_string()),
+                "an error not naming {hostile}: {msg}"
+            );
+            Some(msg)
+        }
+        Ok(scene) => {
+            assert!(
+                scene.points.len() * 3 <= ply.len(),
+                "{} points",
+                scene.points.len()
+            );
+            let bounds = Bounds::of_scene(&scene);
+            let _ = ViewCamera::preview(&scene, 64, 48);
+            for c in &scene.cameras {
+                let _ = ViewCamera::through(c, 64, 48);
+            }
+            let depth = davggt::view::style::frustum_depth(bounds.radius);
+            let _ = Drawing::build(&scene, &Style::default(), depth);
+            None
+        }
+    }
+}
+
+#[test]
+fn the_results_reader_survives_hostile_folders() {
+    let t = tempfile::tempdir().unwrap();
+    let dir = t.path();
+    let (ply, cams) = results_files(40);
+    assert!(open_results(dir, &ply, &cams, "points.ply").is_none());
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let mut plys: Vec<Vec<u8>> = cases(8, 2500, ply.clone()).collect();
+    plys.extend(lying_ply_headers(&ply));
+    plys.extend(poisoned_ply_bodies(&ply, &mut rng));
+    // Cut at every kind of place: inside the header, at its end, mid-record, one byte short.
+    plys.extend((0..ply.len()).step_by(7).map(|n| ply[..n].to_vec()));
+    plys.push(ply[..ply.len() - 1].to_vec());
+    let errors = std::cell::Cell::new(0);
+    no_panic("points.ply", plys.into_iter(), |b| {
+        let r = open_results(dir, b, &cams, "points.ply");
+        errors.set(errors.get() + usize::from(r.is_some()));
+        r
+    });
+    eprintln!("points.ply: {} refusals", errors.get());
+    // Most hostile files are refused (a flipped colour byte is still a valid cloud).
+    assert!(errors.get() > 1500, "{} refusals", errors.get());
+
+    let mut jsons: Vec<Vec<u8>> = cases(9, 1500, cams.clone()).collect();
+    let v: serde_json::Value = serde_json::from_slice(&cams).unwrap();
+    for _ in 0..800 {
+        let mut w = v.clone();
+        if rng.random_bool(0.5) {
+            poison(&mut w, &mut rng);
+        } else {
+            break_structure(&mut w, &mut rng);
+        }
+        jsons.push(w.to_string().into_bytes());
+    }
+    // Non-finite numbers as other writers spell them, and an empty list.
+    let text = String::from_utf8(cams.clone()).unwrap();
+    for bad in ["NaN", "Infinity", "-Infinity", "1e999", "null", "\"120\""] {
+        jsons.push(text.replacen("120.0", bad, 1).into_bytes());
+    }
+    jsons.push(br#"{"frames": []}"#.to_vec());
+    jsons.push(br#"{"frames": {}}"#.to_vec());
+    no_panic("cameras.json", jsons.into_iter(), |b| {
+        open_results(dir, &ply, b, "cameras.json")
+    });
+}
