@@ -15,6 +15,7 @@
 #   SEED             seed of the crops, the signals and their moments [1]
 #   FRAMES_BIN       the frame maker [target/release/examples/soak_frames], built by
 #                    `cargo build --release --example soak_frames`
+#   KILL_IN_EXPORT   1: one more run, SIGKILLed once its staging folder exists [1]
 #   EXTRA            more reconstruct options (e.g. "--device cpu --chunk-size 50") [--device cpu]
 # Everything is written under WORK_DIR: frames/, ref/out (uninterrupted), soak/out, logs/, and
 # report.txt with the figures.
@@ -56,12 +57,15 @@ t0=$(date +%s.%N)
 t_ref=$(echo "$(date +%s.%N) - $t0" | bc)
 say "uninterrupted run: $t_ref s"
 
-# 3. Interrupted runs: a random signal at a random moment of the uninterrupted run's span.
+# 3. Interrupted runs, each stopped at a random moment within 5–95% of the uninterrupted run's span.
 rm -rf "$work/soak/out" "$work"/soak/.out*
+# Every signal in turn from a random first one, so five runs see each of them.
 signals=(INT TERM KILL)
+first=$((RANDOM % 3))
 for k in $(seq 1 "$interrupts"); do
-  sig=${signals[$((RANDOM % 3))]}
-  at=$(echo "scale=2; $t_ref * (5 + $RANDOM % 90) / 100" | bc)
+  sig=${signals[$(((k - 1 + first) % 3))]}
+  pct=$((5 + RANDOM % 90))
+  at=$(echo "scale=2; $t_ref * $pct / 100" | bc)
   "$bin" "${args[@]}" --out "$work/soak/out" >"$work/logs/soak$k.out" 2>"$work/logs/soak$k.err" &
   pid=$!
   sleep "$at"
@@ -77,6 +81,23 @@ for k in $(seq 1 "$interrupts"); do
   last=$(grep -v '^$' "$work/logs/soak$k.err" | tail -n 1 | cut -c1-100 || true)
   say "interrupted run $k: signal $sent, exit $rc; beside the output: [${left}]; last line: ${last}"
 done
+
+# 3b. One SIGKILL aimed at the export (once a staging folder appears beside the output): what it
+# leaves there must be reclaimed by the completing run.
+if [ "${KILL_IN_EXPORT:-1}" = 1 ]; then
+  "$bin" "${args[@]}" --out "$work/soak/out" >"$work/logs/export-kill.out" 2>"$work/logs/export-kill.err" &
+  pid=$!
+  t0=$(date +%s.%N)
+  while kill -0 "$pid" 2>/dev/null && ! ls -A "$work/soak" | grep -q '^\.out\.'; do
+    sleep 0.2
+  done
+  sleep 0.5
+  kill -s KILL "$pid" 2>/dev/null || true
+  rc=0
+  wait "$pid" 2>/dev/null || rc=$?
+  at=$(echo "$(date +%s.%N) - $t0" | bc)
+  say "export run: SIGKILL after $at s (in the export), exit $rc; beside the output: [$(cd "$work/soak" && ls -A | tr '\n' ' ')]"
+fi
 
 # 4. The completing run.
 t0=$(date +%s.%N)
