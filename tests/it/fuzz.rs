@@ -1,6 +1,7 @@
 //! Hostile inputs for every parser, generated and mutated from valid ones (seeded, bounded): the
-//! safetensors reader (checkpoints and tensor files), the config, the image decoders, and the
-//! descriptor and split inputs of the partitioner. Each must return a value or a clear error: no
+//! safetensors reader (checkpoints and tensor files), the config, the image decoders, the
+//! descriptor and split inputs of the partitioner, and the viewer's results reader
+//! (`points.ply`, `cameras.json`). Each must return a value or a clear error: no
 //! panic, no allocation beyond what the input's real size allows.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
