@@ -16,6 +16,7 @@ mod kernels_reduce;
 mod kernels_spatial;
 mod kernels_tracking;
 mod layers;
+mod memory_estimate;
 mod model_errors;
 mod model_parity;
 mod partition;
