@@ -370,8 +370,10 @@ fn src_out_of_range(paths: &[PathBuf]) -> bool {
     src.load(src.len()).is_err()
 }
 
-/// `--gpu-memory` stands in for a smaller device: the single pass (93.7 MB peak here) stops
-/// with the budget named and writes nothing; chunks of 2 (81.3 MB) fit the same budget.
+/// `--gpu-memory` stands in for a smaller device: the single pass (86.9 MB peak here) stops
+/// with the budget named and writes nothing; chunks of 2 (81.3 MB) fit the same budget. The
+/// budget sits above the single pass's estimate (84.2 MB), so this is the device's own refusal
+/// mid-run; the refusal from the estimate is `early_checks`'.
 #[test]
 fn gpu_memory_budget_stops_one_pass_but_not_chunks() {
     if common::gpu().is_none() {
@@ -379,7 +381,7 @@ fn gpu_memory_budget_stops_one_pass_but_not_chunks() {
     }
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("none");
-    let budget = ["--device", "gpu", "--gpu-memory", "87MB"];
+    let budget = ["--device", "gpu", "--gpu-memory", "85.5MB"];
     let Some(o) = tiny_run(
         &samples(),
         &out,
@@ -390,7 +392,7 @@ fn gpu_memory_budget_stops_one_pass_but_not_chunks() {
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
-        err.contains("out of GPU memory") && err.contains("87000000"),
+        err.contains("out of GPU memory") && err.contains("85500000"),
         "{err}"
     );
     assert!(!out.exists(), "a failed run left {}", out.display());
@@ -407,7 +409,7 @@ fn gpu_memory_budget_stops_one_pass_but_not_chunks() {
         s["peak_gpu_bytes"].as_u64().unwrap(),
         s["peak_live_gpu_bytes"].as_u64().unwrap(),
     );
-    assert!(peak <= 87_000_000 && live > 0 && live <= peak, "{s}");
+    assert!(peak <= 85_500_000 && live > 0 && live <= peak, "{s}");
     assert!(out.join("cameras.json").exists());
 }
 
