@@ -67,7 +67,14 @@ impl<B: Backend> AttnBlock<B> {
     fn forward(&self, b: &B, x: &B::T) -> Result<B::T> {
         let x = self.norm1.forward(b, x)?;
         let qkv = self.in_proj.forward(b, &x, Epilogue::None)?;
-        let a = b.attention(&qkv, self.heads, None, None)?;
+        // Self-attention as cross-attention of the sequence over itself: the tracker attends
+        // within hundreds of short sequences (each track over its frames), which the
+        // cross-attention kernels take in one launch, where the packed route launches per
+        // sequence and head.
+        let c = *b.shape(&x).last().expect("tokens have a width");
+        let q = b.narrow_last(&qkv, 0, c)?;
+        let kv = b.narrow_last(&qkv, c, 2 * c)?;
+        let a = b.cross_attention(&q, &kv, self.heads)?;
         let x = self.out_proj.forward(
             b,
             &a,
