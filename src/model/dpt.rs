@@ -175,6 +175,11 @@ impl<B: Backend> DptHead<B> {
         })
     }
 
+    /// Patch rows and columns of an `h × w` image.
+    fn patch_grid(&self, h: usize, w: usize) -> (usize, usize) {
+        (h / self.cfg.patch_size, w / self.cfg.patch_size)
+    }
+
     /// The fused feature map after `output_conv1` (NCHW at 8× the patch grid).
     fn fused(
         &self,
@@ -185,8 +190,7 @@ impl<B: Backend> DptHead<B> {
         w: usize,
         taps: &mut Taps<B::T>,
     ) -> Result<B::T> {
-        let ps = self.cfg.patch_size;
-        let (ph, pw) = (h / ps, w / ps);
+        let (ph, pw) = self.patch_grid(h, w);
         let aspect = w as f64 / h as f64;
         let name = &self.name;
         let mut feats = Vec::with_capacity(4);
@@ -255,7 +259,7 @@ impl<B: Backend> DptHead<B> {
     ) -> Result<B::T> {
         let o = self.fused(b, layers, patch_start, h, w, taps)?;
         let ps = self.cfg.patch_size;
-        let (ph, pw) = (h / ps, w / ps);
+        let (ph, pw) = self.patch_grid(h, w);
         let ho = ph * ps / down_ratio.max(1);
         let wo = pw * ps / down_ratio.max(1);
         Ok(b.resize_bilinear(&o, ho, wo)?)
@@ -277,7 +281,7 @@ impl<B: Backend> DptHead<B> {
         };
         let o = self.fused(b, layers, patch_start, h, w, taps)?;
         let ps = self.cfg.patch_size;
-        let (ph, pw) = (h / ps, w / ps);
+        let (ph, pw) = self.patch_grid(h, w);
         let aspect = w as f64 / h as f64;
         let name = &self.name;
         let o = b.resize_bilinear(&o, ph * ps, pw * ps)?;

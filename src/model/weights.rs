@@ -526,11 +526,23 @@ impl std::fmt::Display for Mismatch {
 
 /// Compares a file's tensors with the expected layout (track-head keys are accepted either way).
 pub fn compare(file: &WeightFile, expected: &[Spec]) -> Mismatch {
-    let mut m = Mismatch::default();
+    let mut m = compare_present(file, expected, is_ignored_key);
     let want: HashMap<&str, &Spec> = expected.iter().map(|s| (s.name.as_str(), s)).collect();
+    for name in file.entries.keys() {
+        if !want.contains_key(name.as_str()) && !is_ignored_key(name) {
+            m.unexpected.push(name.clone());
+        }
+    }
+    m
+}
+
+/// The expected tensors a file lacks (unless `may_lack` them) or holds with another shape or
+/// an unsupported dtype; the file's other tensors are not looked at.
+fn compare_present(file: &WeightFile, expected: &[Spec], may_lack: fn(&str) -> bool) -> Mismatch {
+    let mut m = Mismatch::default();
     for s in expected {
         match file.entries.get(&s.name) {
-            None if is_ignored_key(&s.name) => {}
+            None if may_lack(&s.name) => {}
             None => m.missing.push(s.name.clone()),
             Some(e) => {
                 if e.shape != s.shape {
@@ -541,11 +553,6 @@ pub fn compare(file: &WeightFile, expected: &[Spec]) -> Mismatch {
                     m.dtype.push((s.name.clone(), e.dtype.clone()));
                 }
             }
-        }
-    }
-    for name in file.entries.keys() {
-        if !want.contains_key(name.as_str()) && !is_ignored_key(name) {
-            m.unexpected.push(name.clone());
         }
     }
     m
@@ -582,18 +589,7 @@ impl Weights {
                 file.path.display()
             );
         }
-        // A NaN or ∞ weight poisons every output; say which tensor before anything runs.
-        use rayon::prelude::*;
-        let bad = expected.par_iter().find_map_first(|s| {
-            let e = file.entries.get(&s.name)?;
-            first_non_finite(&e.dtype, &file.mmap[e.start..e.end]).map(|i| (&s.name, i))
-        });
-        if let Some((name, i)) = bad {
-            bail!(
-                "{}: weight {name} holds a non-finite value (element {i}); the checkpoint is damaged",
-                file.path.display()
-            );
-        }
+        check_finite(&file, &expected)?;
         Ok(Weights {
             source: Source::File(file),
             specs: expected.into_iter().map(|s| (s.name.clone(), s)).collect(),
@@ -606,36 +602,14 @@ impl Weights {
     pub fn open_track(path: &Path, t: &TrackConfig) -> Result<Weights> {
         let file = WeightFile::open(path)?;
         let expected = track_keys(t);
-        let mut m = Mismatch::default();
-        for s in &expected {
-            match file.entries.get(&s.name) {
-                None => m.missing.push(s.name.clone()),
-                Some(e) => {
-                    if e.shape != s.shape {
-                        m.shape
-                            .push((s.name.clone(), e.shape.clone(), s.shape.clone()));
-                    }
-                    if !matches!(e.dtype.as_str(), "F32" | "F16" | "BF16") {
-                        m.dtype.push((s.name.clone(), e.dtype.clone()));
-                    }
-                }
-            }
-        }
+        let m = compare_present(&file, &expected, |_| false);
         if !m.is_empty() {
             bail!(
                 "{} does not hold the track head of this configuration:\n{m}",
                 file.path.display()
             );
         }
-        if let Some((name, i)) = expected.iter().find_map(|s| {
-            let e = file.entries.get(&s.name)?;
-            first_non_finite(&e.dtype, &file.mmap[e.start..e.end]).map(|i| (&s.name, i))
-        }) {
-            bail!(
-                "{}: weight {name} holds a non-finite value (element {i}); the checkpoint is damaged",
-                file.path.display()
-            );
-        }
+        check_finite(&file, &expected)?;
         Ok(Weights {
             source: Source::File(file),
             specs: expected.into_iter().map(|s| (s.name.clone(), s)).collect(),
@@ -687,6 +661,23 @@ impl Weights {
         };
         Ok((data, spec.shape.clone()))
     }
+}
+
+/// A NaN or ∞ weight poisons every output: names the first tensor of `expected` holding one,
+/// before anything runs.
+fn check_finite(file: &WeightFile, expected: &[Spec]) -> Result<()> {
+    use rayon::prelude::*;
+    let bad = expected.par_iter().find_map_first(|s| {
+        let e = file.entries.get(&s.name)?;
+        first_non_finite(&e.dtype, &file.mmap[e.start..e.end]).map(|i| (&s.name, i))
+    });
+    if let Some((name, i)) = bad {
+        bail!(
+            "{}: weight {name} holds a non-finite value (element {i}); the checkpoint is damaged",
+            file.path.display()
+        );
+    }
+    Ok(())
 }
 
 /// The index of the first NaN or infinity in little-endian float data (an all-ones exponent),

@@ -43,24 +43,50 @@ impl<B: Backend> Mlp<B> {
 /// `AttnBlock`: self-attention then MLP.
 struct AttnBlock<B: Backend> {
     norm1: LayerNorm<B>,
-    norm2: LayerNorm<B>,
     in_proj: Linear<B>,
-    out_proj: Linear<B>,
-    mlp: Mlp<B>,
+    after: AfterAttention<B>,
     heads: usize,
+}
+
+/// What both blocks do after attention: `x + out_proj(a)`, then `x + mlp(norm2(x))`.
+struct AfterAttention<B: Backend> {
+    out_proj: Linear<B>,
+    norm2: LayerNorm<B>,
+    mlp: Mlp<B>,
+}
+
+impl<B: Backend> AfterAttention<B> {
+    fn new(b: &B, w: &Weights, p: &str, attn: &str) -> Result<Self> {
+        Ok(AfterAttention {
+            out_proj: Linear::new(b, w, &format!("{p}.{attn}.out_proj"))?,
+            norm2: LayerNorm::new(b, w, &format!("{p}.norm2"), 1e-5)?,
+            mlp: Mlp::new(b, w, &format!("{p}.mlp"))?,
+        })
+    }
+    /// `a` is the attention output, `x` the block's normalised input.
+    fn forward(&self, b: &B, a: &B::T, x: &B::T) -> Result<B::T> {
+        let x = self.out_proj.forward(
+            b,
+            a,
+            Epilogue::Residual {
+                residual: x,
+                gamma: None,
+            },
+        )?;
+        let h = self.norm2.forward(b, &x)?;
+        self.mlp.residual(b, &h, &x)
+    }
 }
 
 impl<B: Backend> AttnBlock<B> {
     fn new(b: &B, w: &Weights, p: &str, heads: usize) -> Result<Self> {
         Ok(AttnBlock {
             norm1: LayerNorm::new(b, w, &format!("{p}.norm1"), 1e-5)?,
-            norm2: LayerNorm::new(b, w, &format!("{p}.norm2"), 1e-5)?,
             in_proj: Linear {
                 weight: load(b, w, &format!("{p}.attn.in_proj_weight"))?,
                 bias: Some(load(b, w, &format!("{p}.attn.in_proj_bias"))?),
             },
-            out_proj: Linear::new(b, w, &format!("{p}.attn.out_proj"))?,
-            mlp: Mlp::new(b, w, &format!("{p}.mlp"))?,
+            after: AfterAttention::new(b, w, p, "attn")?,
             heads,
         })
     }
@@ -75,16 +101,7 @@ impl<B: Backend> AttnBlock<B> {
         let q = b.narrow_last(&qkv, 0, c)?;
         let kv = b.narrow_last(&qkv, c, 2 * c)?;
         let a = b.cross_attention(&q, &kv, self.heads)?;
-        let x = self.out_proj.forward(
-            b,
-            &a,
-            Epilogue::Residual {
-                residual: &x,
-                gamma: None,
-            },
-        )?;
-        let h = self.norm2.forward(b, &x)?;
-        self.mlp.residual(b, &h, &x)
+        self.after.forward(b, &a, &x)
     }
 }
 
@@ -92,12 +109,10 @@ impl<B: Backend> AttnBlock<B> {
 struct CrossAttnBlock<B: Backend> {
     norm1: LayerNorm<B>,
     norm_context: LayerNorm<B>,
-    norm2: LayerNorm<B>,
     /// The first third of `in_proj` (queries) and the rest (keys, values).
     q_proj: Linear<B>,
     kv_proj: Linear<B>,
-    out_proj: Linear<B>,
-    mlp: Mlp<B>,
+    after: AfterAttention<B>,
     heads: usize,
 }
 
@@ -109,7 +124,6 @@ impl<B: Backend> CrossAttnBlock<B> {
         Ok(CrossAttnBlock {
             norm1: LayerNorm::new(b, w, &format!("{p}.norm1"), 1e-5)?,
             norm_context: LayerNorm::new(b, w, &format!("{p}.norm_context"), 1e-5)?,
-            norm2: LayerNorm::new(b, w, &format!("{p}.norm2"), 1e-5)?,
             q_proj: Linear {
                 weight: b.upload_weight(&wt[..d * d], &[d, d])?,
                 bias: Some(b.upload_weight(&bias[..d], &[d])?),
@@ -118,8 +132,7 @@ impl<B: Backend> CrossAttnBlock<B> {
                 weight: b.upload_weight(&wt[d * d..], &[2 * d, d])?,
                 bias: Some(b.upload_weight(&bias[d..], &[2 * d])?),
             },
-            out_proj: Linear::new(b, w, &format!("{p}.cross_attn.out_proj"))?,
-            mlp: Mlp::new(b, w, &format!("{p}.mlp"))?,
+            after: AfterAttention::new(b, w, p, "cross_attn")?,
             heads,
         })
     }
@@ -129,16 +142,7 @@ impl<B: Backend> CrossAttnBlock<B> {
         let q = self.q_proj.forward(b, &x, Epilogue::None)?;
         let kv = self.kv_proj.forward(b, &c, Epilogue::None)?;
         let a = b.cross_attention(&q, &kv, self.heads)?;
-        let x = self.out_proj.forward(
-            b,
-            &a,
-            Epilogue::Residual {
-                residual: &x,
-                gamma: None,
-            },
-        )?;
-        let h = self.norm2.forward(b, &x)?;
-        self.mlp.residual(b, &h, &x)
+        self.after.forward(b, &a, &x)
     }
 }
 
