@@ -3,7 +3,7 @@
 
 use anyhow::Result;
 use davggt::gpu::{is_software_adapter, list_adapters};
-use davggt::ops::host::{Host, HostOptions};
+use davggt::ops::host::{Host, HostOptions, MatmulPrecision};
 use davggt::{Gpu, GpuOptions};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -16,6 +16,31 @@ pub enum DeviceKind {
     Cpu,
 }
 
+/// `--cpu-matmul`: how the CPU backend multiplies.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum CpuMatmul {
+    /// bf16x3 on AMX tiles where the CPU has them, else f32.
+    Auto,
+    /// f32 fused multiply-adds.
+    F32,
+    /// AMX tiles, f32 split into two bf16 and three products summed (about 16 significant
+    /// bits per product).
+    Bf16x3,
+    /// AMX tiles on bf16-rounded values (the precision of bf16 autocast on GPUs).
+    Bf16,
+}
+
+impl From<CpuMatmul> for MatmulPrecision {
+    fn from(m: CpuMatmul) -> MatmulPrecision {
+        match m {
+            CpuMatmul::Auto => MatmulPrecision::Auto,
+            CpuMatmul::F32 => MatmulPrecision::F32,
+            CpuMatmul::Bf16x3 => MatmulPrecision::Bf16x3,
+            CpuMatmul::Bf16 => MatmulPrecision::Bf16,
+        }
+    }
+}
+
 #[derive(clap::Args, Clone, Debug)]
 pub struct DeviceArgs {
     /// Where the model runs. `auto` takes a real GPU adapter when there is one and the native
@@ -26,6 +51,9 @@ pub struct DeviceArgs {
     /// Threads of the CPU backend (default: every core).
     #[arg(long, value_name = "N")]
     pub threads: Option<usize>,
+    /// How the CPU backend's Linear layers multiply (default $DAVGGT_CPU_MATMUL, else auto).
+    #[arg(long, value_enum, value_name = "MODE", env = "DAVGGT_CPU_MATMUL", default_value_t = CpuMatmul::Auto)]
+    pub cpu_matmul: CpuMatmul,
     /// Keep weights in f16 (on the GPU where supported; on the CPU f32 weights are stored as
     /// f16, f16/bf16 checkpoints are used as they are), computing in f32.
     #[arg(long)]
@@ -155,6 +183,7 @@ impl DeviceArgs {
             weights_f16: self.f16_weights,
             pool_bytes: None,
             profile: profile_from_env(),
+            matmul: self.cpu_matmul.into(),
         })?)
     }
 

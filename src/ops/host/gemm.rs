@@ -13,6 +13,7 @@ use std::cell::RefCell;
 
 use rayon::prelude::*;
 
+use super::amx;
 use super::simd;
 use super::tensor::HostTensor;
 
@@ -170,26 +171,60 @@ pub fn linear(
             for r in r0..r1 {
                 // SAFETY: as above; one row segment of this task's block.
                 let row = unsafe { std::slice::from_raw_parts_mut(d.at(r * n + c0), c1 - c0) };
-                let b = bias.map(|b| &b[c0..c1]);
-                match epi {
-                    Epi::None => {
-                        if let Some(b) = b {
-                            simd::add_assign(row, b);
-                        }
-                    }
-                    Epi::Gelu => match b {
-                        Some(b) => simd::bias_gelu_row(row, b),
-                        None => simd::gelu_slice(row),
-                    },
-                    Epi::Residual { residual, gamma } => simd::residual_row(
-                        row,
-                        b,
-                        gamma.map(|g| &g[c0..c1]),
-                        &residual[r * n + c0..r * n + c1],
-                    ),
-                }
+                finish_row(row, r, c0, n, bias, epi);
             }
         });
+    });
+}
+
+/// The epilogue on `row`, columns `c0..` of output row `r` (of `n` columns).
+fn finish_row(row: &mut [f32], r: usize, c0: usize, n: usize, bias: Option<&[f32]>, epi: Epi<'_>) {
+    let c1 = c0 + row.len();
+    let b = bias.map(|b| &b[c0..c1]);
+    match epi {
+        Epi::None => {
+            if let Some(b) = b {
+                simd::add_assign(row, b);
+            }
+        }
+        Epi::Gelu => match b {
+            Some(b) => simd::bias_gelu_row(row, b),
+            None => simd::gelu_slice(row),
+        },
+        Epi::Residual { residual, gamma } => simd::residual_row(
+            row,
+            b,
+            gamma.map(|g| &g[c0..c1]),
+            &residual[r * n + c0..r * n + c1],
+        ),
+    }
+}
+
+/// [`linear`] on AMX tiles with the weight already in tile layout (see [`amx`]); `precise`
+/// asks for the bf16x3 sum. Runs on the current thread pool.
+#[allow(clippy::too_many_arguments)]
+pub fn linear_amx(
+    x: &[f32],
+    m: usize,
+    k: usize,
+    w: &amx::Packed,
+    precise: bool,
+    n: usize,
+    bias: Option<&[f32]>,
+    epi: Epi<'_>,
+    out: &mut [f32],
+) {
+    debug_assert_eq!(out.len(), m * n);
+    debug_assert_eq!(w.len, n);
+    let dst = SyncPtr(out.as_mut_ptr());
+    amx::matmul(x, m, k, w, precise, &|r0, c0, rows, cols, block, ld| {
+        let d = dst;
+        for i in 0..rows {
+            // SAFETY: each task finishes its own block of rows × columns of `out`.
+            let row = unsafe { std::slice::from_raw_parts_mut(d.at((r0 + i) * n + c0), cols) };
+            row.copy_from_slice(&block[i * ld..i * ld + cols]);
+            finish_row(row, r0 + i, c0, n, bias, epi);
+        }
     });
 }
 

@@ -8,6 +8,7 @@
 //! [`super::cpu::Cpu`] stays the plain-loop reference: every fast path here is tested against
 //! it on odd shapes.
 
+pub mod amx;
 pub mod attention;
 pub mod conv;
 pub mod gemm;
@@ -15,7 +16,7 @@ pub mod pool;
 pub mod simd;
 mod tensor;
 
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 use rayon::prelude::*;
 
@@ -27,7 +28,55 @@ use super::{
 pub use pool::HostMemoryStats;
 use pool::{BufferPool, PoolBuf};
 pub use tensor::HostTensor;
-use tensor::{HalfBits, Store};
+use tensor::{HalfBits, PackedWeight, Store};
+
+/// How the CPU backend multiplies a Linear's activations by its weights.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum MatmulPrecision {
+    /// `Bf16x3` where the CPU has AMX tiles, else `F32`.
+    #[default]
+    Auto,
+    /// f32 fused multiply-adds (AVX-512 / AVX2 / NEON).
+    F32,
+    /// AMX tiles, each f32 split into two bf16 and three products summed in f32: about 16
+    /// significant bits per product (f32 has 24, bf16 8). Weights stored as f16 stay on the
+    /// f32 route, so they keep their halved footprint.
+    Bf16x3,
+    /// AMX tiles on values rounded to bf16 (8 significant bits), summed in f32: the precision
+    /// VGGT's authors run on GPUs (bf16 autocast), not the f32 reference's.
+    Bf16,
+}
+
+impl MatmulPrecision {
+    pub fn name(self) -> &'static str {
+        match self {
+            MatmulPrecision::Auto => "auto",
+            MatmulPrecision::F32 => "f32",
+            MatmulPrecision::Bf16x3 => "bf16x3",
+            MatmulPrecision::Bf16 => "bf16",
+        }
+    }
+
+    /// What `self` means on this CPU: `Auto` resolved, and an AMX mode refused where the CPU
+    /// (or the OS) gives no AMX tiles.
+    pub fn resolve(self) -> crate::ops::Result<MatmulPrecision> {
+        let amx = amx::available();
+        match self {
+            MatmulPrecision::Auto if amx => Ok(MatmulPrecision::Bf16x3),
+            MatmulPrecision::Auto => Ok(MatmulPrecision::F32),
+            MatmulPrecision::Bf16x3 | MatmulPrecision::Bf16 if !amx => Err(OpError::Host(format!(
+                "matmul precision {} needs Intel AMX bf16 tiles, which this CPU (or its OS) \
+                 does not offer; use f32",
+                self.name()
+            ))),
+            p => Ok(p),
+        }
+    }
+}
+
+/// Fewest rows a product needs to pack a memory-mapped weight into tiles: a few-row product
+/// alone does not pay for the packing.
+const AMX_MIN_ROWS: usize = 32;
 
 /// Options of the native CPU backend.
 #[derive(Debug, Clone, Default)]
@@ -40,6 +89,8 @@ pub struct HostOptions {
     pub pool_bytes: Option<u64>,
     /// Add up wall time per op (see [`Host::profile_report`]).
     pub profile: bool,
+    /// How Linear layers multiply.
+    pub matmul: MatmulPrecision,
 }
 
 /// Wall time and calls per op.
@@ -53,6 +104,8 @@ pub struct Host {
     bufs: Arc<BufferPool>,
     weights_f16: bool,
     profile: Option<Arc<ProfileTable>>,
+    /// Resolved: never `Auto`.
+    matmul: MatmulPrecision,
 }
 
 impl std::fmt::Debug for Host {
@@ -81,7 +134,55 @@ impl Host {
             bufs: BufferPool::new(opts.pool_bytes.unwrap_or(1 << 30)),
             weights_f16: opts.weights_f16,
             profile: opts.profile.then(|| Arc::new(ProfileTable::default())),
+            matmul: opts.matmul.resolve()?,
         })
+    }
+
+    /// How this backend's Linear layers multiply (never `Auto`).
+    pub fn matmul_precision(&self) -> MatmulPrecision {
+        self.matmul
+    }
+
+    /// The slot for a weight's tile-layout copy, when this backend multiplies on AMX and the
+    /// weight is a matrix a Linear may read.
+    fn pack_slot(&self, shape: &[usize]) -> Option<Arc<OnceLock<PackedWeight>>> {
+        let amx = matches!(self.matmul, MatmulPrecision::Bf16x3 | MatmulPrecision::Bf16);
+        (amx && shape.len() == 2 && shape[0] > 1 && shape[1] > 1).then(|| Arc::new(OnceLock::new()))
+    }
+
+    /// `w`'s tile-layout copy for a product of `m` rows, packed now if this is its first; `None`
+    /// when the product stays on the f32 route.
+    fn packed_weight<'a>(&self, w: &'a HostTensor, m: usize) -> Option<&'a amx::Packed> {
+        let slot = w.packed.as_ref()?;
+        // Once packed, every product takes the tiles: a weight held only as tiles has no f32
+        // copy to read, and a few-row product is bound by reading the weight either way.
+        if let Some(p) = slot.get() {
+            return Some(&p.packed);
+        }
+        if m < AMX_MIN_ROWS {
+            return None;
+        }
+        let half = w.half_bits().map(|(_, bf16)| bf16);
+        let precise = self.matmul == MatmulPrecision::Bf16x3;
+        // f16 weights keep their 16-bit footprint on the f32 route; only bf16x3 needs it.
+        if precise && half == Some(false) {
+            return None;
+        }
+        let (n, k) = (w.shape[0], w.shape[1]);
+        let p = slot.get_or_init(|| {
+            let keep_lo = precise && half.is_none();
+            let packed = amx::pack_weight(n, k, keep_lo, &|c0, c1| {
+                let mut scratch = Vec::new();
+                w.rows(k, c0, c1, &mut scratch).to_vec()
+            });
+            w.release_mapped_pages();
+            let live = self.bufs.count(packed.bytes());
+            PackedWeight {
+                packed,
+                _live: live,
+            }
+        });
+        Some(&p.packed)
     }
 
     /// The per-op table since the last call (when profiling), then reset.
@@ -186,7 +287,11 @@ impl Backend for Host {
     type T = HostTensor;
 
     fn name(&self) -> String {
-        format!("cpu ({} threads, {})", self.threads, simd::isa())
+        let matmul = match self.matmul {
+            MatmulPrecision::F32 => String::new(),
+            p => format!(", AMX {}", p.name()),
+        };
+        format!("cpu ({} threads, {}{matmul})", self.threads, simd::isa())
     }
 
     fn upload(&self, data: &[f32], shape: &[usize]) -> Result<HostTensor> {
@@ -211,6 +316,23 @@ impl Backend for Host {
                     _live: counted,
                 }),
                 shape: shape.to_vec(),
+                packed: self.pack_slot(shape),
+            });
+        }
+        if let Some(slot) = self.pack_slot(shape) {
+            // Straight to tiles, the f32 copy never made: the weight is held once.
+            let (n, k) = (shape[0], shape[1]);
+            let packed =
+                self.run(|| amx::pack_weight(n, k, true, &|c0, c1| data[c0 * k..c1 * k].to_vec()));
+            let live = self.bufs.count(packed.bytes());
+            let _ = slot.set(PackedWeight {
+                packed,
+                _live: live,
+            });
+            return Ok(HostTensor {
+                store: Arc::new(Store::Tiles),
+                shape: shape.to_vec(),
+                packed: Some(slot),
             });
         }
         let mut v = pool::fresh(data.len());
@@ -243,6 +365,7 @@ impl Backend for Host {
         Ok(HostTensor {
             store: Arc::new(store),
             shape: shape.to_vec(),
+            packed: self.pack_slot(shape),
         })
     }
 
@@ -259,6 +382,8 @@ impl Backend for Host {
         Ok(HostTensor {
             store: x.store.clone(),
             shape: shape.to_vec(),
+            // The tile copy is of the [n, k] matrix; another shape is another matrix.
+            packed: x.packed.clone().filter(|_| shape == x.shape.as_slice()),
         })
     }
 
@@ -300,8 +425,19 @@ impl Backend for Host {
                 (Epilogue::Residual { .. }, None) => unreachable!("residual read above"),
             };
             let mut out = self.out(m * n);
-            self.run(|| {
-                gemm::linear(
+            self.run(|| match self.packed_weight(w, m) {
+                Some(p) => gemm::linear_amx(
+                    &xv,
+                    m,
+                    k,
+                    p,
+                    self.matmul == MatmulPrecision::Bf16x3,
+                    n,
+                    bv.as_deref(),
+                    epi,
+                    &mut out.data,
+                ),
+                None => gemm::linear(
                     &xv,
                     m,
                     k,
@@ -311,7 +447,7 @@ impl Backend for Host {
                     epi,
                     &mut out.data,
                     self.threads,
-                )
+                ),
             });
             let mut shape = x.shape.clone();
             *shape.last_mut().unwrap() = n;

@@ -170,7 +170,7 @@ pub fn fresh(len: usize) -> Vec<f32> {
 }
 
 #[cfg(target_os = "linux")]
-fn advise_huge_pages(addr: usize, bytes: usize) {
+pub(crate) fn advise_huge_pages(addr: usize, bytes: usize) {
     const HUGE: usize = 2 << 20;
     let start = addr.next_multiple_of(HUGE);
     let end = (addr + bytes) / HUGE * HUGE;
@@ -184,7 +184,7 @@ fn advise_huge_pages(addr: usize, bytes: usize) {
 }
 
 #[cfg(not(target_os = "linux"))]
-fn advise_huge_pages(_addr: usize, _bytes: usize) {}
+pub(crate) fn advise_huge_pages(_addr: usize, _bytes: usize) {}
 
 /// Live bytes of a tensor the pool does not hold; released when dropped.
 pub struct Counted {

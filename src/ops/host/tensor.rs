@@ -3,7 +3,7 @@
 //! at a time inside the GEMM that reads them).
 
 use std::borrow::Cow;
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 use memmap2::Mmap;
 
@@ -45,6 +45,16 @@ pub enum Store {
         /// Held for its drop: owned bits count as live host memory until then.
         _live: Option<Counted>,
     },
+    /// Only the AMX tile copy (in `HostTensor::packed`): an uploaded f32 weight matrix is not
+    /// kept twice. Its values read back as `hi + lo`, within 2⁻¹⁷ of the uploaded ones.
+    Tiles,
+}
+
+/// A weight matrix in AMX tile layout, made on its first product.
+pub struct PackedWeight {
+    pub packed: super::amx::Packed,
+    /// Held for its drop: the packed bytes count as live host memory.
+    pub _live: Counted,
 }
 
 /// A tensor of the native CPU backend. Cloning shares the storage.
@@ -52,6 +62,9 @@ pub enum Store {
 pub struct HostTensor {
     pub(crate) store: Arc<Store>,
     pub(crate) shape: Vec<usize>,
+    /// For weight matrices when the backend multiplies on AMX tiles: the tile-layout copy,
+    /// filled on first use and shared by clones.
+    pub(crate) packed: Option<Arc<OnceLock<PackedWeight>>>,
 }
 
 impl std::fmt::Debug for HostTensor {
@@ -66,7 +79,23 @@ impl HostTensor {
         HostTensor {
             store: Arc::new(Store::Buf(buf)),
             shape: shape.to_vec(),
+            packed: None,
         }
+    }
+
+    /// Lets the pages of a memory-mapped store go once its values live elsewhere (the packed
+    /// copy): they are clean file pages, read back from the checkpoint if ever touched again,
+    /// so resident memory holds the weight once, not twice.
+    pub(crate) fn release_mapped_pages(&self) {
+        let (map, start, bytes) = match &*self.store {
+            Store::MappedF32 { map, start, len } => (map, *start, 4 * len),
+            Store::Half {
+                bits: HalfBits::Mapped { map, start, len },
+                ..
+            } => (map, *start, 2 * len),
+            _ => return,
+        };
+        release_pages(map, start, bytes);
     }
 
     pub fn shape(&self) -> &[usize] {
@@ -94,7 +123,16 @@ impl HostTensor {
             } => "bf16 (mapped)",
             Store::Half { bf16: false, .. } => "f16",
             Store::Half { bf16: true, .. } => "bf16",
+            Store::Tiles => "f32 (AMX tiles)",
         }
+    }
+
+    /// The tile copy a `Store::Tiles` tensor holds its values in.
+    fn tiles(&self) -> &super::amx::Packed {
+        let slot = self.packed.as_ref().and_then(|p| p.get());
+        &slot
+            .expect("a tiles-only tensor is packed when made")
+            .packed
     }
 
     /// The values when they are stored as f32.
@@ -104,7 +142,7 @@ impl HostTensor {
             Store::MappedF32 { map, start, len } => {
                 Some(bytemuck::cast_slice(&map[*start..*start + 4 * len]))
             }
-            Store::Half { .. } => None,
+            Store::Half { .. } | Store::Tiles => None,
         }
     }
 
@@ -120,6 +158,12 @@ impl HostTensor {
     pub fn values(&self) -> Cow<'_, [f32]> {
         if let Some(s) = self.f32_slice() {
             return Cow::Borrowed(s);
+        }
+        if let Store::Tiles = &*self.store {
+            let p = self.tiles();
+            let mut v = vec![0f32; p.len * p.k];
+            super::amx::unpack_rows(p, 0, p.len, &mut v);
+            return Cow::Owned(v);
         }
         let (bits, bf16) = self.half_bits().expect("16-bit storage");
         let mut v = vec![0f32; bits.len()];
@@ -139,12 +183,35 @@ impl HostTensor {
         if let Some(s) = self.f32_slice() {
             return &s[r0 * cols..r1 * cols];
         }
-        let (bits, bf16) = self.half_bits().expect("16-bit storage");
         scratch.resize((r1 - r0) * cols, 0.0);
+        if let Store::Tiles = &*self.store {
+            super::amx::unpack_rows(self.tiles(), r0, r1, scratch);
+            return scratch;
+        }
+        let (bits, bf16) = self.half_bits().expect("16-bit storage");
         widen(&bits[r0 * cols..r1 * cols], bf16, scratch);
         scratch
     }
 }
+
+#[cfg(unix)]
+fn release_pages(map: &Mmap, start: usize, bytes: usize) {
+    // SAFETY: sysconf has no preconditions.
+    let page = unsafe { libc::sysconf(libc::_SC_PAGESIZE) }.max(4096) as usize;
+    let base = map.as_ptr() as usize;
+    let from = (base + start).next_multiple_of(page);
+    let to = (base + start + bytes) / page * page;
+    if to > from {
+        // SAFETY: the range lies inside the live read-only private mapping; MADV_DONTNEED on
+        // it only drops clean pages, which later reads fault back in from the file.
+        unsafe {
+            libc::madvise(from as *mut libc::c_void, to - from, libc::MADV_DONTNEED);
+        }
+    }
+}
+
+#[cfg(not(unix))]
+fn release_pages(_map: &Mmap, _start: usize, _bytes: usize) {}
 
 pub fn widen(bits: &[u16], bf16: bool, dst: &mut [f32]) {
     if bf16 {

@@ -7,9 +7,15 @@ use std::sync::Arc;
 use super::*;
 use crate::ops::cpu::{Cpu, CpuTensor};
 
+/// The f32 route: these tests hold it to f32 tolerances; the AMX routes have their own below.
 fn host(threads: usize) -> Host {
+    host_with(threads, MatmulPrecision::F32)
+}
+
+fn host_with(threads: usize, matmul: MatmulPrecision) -> Host {
     Host::new(HostOptions {
         threads: Some(threads),
+        matmul,
         ..Default::default()
     })
     .unwrap()
@@ -496,4 +502,260 @@ fn the_pool_reuses_buffers_across_a_forward_step() {
     drop(h.linear(&x, &w, None, Epilogue::None).unwrap());
     assert!(h.memory().reuses > before, "{:?}", h.memory());
     assert!(h.memory().peak_live_bytes >= (64 * 32 + 48 * 32 + 64 * 48) * 4);
+}
+
+/// AMX tests run where the CPU has the tiles; elsewhere they say so and check only the refusal.
+fn amx_host(matmul: MatmulPrecision) -> Option<Host> {
+    if !amx::available() {
+        eprintln!("SKIP: this CPU (or OS) offers no AMX bf16 tiles");
+        let e = Host::new(HostOptions {
+            matmul,
+            ..Default::default()
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("AMX"), "{e}");
+        return None;
+    }
+    Some(host_with(2, matmul))
+}
+
+/// `Σ_k |x|·|w|` per output: what a product's rounding errors scale with.
+fn magnitude(x: &[f32], w: &[f32], m: usize, k: usize, n: usize) -> Vec<f32> {
+    let abs = |v: &[f32]| v.iter().map(|a| a.abs()).collect::<Vec<_>>();
+    let (xa, wa) = (abs(x), abs(w));
+    Cpu.linear(
+        &Cpu.upload(&xa, &[m, k]).unwrap(),
+        &Cpu.upload(&wa, &[n, k]).unwrap(),
+        None,
+        Epilogue::None,
+    )
+    .unwrap()
+    .data
+    .to_vec()
+}
+
+/// Worst `|got − want| / (rel·S + abs)` over the outputs; panics past 1.
+fn within_scaled(label: &str, got: &[f32], want: &[f32], s: &[f32], rel: f32, abs: f32) -> f32 {
+    let mut worst = 0f32;
+    for i in 0..want.len() {
+        let bound = rel * s[i] + abs;
+        let e = (got[i] - want[i]).abs();
+        assert!(
+            e <= bound,
+            "{label}: element {i}: {} vs {} (|diff| {e} > {bound})",
+            got[i],
+            want[i]
+        );
+        worst = worst.max(e / bound);
+    }
+    worst
+}
+
+#[test]
+fn amx_linear_every_epilogue_on_odd_shapes() {
+    let Some(h3) = amx_host(MatmulPrecision::Bf16x3) else {
+        return;
+    };
+    let h1 = amx_host(MatmulPrecision::Bf16).unwrap();
+    // Odd sizes on every axis, and past one task (128 rows × 512 columns) and one slab (256 k).
+    for (m, k, n) in [
+        (33, 45, 70),
+        (67, 300, 515),
+        (130, 1, 33),
+        (200, 531, 1100),
+        (32, 32, 32),
+    ] {
+        let x = rand(m * k, 11);
+        let w = rand(n * k, 12);
+        let b = rand(n, 13);
+        let r = rand(m * n, 14);
+        let g = rand(n, 15);
+        let s = magnitude(&x, &w, m, k, n);
+        let (xc, wc, bc, rc, gc) = (
+            Cpu.upload(&x, &[m, k]).unwrap(),
+            Cpu.upload(&w, &[n, k]).unwrap(),
+            Cpu.upload(&b, &[n]).unwrap(),
+            Cpu.upload(&r, &[m, n]).unwrap(),
+            Cpu.upload(&g, &[n]).unwrap(),
+        );
+        let mut worst_err = [0f32; 2];
+        for (hi, h) in [&h3, &h1].into_iter().enumerate() {
+            // bf16x3 drops terms below 2⁻¹⁶ of each product; bf16 rounds both factors to 8 bits.
+            let rel = if hi == 0 {
+                2f32.powi(-15)
+            } else {
+                2f32.powi(-7)
+            };
+            let xh = h.upload(&x, &[m, k]).unwrap();
+            let wh = h.upload_weight(&w, &[n, k]).unwrap();
+            let bh = h.upload(&b, &[n]).unwrap();
+            let rh = h.upload(&r, &[m, n]).unwrap();
+            let gh = h.upload(&g, &[n]).unwrap();
+            let cases: [(&str, Epilogue<HostTensor>, Epilogue<CpuTensor>); 3] = [
+                ("gelu", Epilogue::Gelu, Epilogue::Gelu),
+                ("none", Epilogue::None, Epilogue::None),
+                (
+                    "layerscale",
+                    Epilogue::Residual {
+                        residual: &rh,
+                        gamma: Some(&gh),
+                    },
+                    Epilogue::Residual {
+                        residual: &rc,
+                        gamma: Some(&gc),
+                    },
+                ),
+            ];
+            for (name, eh, ec) in cases {
+                let got = h
+                    .download(&h.linear(&xh, &wh, Some(&bh), eh).unwrap())
+                    .unwrap();
+                let want = Cpu.linear(&xc, &wc, Some(&bc), ec).unwrap().data.to_vec();
+                let label = format!("{} linear {m}x{k}x{n} {name}", h.matmul_precision().name());
+                // GELU's slope stays below 1.13; |γ| ≤ 1.
+                within_scaled(&label, &got, &want, &s, 1.2 * rel, 1e-6 * (k as f32).sqrt());
+                let e = got
+                    .iter()
+                    .zip(&want)
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0f32, f32::max);
+                worst_err[hi] = worst_err[hi].max(e);
+            }
+        }
+        // The split must buy its precision: bf16x3 far closer than bf16 alone.
+        if k >= 32 {
+            assert!(
+                worst_err[0] * 30.0 < worst_err[1],
+                "{m}x{k}x{n}: bf16x3 worst {} vs bf16 {}",
+                worst_err[0],
+                worst_err[1]
+            );
+        }
+    }
+}
+
+#[test]
+fn amx_weights_mapped_bf16_f16_and_few_rows() {
+    let Some(h) = amx_host(MatmulPrecision::Bf16x3) else {
+        return;
+    };
+    let (m, k, n) = (45, 77, 70);
+    let x = rand(m * k, 21);
+    let w = rand(n * k, 22);
+    for dtype in [WeightDType::Bf16, WeightDType::F16, WeightDType::F32] {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("w.bin");
+        let (bytes, rounded): (Vec<u8>, Vec<f32>) = match dtype {
+            WeightDType::F32 => (w.iter().flat_map(|v| v.to_le_bytes()).collect(), w.clone()),
+            WeightDType::Bf16 => {
+                let b: Vec<half::bf16> = w.iter().map(|&v| half::bf16::from_f32(v)).collect();
+                (
+                    b.iter().flat_map(|v| v.to_bits().to_le_bytes()).collect(),
+                    b.iter().map(|v| v.to_f32()).collect(),
+                )
+            }
+            WeightDType::F16 => {
+                let b: Vec<half::f16> = w.iter().map(|&v| half::f16::from_f32(v)).collect();
+                (
+                    b.iter().flat_map(|v| v.to_bits().to_le_bytes()).collect(),
+                    b.iter().map(|v| v.to_f32()).collect(),
+                )
+            }
+        };
+        std::fs::write(&path, &bytes).unwrap();
+        let map =
+            Arc::new(unsafe { memmap2::Mmap::map(&std::fs::File::open(&path).unwrap()) }.unwrap());
+        let mapped = MappedWeight {
+            map: &map,
+            start: 0,
+            end: bytes.len(),
+            dtype,
+        };
+        let wh = h.upload_mapped_weight(&mapped, &[n, k]).unwrap();
+        let want = Cpu
+            .linear(
+                &Cpu.upload(&x, &[m, k]).unwrap(),
+                &Cpu.upload(&rounded, &[n, k]).unwrap(),
+                None,
+                Epilogue::None,
+            )
+            .unwrap()
+            .data
+            .to_vec();
+        let s = magnitude(&x, &rounded, m, k, n);
+        let before = h.memory().live_bytes;
+        let got = h
+            .download(
+                &h.linear(&h.upload(&x, &[m, k]).unwrap(), &wh, None, Epilogue::None)
+                    .unwrap(),
+            )
+            .unwrap();
+        let label = format!("mapped {dtype:?}");
+        within_scaled(
+            &label,
+            &got,
+            &want,
+            &s,
+            2f32.powi(-15),
+            1e-6 * (k as f32).sqrt(),
+        );
+        let packed = wh.packed.as_ref().unwrap().get().is_some();
+        // f16 weights keep their footprint on the f32 route; bf16 and f32 ones are packed
+        // (bf16 without low halves: exact), and the packed bytes are counted.
+        assert_eq!(packed, dtype != WeightDType::F16, "{label}: packed");
+        if packed {
+            let lines = n.div_ceil(32) * k.div_ceil(32) * 32;
+            let halves = if dtype == WeightDType::Bf16 { 1 } else { 2 };
+            assert!(
+                h.memory().live_bytes >= before + (64 * lines * halves) as u64,
+                "{label}: counted"
+            );
+        } else {
+            close(&label, &got, &want, 2e-5, 1e-5);
+        }
+        // The f32 values are still there after packing (the mapped pages come back from the file).
+        assert_eq!(
+            h.download(&wh).unwrap(),
+            rounded,
+            "{label}: values after packing"
+        );
+    }
+    // An uploaded f32 matrix is held only as tiles; its values read back within 2⁻¹⁷.
+    let wh = h.upload_weight(&w, &[n, k]).unwrap();
+    assert_eq!(wh.storage_kind(), "f32 (AMX tiles)");
+    let back = h.download(&wh).unwrap();
+    for (i, (&b, &v)) in back.iter().zip(&w).enumerate() {
+        assert!(
+            (b - v).abs() <= v.abs() * 2f32.powi(-17),
+            "value {i}: {b} vs {v}"
+        );
+    }
+    // Fewer rows than a tile pair still take the tiles (there is no f32 copy).
+    let x1 = &x[..5 * k];
+    let got = h
+        .download(
+            &h.linear(&h.upload(x1, &[5, k]).unwrap(), &wh, None, Epilogue::None)
+                .unwrap(),
+        )
+        .unwrap();
+    let want = Cpu
+        .linear(
+            &Cpu.upload(x1, &[5, k]).unwrap(),
+            &Cpu.upload(&w, &[n, k]).unwrap(),
+            None,
+            Epilogue::None,
+        )
+        .unwrap()
+        .data
+        .to_vec();
+    let s = magnitude(x1, &w, 5, k, n);
+    within_scaled(
+        "5 rows",
+        &got,
+        &want,
+        &s,
+        2f32.powi(-16),
+        2e-6 * (k as f32).sqrt(),
+    );
 }
