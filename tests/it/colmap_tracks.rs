@@ -11,6 +11,7 @@ use davggt::io::export::{self, ColmapTracks, ConfFilter, ExportOptions};
 use davggt::scene::{FrameWindow, Reconstruction};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
+use crate::common::in_ci;
 use crate::common::readers::{CModel, read_colmap_bin, read_colmap_text, read_ply};
 
 const FRAMES: usize = 6;
@@ -315,10 +316,6 @@ fn many_frames_use_nearest_candidate_frames() {
 // ---------------------------------------------------------------------------------------------
 // COLMAP itself
 // ---------------------------------------------------------------------------------------------
-
-fn in_ci() -> bool {
-    std::env::var("CI").is_ok_and(|v| v == "true" || v == "1")
-}
 
 /// `colmap` on PATH. Missing: a loud skip, or a failure under `CI=true`.
 fn colmap() -> Option<PathBuf> {

@@ -26,6 +26,7 @@ mod reconstruct_cli;
 mod render;
 mod results_files;
 mod shaders_validate;
+mod slurm;
 mod stages;
 mod track_cli;
 mod track_parity;

@@ -10,12 +10,12 @@ use serde_json::Value;
 
 use crate::common::{davggt, json, tiny, tree};
 
-fn samples() -> PathBuf {
+pub(crate) fn samples() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/sample")
 }
 
 /// 8 frames in chunks of 2: K = 4 chunks, three of them run apart from the plan.
-const SETTINGS: [&str; 8] = [
+pub(crate) const SETTINGS: [&str; 8] = [
     "--size",
     "56",
     "--device",
@@ -27,7 +27,7 @@ const SETTINGS: [&str; 8] = [
 ];
 
 /// `--config` and `--weights` of the tiny model, or `None` (a loud skip) without fixtures.
-fn model() -> Option<Vec<String>> {
+pub(crate) fn model() -> Option<Vec<String>> {
     let (cfg, w) = tiny()?;
     Some(vec![
         "--config".into(),
@@ -44,7 +44,7 @@ fn run(args: &[&str], model: &[String], extra: &[&str]) -> Output {
     davggt(&all)
 }
 
-fn ok(o: &Output) -> String {
+pub(crate) fn ok(o: &Output) -> String {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "davggt failed: {err}");
     String::from_utf8_lossy(&o.stdout).into_owned()
@@ -131,7 +131,7 @@ fn timeless(mut v: Value) -> Value {
 
 /// Every file of two results directories equal byte for byte, `summary.json` but for its
 /// seconds.
-fn assert_same_results(a: &Path, b: &Path) {
+pub(crate) fn assert_same_results(a: &Path, b: &Path) {
     let (ta, tb) = (tree(a), tree(b));
     assert_eq!(ta.keys().collect::<Vec<_>>(), tb.keys().collect::<Vec<_>>());
     let summary = Path::new("summary.json");

@@ -10,7 +10,8 @@ use std::process::{Command, Output};
 use davggt::{Gpu, GpuOptions};
 use serde_json::Value;
 
-fn in_ci() -> bool {
+/// `CI=true` (or `1`): a missing fixture or tool is a failure, not a skip.
+pub fn in_ci() -> bool {
     std::env::var("CI")
         .map(|v| v == "true" || v == "1")
         .unwrap_or(false)
