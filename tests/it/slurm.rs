@@ -313,10 +313,36 @@ impl Drop for Cluster {
     }
 }
 
-/// `deploy/slurm/submit.sh WORK OUT photos` with the tiny model and the stages test's settings
-/// (8 photos in 4 chunks; 2 chunks per array task, so the array has 2 tasks), then waits until
-/// the queue is empty; panics with every log when the results did not come.
-fn submit_and_wait(c: &Cluster, model: &[String], work: &Path, out: &Path) {
+/// One of the stages test's settings (`--size`, `--seed`, …).
+fn setting(name: &str) -> &'static str {
+    let i = SETTINGS.iter().position(|s| *s == name).unwrap();
+    SETTINGS[i + 1]
+}
+
+/// `davggt reconstruct` of the photos into `out` with the stages test's settings but
+/// `--chunk-size`; returns the chunk count.
+fn reconstruct(model: &[String], out: &Path, chunk_size: &str) -> u64 {
+    let (s, o) = (samples().display().to_string(), out.display().to_string());
+    let mut args = vec!["reconstruct", &s, "--out", &o, "--no-progress"];
+    for pair in SETTINGS.chunks(2) {
+        args.push(pair[0]);
+        args.push(if pair[0] == "--chunk-size" {
+            chunk_size
+        } else {
+            pair[1]
+        });
+    }
+    args.extend(model.iter().map(String::as_str));
+    ok(&crate::common::davggt(&args));
+    json(&out.join("summary.json"))["chunk_count"]
+        .as_u64()
+        .unwrap()
+}
+
+/// `deploy/slurm/submit.sh WORK OUT photos` with the tiny model and the stages test's settings,
+/// `vars` (`CHUNK_SIZE`, `CHUNKS_PER_TASK`, …) set on top, then waits until the queue is empty;
+/// panics with every log when the results did not come.
+fn submit_and_wait(c: &Cluster, model: &[String], work: &Path, out: &Path, vars: &[(&str, &str)]) {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/slurm/submit.sh");
     let mut cmd = c.command(&script);
     // The jobs get davggt's test environment (offline, no weights of the caller's).
@@ -327,21 +353,16 @@ fn submit_and_wait(c: &Cluster, model: &[String], work: &Path, out: &Path) {
             None => cmd.env_remove(k),
         };
     }
-    let flag = |name: &str| {
-        let i = SETTINGS.iter().position(|s| *s == name).unwrap();
-        SETTINGS[i + 1]
-    };
     cmd.env("DAVGGT", env!("CARGO_BIN_EXE_davggt"))
         .env("CONFIG", &model[1])
         .env("WEIGHTS", &model[3])
-        .env("CHUNK_SIZE", flag("--chunk-size"))
-        .env("CHUNKS_PER_TASK", "2")
         .env("GPUS_PER_TASK", "0")
-        .env("DEVICE_ARGS", format!("--device {}", flag("--device")))
+        .env("DEVICE_ARGS", format!("--device {}", setting("--device")))
         .env(
             "PLAN_ARGS",
-            format!("--size {} --seed {}", flag("--size"), flag("--seed")),
+            format!("--size {} --seed {}", setting("--size"), setting("--seed")),
         )
+        .envs(vars.iter().copied())
         .arg(work)
         .arg(out)
         .arg(samples());
@@ -402,24 +423,19 @@ fn slurm_pipeline_gives_reconstructs_bytes_and_resubmits_to_no_work() {
     let Some(tools) = tools() else {
         return;
     };
+    let t0 = Instant::now();
     let cluster = Cluster::start(tools);
+    eprintln!("the cluster came up in {:.1} s", t0.elapsed().as_secs_f64());
     let t = cluster.path("run");
     fs::create_dir(&t).unwrap();
 
+    // 8 photos in 4 chunks, 2 chunks per array task: chunks 1-2 and 3.
     let direct = t.join("direct");
-    let (s, d) = (
-        samples().display().to_string(),
-        direct.display().to_string(),
-    );
-    let mut args = vec!["reconstruct", &s, "--out", &d, "--no-progress"];
-    args.extend(SETTINGS);
-    args.extend(m.iter().map(String::as_str));
-    ok(&crate::common::davggt(&args));
-    let chunks = json(&direct.join("summary.json"))["chunk_count"].clone();
-    assert_eq!(chunks, 4);
-
+    let chunk_size = setting("--chunk-size");
+    assert_eq!(reconstruct(&m, &direct, chunk_size), 4);
     let (work, out) = (t.join("work"), t.join("out"));
-    submit_and_wait(&cluster, &m, &work, &out);
+    let four = [("CHUNK_SIZE", chunk_size), ("CHUNKS_PER_TASK", "2")];
+    submit_and_wait(&cluster, &m, &work, &out, &four);
     assert_same_results(&direct, &out);
     let jobs = fs::read_to_string(work.join("slurm/jobs.txt")).unwrap();
     assert!(jobs.contains("tasks=2 per_task=2"), "{jobs}");
@@ -430,17 +446,29 @@ fn slurm_pipeline_gives_reconstructs_bytes_and_resubmits_to_no_work() {
     }
     assert!(!ran.contains("already done"), "{ran}");
 
-    // Submitted again (as after a failure): the plan and every chunk are kept, and the merge
-    // writes the same results.
+    // Submitted again (as after a failure), one chunk to a task and one task at a time: the
+    // plan and every chunk are kept, and the merge writes the same results.
     let again = t.join("again");
     fs::remove_dir_all(work.join("slurm/logs")).unwrap();
-    submit_and_wait(&cluster, &m, &work, &again);
-    assert!(
-        job_logs(&work, "plan").contains("already holds this plan"),
-        "{}",
-        job_logs(&work, "plan")
-    );
+    let throttled = [
+        ("CHUNK_SIZE", chunk_size),
+        ("CHUNKS_PER_TASK", "1"),
+        ("MAX_PARALLEL", "1"),
+    ];
+    submit_and_wait(&cluster, &m, &work, &again, &throttled);
+    let planned = job_logs(&work, "plan");
+    assert!(planned.contains("already holds this plan"), "{planned}");
+    let jobs = fs::read_to_string(work.join("slurm/jobs.txt")).unwrap();
+    assert!(jobs.contains("tasks=3 per_task=1"), "{jobs}");
     let skipped = job_logs(&work, "chunks");
     assert_eq!(skipped.matches("already done").count(), 3, "{skipped}");
     assert_same_results(&direct, &again);
+
+    // One chunk (the plan runs it): no array, the merge straight after the plan.
+    let (direct1, work1, out1) = (t.join("direct1"), t.join("work1"), t.join("out1"));
+    assert_eq!(reconstruct(&m, &direct1, "8"), 1);
+    submit_and_wait(&cluster, &m, &work1, &out1, &[("CHUNK_SIZE", "8")]);
+    let jobs = fs::read_to_string(work1.join("slurm/jobs.txt")).unwrap();
+    assert!(jobs.contains("array none"), "{jobs}");
+    assert_same_results(&direct1, &out1);
 }
