@@ -8,10 +8,6 @@ set -euo pipefail
 logs=$DAVGGT_SLURM_DIR/logs
 k=$(chunk_count "$DAVGGT_WORK/plan.json")
 per=${CHUNKS_PER_TASK:-1}
-if ! [ "$per" -ge 1 ] 2>/dev/null; then
-  echo "error: CHUNKS_PER_TASK=$per is not a positive number" >&2
-  exit 1
-fi
 mapfile -t merge_res < <(model_job "${MERGE_GPUS:-0}" "${MERGE_TIME:-}")
 jobs=$DAVGGT_SLURM_DIR/jobs.txt
 if [ "$k" -eq 1 ]; then

@@ -46,6 +46,25 @@ if [ $# -lt 3 ]; then
   exit 2
 fi
 here=$(cd "$(dirname "$0")" && pwd)
+fail() {
+  echo "error: $*; nothing was submitted" >&2
+  exit 2
+}
+# Everything that can be checked here is, so a mistake is named now, not in a job's log later.
+for i in "${@:3}"; do [ -e "$i" ] || fail "the photo or folder $i does not exist"; done
+for v in CHUNKS_PER_TASK MAX_PARALLEL GPUS_PER_TASK MERGE_GPUS; do
+  val=${!v:-}
+  [ -z "$val" ] || [[ $val =~ ^[0-9]+$ ]] || fail "$v=$val is not a whole number"
+done
+[ "${CHUNKS_PER_TASK:-1}" -ge 1 ] || fail "CHUNKS_PER_TASK must be at least 1"
+[ "${MAX_PARALLEL:-1}" -ge 1 ] || fail "MAX_PARALLEL must be at least 1"
+command -v "${DAVGGT:-davggt}" >/dev/null || fail "the davggt binary ${DAVGGT:-davggt} is not found (set DAVGGT)"
+command -v sbatch >/dev/null || fail "sbatch is not on PATH"
+# Files named relatively are named absolutely for the jobs (a Hub reference is left as it is).
+export DAVGGT WEIGHTS CONFIG
+if [[ ${DAVGGT:-} == */* ]]; then DAVGGT=$(realpath "$DAVGGT"); fi
+if [ -e "${WEIGHTS:-}" ]; then WEIGHTS=$(realpath "$WEIGHTS"); fi
+if [ -e "${CONFIG:-}" ]; then CONFIG=$(realpath "$CONFIG"); fi
 # Absolute paths: the jobs may start in another folder on another node.
 export DAVGGT_WORK DAVGGT_OUT
 DAVGGT_WORK=$(realpath -m "$1")

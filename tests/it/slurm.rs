@@ -12,7 +12,7 @@ use std::io::Read;
 use std::net::TcpListener;
 use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use crate::common::{davggt_cmd, in_ci, json};
@@ -134,6 +134,18 @@ impl Cluster {
         c.stdin(Stdio::null())
             .stdout(log.try_clone().unwrap())
             .stderr(log);
+        // Should the test process itself be killed (no Drop then), the daemons go with it.
+        #[cfg(target_os = "linux")]
+        {
+            use std::os::unix::process::CommandExt;
+            // SAFETY: prctl is async-signal-safe, as pre_exec requires.
+            unsafe {
+                c.pre_exec(|| {
+                    libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+                    Ok(())
+                });
+            }
+        }
         let child = c.spawn().unwrap_or_else(|e| panic!("starting {name}: {e}"));
         self.daemons.push((name, child));
     }
@@ -339,10 +351,15 @@ fn reconstruct(model: &[String], out: &Path, chunk_size: &str) -> u64 {
         .unwrap()
 }
 
-/// `deploy/slurm/submit.sh WORK OUT photos` with the tiny model and the stages test's settings,
-/// `vars` (`CHUNK_SIZE`, `CHUNKS_PER_TASK`, …) set on top, then waits until the queue is empty;
-/// panics with every log when the results did not come.
-fn submit_and_wait(c: &Cluster, model: &[String], work: &Path, out: &Path, vars: &[(&str, &str)]) {
+/// `deploy/slurm/submit.sh WORK OUT PHOTO` with the tiny model and the stages test's settings,
+/// `vars` (`CHUNK_SIZE`, `CHUNKS_PER_TASK`, …) set on top.
+fn submit(
+    c: &Cluster,
+    model: &[String],
+    (work, out, photos): (&Path, &Path, &Path),
+    vars: &[(&str, &str)],
+) -> Output {
+    assert_eq!((&*model[0], &*model[2]), ("--config", "--weights"));
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/slurm/submit.sh");
     let mut cmd = c.command(&script);
     // The jobs get davggt's test environment (offline, no weights of the caller's).
@@ -365,32 +382,44 @@ fn submit_and_wait(c: &Cluster, model: &[String], work: &Path, out: &Path, vars:
         .envs(vars.iter().copied())
         .arg(work)
         .arg(out)
-        .arg(samples());
-    assert_eq!(model[0], "--config");
-    assert_eq!(model[2], "--weights");
-    let submitted = ok(&cmd.output().unwrap());
-    eprintln!("{submitted}");
+        .arg(photos)
+        .output()
+        .unwrap()
+}
+
+/// Waits until the cluster's queue is empty; false after the time limit.
+fn wait_for_queue(c: &Cluster) -> bool {
     let t0 = Instant::now();
     let done = wait_until("the pipeline", Duration::from_secs(240), || {
         c.queued().is_empty()
     });
     eprintln!("the pipeline took {:.1} s", t0.elapsed().as_secs_f64());
-    let summary = out.join("summary.json");
-    if !(done && summary.is_file()) {
-        let mut jobs = String::new();
-        if let Ok(rd) = fs::read_dir(work.join("slurm/logs")) {
-            for e in rd {
-                let p = e.unwrap().path();
-                jobs += &format!(
-                    "--- {}\n{}\n",
-                    p.display(),
-                    fs::read_to_string(&p).unwrap_or_default()
-                );
-            }
+    done
+}
+
+/// Every job's log, for a failure's message.
+fn all_job_logs(work: &Path) -> String {
+    let mut jobs = String::new();
+    if let Ok(rd) = fs::read_dir(work.join("slurm/logs")) {
+        for e in rd {
+            let p = e.unwrap().path();
+            let text = fs::read_to_string(&p).unwrap_or_default();
+            jobs += &format!("--- {}\n{text}\n", p.display());
         }
+    }
+    jobs
+}
+
+/// [`submit`] of the sample photos, then waits for the results; panics with every log when
+/// they did not come.
+fn submit_and_wait(c: &Cluster, model: &[String], work: &Path, out: &Path, vars: &[(&str, &str)]) {
+    eprintln!("{}", ok(&submit(c, model, (work, out, &samples()), vars)));
+    let done = wait_for_queue(c);
+    if !(done && out.join("summary.json").is_file()) {
         panic!(
-            "no results in {} (queue empty: {done})\n{jobs}\n{}",
+            "no results in {} (queue empty: {done})\n{}\n{}",
             out.display(),
+            all_job_logs(work),
             c.logs()
         );
     }
@@ -471,4 +500,29 @@ fn slurm_pipeline_gives_reconstructs_bytes_and_resubmits_to_no_work() {
     let jobs = fs::read_to_string(work1.join("slurm/jobs.txt")).unwrap();
     assert!(jobs.contains("array none"), "{jobs}");
     assert_same_results(&direct1, &out1);
+
+    // A photo that does not exist: refused by name before anything is submitted.
+    let (work2, out2) = (t.join("work2"), t.join("out2"));
+    let missing = t.join("no-such-photo.png");
+    let o = submit(&cluster, &m, (&work2, &out2, &missing), &[]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("no-such-photo.png"),
+        "{err}"
+    );
+    assert!(cluster.queued().is_empty() && !work2.exists());
+
+    // A plan that fails (a folder without photos): the jobs after it leave the queue rather
+    // than wait for it forever, and nothing is written.
+    let empty = t.join("empty");
+    fs::create_dir(&empty).unwrap();
+    ok(&submit(&cluster, &m, (&work2, &out2, &empty), &[]));
+    assert!(
+        wait_for_queue(&cluster),
+        "jobs left waiting on a failed plan"
+    );
+    assert!(!out2.exists() && !work2.join("plan.json").exists());
+    let planned = job_logs(&work2, "plan");
+    assert!(planned.contains("error"), "{}", all_job_logs(&work2));
+    assert_eq!(job_logs(&work2, "fanout"), "", "the fan-out job ran");
 }
