@@ -1,8 +1,12 @@
 //! The Slurm pipeline of `deploy/slurm/` on a real one-node cluster: munged, slurmctld and
-//! slurmd started by the test on loopback, with their own key, configuration, state and free
-//! ports, so a system Slurm or munge (running or not) is never touched. The pipeline runs the
-//! tiny model over the sample photos and must give `reconstruct`'s bytes; submitted again, it
-//! redoes nothing and gives them again.
+//! slurmd started by the test, with their own key, configuration, state and free ports, so a
+//! system Slurm or munge (running or not) is never touched. They talk over loopback (every
+//! address they are given is 127.0.0.1), but listen on every interface: Slurm's option to bind
+//! one address (`CommunicationParameters=NoInAddrAny`) binds what the host name resolves to,
+//! which need not be 127.0.0.1 (a Debian install maps it to 127.0.1.1); the per-test munge
+//! key keeps anyone else out. The pipeline runs the tiny model over the sample photos and must
+//! give `reconstruct`'s bytes; submitted again, it redoes nothing and gives them again; a
+//! one-chunk plan, a missing photo and a failing plan are run too.
 //!
 //! Needs Slurm and munge (Debian: `apt-get install slurm-wlm munge`) and root (slurmd runs the
 //! jobs as their user); without them a loud skip, or a failure under `CI=true`.
