@@ -374,6 +374,10 @@ fn submit(
             None => cmd.env_remove(k),
         };
     }
+    // None of the caller's settings of the script's variables.
+    for v in script_variables(&script) {
+        cmd.env_remove(v);
+    }
     cmd.env("DAVGGT", env!("CARGO_BIN_EXE_davggt"))
         .env("CONFIG", &model[1])
         .env("WEIGHTS", &model[3])
@@ -389,6 +393,32 @@ fn submit(
         .arg(photos)
         .output()
         .unwrap()
+}
+
+/// The variables `submit.sh`'s header lists (`#   NAME[, NAME]  what it is`).
+fn script_variables(script: &Path) -> Vec<String> {
+    let text = fs::read_to_string(script).unwrap();
+    let header = text.split("# Variables").nth(1).unwrap();
+    let names: Vec<String> = header
+        .lines()
+        .skip(1)
+        .take_while(|l| l.starts_with("#   "))
+        .flat_map(|l| {
+            l[4..]
+                .split_whitespace()
+                .map(|w| w.trim_end_matches(','))
+                .take_while(|w| {
+                    !w.is_empty() && w.bytes().all(|b| b.is_ascii_uppercase() || b == b'_')
+                })
+                .map(str::to_string)
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    assert!(
+        names.len() > 10 && names.iter().any(|n| n == "DAVGGT"),
+        "{names:?}"
+    );
+    names
 }
 
 /// Waits until the cluster's queue is empty; false after the time limit.
@@ -529,4 +559,27 @@ fn slurm_pipeline_gives_reconstructs_bytes_and_resubmits_to_no_work() {
     let planned = job_logs(&work2, "plan");
     assert!(planned.contains("error"), "{}", all_job_logs(&work2));
     assert_eq!(job_logs(&work2, "fanout"), "", "the fan-out job ran");
+}
+
+/// Every variable the scripts read is in `submit.sh`'s header, and every one listed there is
+/// read (those the scripts set for each other, `DAVGGT_*`, and Slurm's own, `SLURM_*`, aside).
+#[test]
+fn submit_sh_documents_every_variable_it_reads() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/slurm");
+    let listed = script_variables(&dir.join("submit.sh"));
+    let mut read = std::collections::BTreeSet::new();
+    for e in fs::read_dir(&dir).unwrap() {
+        let text = fs::read_to_string(e.unwrap().path()).unwrap();
+        for part in text.split("${").skip(1) {
+            let name: String = part
+                .chars()
+                .take_while(|c| c.is_ascii_uppercase() || *c == '_')
+                .collect();
+            if !name.is_empty() && !name.starts_with("SLURM_") && !name.starts_with("DAVGGT_") {
+                read.insert(name);
+            }
+        }
+    }
+    let listed: std::collections::BTreeSet<_> = listed.into_iter().collect();
+    assert_eq!(read, listed, "read by the scripts vs listed in submit.sh");
 }
