@@ -13,7 +13,7 @@ jobs=$DAVGGT_SLURM_DIR/jobs.txt
 if [ "$k" -eq 1 ]; then
   # One chunk: the plan ran it; nothing is left but the merge.
   merge=$(submit -J davggt-merge -o "$logs/merge-%j.out" "${merge_res[@]}" "$DAVGGT_SLURM_DIR/merge.sbatch")
-  printf 'chunks 1\narray none\nmerge %s\n' "$merge" >"$jobs.tmp"
+  { cat "$jobs"; printf 'chunks 1\narray none\nmerge %s\n' "$merge"; } >"$jobs.tmp"
 else
   tasks=$(((k - 1 + per - 1) / per))
   array=0-$((tasks - 1))
@@ -23,7 +23,10 @@ else
     "$DAVGGT_SLURM_DIR/chunks.sbatch" "$k" "$per")
   merge=$(submit -J davggt-merge -o "$logs/merge-%j.out" --dependency="afterok:$chunks" \
     "${merge_res[@]}" "$DAVGGT_SLURM_DIR/merge.sbatch")
-  printf 'chunks %s\narray %s tasks=%s per_task=%s\nmerge %s\n' "$k" "$chunks" "$tasks" "$per" "$merge" >"$jobs.tmp"
+  {
+    cat "$jobs"
+    printf 'chunks %s\narray %s tasks=%s per_task=%s\nmerge %s\n' "$k" "$chunks" "$tasks" "$per" "$merge"
+  } >"$jobs.tmp"
 fi
 mv -f "$jobs.tmp" "$jobs"
 cat "$jobs"

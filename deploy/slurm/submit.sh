@@ -5,9 +5,11 @@
 #   WEIGHTS=/shared/model.safetensors deploy/slurm/submit.sh WORK OUT IMAGES...
 #
 # WORK (the work directory) and OUT (the results directory) must be on a filesystem every node
-# sees, as must the photos, the weights and the davggt binary. It prints the plan job's id and
-# returns at once; the jobs it leads to are listed in WORK/slurm/jobs.txt once the plan is done,
-# and their logs are WORK/slurm/logs/*.out.
+# sees, as must the photos, the weights and the davggt binary, and the nodes must be allowed to
+# submit jobs (the fan-out job does). It prints the first two jobs' ids and returns at once;
+# WORK/slurm/jobs.txt lists every job's id (the last two once the plan is done), and their logs
+# are WORK/slurm/logs/*.out. An array is limited to the site's MaxArraySize tasks (1001 by
+# default): raise CHUNKS_PER_TASK for more chunks.
 #
 # The jobs:
 #   1. davggt-plan   (GPUS_PER_TASK GPUs) `davggt plan IMAGES --work WORK`: partition, chunk 0,
@@ -59,19 +61,20 @@ done
 [ "${CHUNKS_PER_TASK:-1}" -ge 1 ] || fail "CHUNKS_PER_TASK must be at least 1"
 [ "${MAX_PARALLEL:-1}" -ge 1 ] || fail "MAX_PARALLEL must be at least 1"
 command -v "${DAVGGT:-davggt}" >/dev/null || fail "the davggt binary ${DAVGGT:-davggt} is not found (set DAVGGT)"
-command -v sbatch >/dev/null || fail "sbatch is not on PATH"
-# Files named relatively are named absolutely for the jobs (a Hub reference is left as it is).
+for t in sbatch scontrol; do command -v "$t" >/dev/null || fail "$t is not on PATH"; done
+# Files named relatively are named absolutely for the jobs (a Hub reference is left as it is),
+# symbolic links kept: a link may lead elsewhere on the login node than on the others.
 export DAVGGT WEIGHTS CONFIG
-if [[ ${DAVGGT:-} == */* ]]; then DAVGGT=$(realpath "$DAVGGT"); fi
-if [ -e "${WEIGHTS:-}" ]; then WEIGHTS=$(realpath "$WEIGHTS"); fi
-if [ -e "${CONFIG:-}" ]; then CONFIG=$(realpath "$CONFIG"); fi
+if [[ ${DAVGGT:-} == */* ]]; then DAVGGT=$(realpath -ms "$DAVGGT"); fi
+if [ -e "${WEIGHTS:-}" ]; then WEIGHTS=$(realpath -ms "$WEIGHTS"); fi
+if [ -e "${CONFIG:-}" ]; then CONFIG=$(realpath -ms "$CONFIG"); fi
 # Absolute paths: the jobs may start in another folder on another node.
 export DAVGGT_WORK DAVGGT_OUT
-DAVGGT_WORK=$(realpath -m "$1")
-DAVGGT_OUT=$(realpath -m "$2")
+DAVGGT_WORK=$(realpath -ms "$1")
+DAVGGT_OUT=$(realpath -ms "$2")
 shift 2
 images=()
-for i in "$@"; do images+=("$(realpath -m "$i")"); done
+for i in "$@"; do images+=("$(realpath -ms "$i")"); done
 
 # The scripts the jobs run, copied into WORK (which every node sees), so a job never runs a
 # script edited after the submission.
@@ -83,13 +86,17 @@ for f in lib.sh plan.sbatch fanout.sbatch chunks.sbatch merge.sbatch; do
 done
 # shellcheck source=lib.sh
 . "$DAVGGT_SLURM_DIR/lib.sh"
-rm -f "$DAVGGT_SLURM_DIR/jobs.txt"
 
 logs=$DAVGGT_SLURM_DIR/logs
 mapfile -t plan_res < <(model_job "${GPUS_PER_TASK:-1}" "${PLAN_TIME:-}")
 plan=$(submit -J davggt-plan -o "$logs/plan-%j.out" "${plan_res[@]}" \
   "$DAVGGT_SLURM_DIR/plan.sbatch" "${images[@]}")
+# Held until jobs.txt names it, so its own additions to the file cannot come first.
 fanout=$(submit -J davggt-fanout -o "$logs/fanout-%j.out" --ntasks=1 --cpus-per-task=1 \
-  --dependency="afterok:$plan" "$DAVGGT_SLURM_DIR/fanout.sbatch")
+  --hold --dependency="afterok:$plan" "$DAVGGT_SLURM_DIR/fanout.sbatch")
+jobs=$DAVGGT_SLURM_DIR/jobs.txt
+printf 'plan %s\nfanout %s\n' "$plan" "$fanout" >"$jobs.tmp"
+mv -f "$jobs.tmp" "$jobs"
+scontrol release "$fanout"
 echo "plan job $plan; fan-out job $fanout submits the chunk array and the merge once the plan is done"
 echo "jobs: $DAVGGT_SLURM_DIR/jobs.txt, logs: $logs/"

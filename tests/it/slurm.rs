@@ -22,7 +22,7 @@ use std::time::{Duration, Instant};
 use crate::common::{davggt_cmd, in_ci, json};
 use crate::stages::{SETTINGS, assert_same_results, model, ok, samples};
 
-const TOOLS: [&str; 7] = [
+const TOOLS: [&str; 8] = [
     "munged",
     "slurmctld",
     "slurmd",
@@ -30,6 +30,7 @@ const TOOLS: [&str; 7] = [
     "squeue",
     "scancel",
     "sinfo",
+    "scontrol",
 ];
 
 /// Where Debian puts the daemons (`/usr/sbin`, often off a user's `PATH`) and `PATH`.
@@ -502,6 +503,12 @@ fn slurm_pipeline_gives_reconstructs_bytes_and_resubmits_to_no_work() {
     assert_same_results(&direct, &out);
     let jobs = fs::read_to_string(work.join("slurm/jobs.txt")).unwrap();
     assert!(jobs.contains("tasks=2 per_task=2"), "{jobs}");
+    let kinds: Vec<_> = jobs.lines().filter_map(|l| l.split(' ').next()).collect();
+    assert_eq!(
+        kinds,
+        ["plan", "fanout", "chunks", "array", "merge"],
+        "{jobs}"
+    );
     let ran = job_logs(&work, "chunks");
     for k in 1..4 {
         let n = ran.matches(&format!("chunk {k}: ")).count();
