@@ -1,0 +1,279 @@
+//! The Slurm pipeline of `deploy/slurm/` on a real one-node cluster ([`cluster`]). The pipeline
+//! runs the tiny model over the sample photos and must give `reconstruct`'s bytes; submitted
+//! again, it redoes nothing and gives them again; a one-chunk plan, a missing photo and a
+//! failing plan are run too.
+//!
+//! Needs Slurm and munge (Debian: `apt-get install slurm-wlm munge`) and root (slurmd runs the
+//! jobs as their user); without them a loud skip, or a failure under `CI=true`.
+
+mod cluster;
+
+use std::fs;
+use std::path::Path;
+use std::process::Output;
+use std::time::{Duration, Instant};
+
+use crate::common::{davggt_cmd, json};
+use crate::stages::{SETTINGS, assert_same_results, model, ok, samples};
+use cluster::{Cluster, tools, wait_until};
+
+/// One of the stages test's settings (`--size`, `--seed`, …).
+fn setting(name: &str) -> &'static str {
+    let i = SETTINGS.iter().position(|s| *s == name).unwrap();
+    SETTINGS[i + 1]
+}
+
+/// `davggt reconstruct` of the photos into `out` with the stages test's settings but
+/// `--chunk-size`; returns the chunk count.
+fn reconstruct(model: &[String], out: &Path, chunk_size: &str) -> u64 {
+    let (s, o) = (samples().display().to_string(), out.display().to_string());
+    let mut args = vec!["reconstruct", &s, "--out", &o, "--no-progress"];
+    for pair in SETTINGS.chunks(2) {
+        args.push(pair[0]);
+        args.push(if pair[0] == "--chunk-size" {
+            chunk_size
+        } else {
+            pair[1]
+        });
+    }
+    args.extend(model.iter().map(String::as_str));
+    ok(&crate::common::davggt(&args));
+    json(&out.join("summary.json"))["chunk_count"]
+        .as_u64()
+        .unwrap()
+}
+
+/// `deploy/slurm/submit.sh WORK OUT PHOTO` with the tiny model and the stages test's settings,
+/// `vars` (`CHUNK_SIZE`, `CHUNKS_PER_TASK`, …) set on top.
+fn submit(
+    c: &Cluster,
+    model: &[String],
+    (work, out, photos): (&Path, &Path, &Path),
+    vars: &[(&str, &str)],
+) -> Output {
+    assert_eq!((&*model[0], &*model[2]), ("--config", "--weights"));
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/slurm/submit.sh");
+    let mut cmd = c.command(&script);
+    // The jobs get davggt's test environment (offline, no weights of the caller's).
+    let env = davggt_cmd();
+    for (k, v) in env.get_envs() {
+        match v {
+            Some(v) => cmd.env(k, v),
+            None => cmd.env_remove(k),
+        };
+    }
+    // None of the caller's settings of the script's variables.
+    for v in script_variables(&script) {
+        cmd.env_remove(v);
+    }
+    cmd.env("DAVGGT", env!("CARGO_BIN_EXE_davggt"))
+        .env("CONFIG", &model[1])
+        .env("WEIGHTS", &model[3])
+        .env("GPUS_PER_TASK", "0")
+        .env("DEVICE_ARGS", format!("--device {}", setting("--device")))
+        .env(
+            "PLAN_ARGS",
+            format!("--size {} --seed {}", setting("--size"), setting("--seed")),
+        )
+        .envs(vars.iter().copied())
+        .arg(work)
+        .arg(out)
+        .arg(photos)
+        .output()
+        .unwrap()
+}
+
+/// The variables `submit.sh`'s header lists (`#   NAME[, NAME]  what it is`).
+fn script_variables(script: &Path) -> Vec<String> {
+    let text = fs::read_to_string(script).unwrap();
+    let header = text.split("# Variables").nth(1).unwrap();
+    let names: Vec<String> = header
+        .lines()
+        .skip(1)
+        .take_while(|l| l.starts_with("#   "))
+        .flat_map(|l| {
+            l[4..]
+                .split_whitespace()
+                .map(|w| w.trim_end_matches(','))
+                .take_while(|w| {
+                    !w.is_empty() && w.bytes().all(|b| b.is_ascii_uppercase() || b == b'_')
+                })
+                .map(str::to_string)
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    assert!(
+        names.len() > 10 && names.iter().any(|n| n == "DAVGGT"),
+        "{names:?}"
+    );
+    names
+}
+
+/// Waits until the cluster's queue is empty; false after the time limit.
+fn wait_for_queue(c: &Cluster) -> bool {
+    let t0 = Instant::now();
+    let done = wait_until("the pipeline", Duration::from_secs(240), || {
+        c.queued().is_empty()
+    });
+    eprintln!("the pipeline took {:.1} s", t0.elapsed().as_secs_f64());
+    done
+}
+
+/// Every job's log, for a failure's message.
+fn all_job_logs(work: &Path) -> String {
+    let mut jobs = String::new();
+    if let Ok(rd) = fs::read_dir(work.join("slurm/logs")) {
+        for e in rd {
+            let p = e.unwrap().path();
+            let text = fs::read_to_string(&p).unwrap_or_default();
+            jobs += &format!("--- {}\n{text}\n", p.display());
+        }
+    }
+    jobs
+}
+
+/// [`submit`] of the sample photos, then waits for the results; panics with every log when
+/// they did not come.
+fn submit_and_wait(c: &Cluster, model: &[String], work: &Path, out: &Path, vars: &[(&str, &str)]) {
+    eprintln!("{}", ok(&submit(c, model, (work, out, &samples()), vars)));
+    let done = wait_for_queue(c);
+    if !(done && out.join("summary.json").is_file()) {
+        panic!(
+            "no results in {} (queue empty: {done})\n{}\n{}",
+            out.display(),
+            all_job_logs(work),
+            c.logs()
+        );
+    }
+}
+
+/// Every job log of one kind (`plan`, `chunks`, `merge`), concatenated.
+fn job_logs(work: &Path, kind: &str) -> String {
+    let mut names: Vec<_> = fs::read_dir(work.join("slurm/logs"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| {
+            p.file_name()
+                .unwrap()
+                .to_string_lossy()
+                .starts_with(&format!("{kind}-"))
+        })
+        .collect();
+    names.sort();
+    names
+        .iter()
+        .map(|p| fs::read_to_string(p).unwrap())
+        .collect()
+}
+
+#[test]
+fn slurm_pipeline_gives_reconstructs_bytes_and_resubmits_to_no_work() {
+    let Some(m) = model() else {
+        return;
+    };
+    let Some(tools) = tools() else {
+        return;
+    };
+    let t0 = Instant::now();
+    let cluster = Cluster::start(tools);
+    eprintln!("the cluster came up in {:.1} s", t0.elapsed().as_secs_f64());
+    let t = cluster.path("run");
+    fs::create_dir(&t).unwrap();
+
+    // 8 photos in 4 chunks, 2 chunks per array task: chunks 1-2 and 3.
+    let direct = t.join("direct");
+    let chunk_size = setting("--chunk-size");
+    assert_eq!(reconstruct(&m, &direct, chunk_size), 4);
+    let (work, out) = (t.join("work"), t.join("out"));
+    let four = [("CHUNK_SIZE", chunk_size), ("CHUNKS_PER_TASK", "2")];
+    submit_and_wait(&cluster, &m, &work, &out, &four);
+    assert_same_results(&direct, &out);
+    let jobs = fs::read_to_string(work.join("slurm/jobs.txt")).unwrap();
+    assert!(jobs.contains("tasks=2 per_task=2"), "{jobs}");
+    let kinds: Vec<_> = jobs.lines().filter_map(|l| l.split(' ').next()).collect();
+    assert_eq!(
+        kinds,
+        ["plan", "fanout", "chunks", "array", "merge"],
+        "{jobs}"
+    );
+    let ran = job_logs(&work, "chunks");
+    for k in 1..4 {
+        let n = ran.matches(&format!("chunk {k}: ")).count();
+        assert_eq!(n, 1, "chunk {k} ran {n} times:\n{ran}");
+    }
+    assert!(!ran.contains("already done"), "{ran}");
+
+    // Submitted again (as after a failure), one chunk to a task and one task at a time: the
+    // plan and every chunk are kept, and the merge writes the same results.
+    let again = t.join("again");
+    fs::remove_dir_all(work.join("slurm/logs")).unwrap();
+    let throttled = [
+        ("CHUNK_SIZE", chunk_size),
+        ("CHUNKS_PER_TASK", "1"),
+        ("MAX_PARALLEL", "1"),
+    ];
+    submit_and_wait(&cluster, &m, &work, &again, &throttled);
+    let planned = job_logs(&work, "plan");
+    assert!(planned.contains("already holds this plan"), "{planned}");
+    let jobs = fs::read_to_string(work.join("slurm/jobs.txt")).unwrap();
+    assert!(jobs.contains("tasks=3 per_task=1"), "{jobs}");
+    let skipped = job_logs(&work, "chunks");
+    assert_eq!(skipped.matches("already done").count(), 3, "{skipped}");
+    assert_same_results(&direct, &again);
+
+    // One chunk (the plan runs it): no array, the merge straight after the plan.
+    let (direct1, work1, out1) = (t.join("direct1"), t.join("work1"), t.join("out1"));
+    assert_eq!(reconstruct(&m, &direct1, "8"), 1);
+    submit_and_wait(&cluster, &m, &work1, &out1, &[("CHUNK_SIZE", "8")]);
+    let jobs = fs::read_to_string(work1.join("slurm/jobs.txt")).unwrap();
+    assert!(jobs.contains("array none"), "{jobs}");
+    assert_same_results(&direct1, &out1);
+
+    // A photo that does not exist: refused by name before anything is submitted.
+    let (work2, out2) = (t.join("work2"), t.join("out2"));
+    let missing = t.join("no-such-photo.png");
+    let o = submit(&cluster, &m, (&work2, &out2, &missing), &[]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("no-such-photo.png"),
+        "{err}"
+    );
+    assert!(cluster.queued().is_empty() && !work2.exists());
+
+    // A plan that fails (a folder without photos): the jobs after it leave the queue rather
+    // than wait for it forever, and nothing is written.
+    let empty = t.join("empty");
+    fs::create_dir(&empty).unwrap();
+    ok(&submit(&cluster, &m, (&work2, &out2, &empty), &[]));
+    assert!(
+        wait_for_queue(&cluster),
+        "jobs left waiting on a failed plan"
+    );
+    assert!(!out2.exists() && !work2.join("plan.json").exists());
+    let planned = job_logs(&work2, "plan");
+    assert!(planned.contains("error"), "{}", all_job_logs(&work2));
+    assert_eq!(job_logs(&work2, "fanout"), "", "the fan-out job ran");
+}
+
+/// Every variable the scripts read is in `submit.sh`'s header, and every one listed there is
+/// read (those the scripts set for each other, `DAVGGT_*`, and Slurm's own, `SLURM_*`, aside).
+#[test]
+fn submit_sh_documents_every_variable_it_reads() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/slurm");
+    let listed = script_variables(&dir.join("submit.sh"));
+    let mut read = std::collections::BTreeSet::new();
+    for e in fs::read_dir(&dir).unwrap() {
+        let text = fs::read_to_string(e.unwrap().path()).unwrap();
+        for part in text.split("${").skip(1) {
+            let name: String = part
+                .chars()
+                .take_while(|c| c.is_ascii_uppercase() || *c == '_')
+                .collect();
+            if !name.is_empty() && !name.starts_with("SLURM_") && !name.starts_with("DAVGGT_") {
+                read.insert(name);
+            }
+        }
+    }
+    let listed: std::collections::BTreeSet<_> = listed.into_iter().collect();
+    assert_eq!(read, listed, "read by the scripts vs listed in submit.sh");
+}
