@@ -7,8 +7,9 @@
 # WORK (the work directory) and OUT (the results directory) must be on a filesystem every node
 # sees, as must the photos, the weights and the davggt binary, and the nodes must be allowed to
 # submit jobs (the fan-out job does). It prints the first two jobs' ids and returns at once;
-# WORK/slurm/jobs.txt lists every job's id (the last two once the plan is done), and their logs
-# are WORK/slurm/logs/*.out. An array is limited to the site's MaxArraySize tasks (1001 by
+# WORK/slurm/jobs.txt lists every job (`KIND JOBID …`; the last two once the plan is done:
+# `scancel $(cut -d' ' -f2 WORK/slurm/jobs.txt)` cancels the run), and their logs are
+# WORK/slurm/logs/*.out. An array is limited to the site's MaxArraySize tasks (1001 by
 # default): raise CHUNKS_PER_TASK for more chunks.
 #
 # The jobs:

@@ -147,6 +147,23 @@ fn submit_and_wait(c: &Cluster, model: &[String], work: &Path, out: &Path, vars:
     }
 }
 
+/// `WORK/slurm/jobs.txt`: the kind of each job listed, in order (each with its numeric id), and
+/// the text.
+fn jobs_listed(work: &Path) -> (Vec<String>, String) {
+    let text = fs::read_to_string(work.join("slurm/jobs.txt")).unwrap();
+    let kinds = text
+        .lines()
+        .map(|l| {
+            let mut words = l.split(' ');
+            let kind = words.next().unwrap().to_string();
+            let id = words.next().unwrap_or_default();
+            assert!(id.parse::<u64>().is_ok(), "{kind}'s job id {id:?}:\n{text}");
+            kind
+        })
+        .collect();
+    (kinds, text)
+}
+
 /// Every job log of one kind (`plan`, `chunks`, `merge`), concatenated.
 fn job_logs(work: &Path, kind: &str) -> String {
     let mut names: Vec<_> = fs::read_dir(work.join("slurm/logs"))
@@ -188,12 +205,10 @@ fn slurm_pipeline_gives_reconstructs_bytes_and_resubmits_to_no_work() {
     let four = [("CHUNK_SIZE", chunk_size), ("CHUNKS_PER_TASK", "2")];
     submit_and_wait(&cluster, &m, &work, &out, &four);
     assert_same_results(&direct, &out);
-    let jobs = fs::read_to_string(work.join("slurm/jobs.txt")).unwrap();
-    assert!(jobs.contains("tasks=2 per_task=2"), "{jobs}");
-    let kinds: Vec<_> = jobs.lines().filter_map(|l| l.split(' ').next()).collect();
-    assert_eq!(
-        kinds,
-        ["plan", "fanout", "chunks", "array", "merge"],
+    let (kinds, jobs) = jobs_listed(&work);
+    assert_eq!(kinds, ["plan", "fanout", "chunks", "merge"], "{jobs}");
+    assert!(
+        jobs.contains(" array=0-1 chunks=1-3 per_task=2\n"),
         "{jobs}"
     );
     let ran = job_logs(&work, "chunks");
@@ -215,8 +230,11 @@ fn slurm_pipeline_gives_reconstructs_bytes_and_resubmits_to_no_work() {
     submit_and_wait(&cluster, &m, &work, &again, &throttled);
     let planned = job_logs(&work, "plan");
     assert!(planned.contains("already holds this plan"), "{planned}");
-    let jobs = fs::read_to_string(work.join("slurm/jobs.txt")).unwrap();
-    assert!(jobs.contains("tasks=3 per_task=1"), "{jobs}");
+    let (_, jobs) = jobs_listed(&work);
+    assert!(
+        jobs.contains(" array=0-2%1 chunks=1-3 per_task=1\n"),
+        "{jobs}"
+    );
     let skipped = job_logs(&work, "chunks");
     assert_eq!(skipped.matches("already done").count(), 3, "{skipped}");
     assert_same_results(&direct, &again);
@@ -225,8 +243,8 @@ fn slurm_pipeline_gives_reconstructs_bytes_and_resubmits_to_no_work() {
     let (direct1, work1, out1) = (t.join("direct1"), t.join("work1"), t.join("out1"));
     assert_eq!(reconstruct(&m, &direct1, "8"), 1);
     submit_and_wait(&cluster, &m, &work1, &out1, &[("CHUNK_SIZE", "8")]);
-    let jobs = fs::read_to_string(work1.join("slurm/jobs.txt")).unwrap();
-    assert!(jobs.contains("array none"), "{jobs}");
+    let (kinds, jobs) = jobs_listed(&work1);
+    assert_eq!(kinds, ["plan", "fanout", "merge"], "{jobs}");
     assert_same_results(&direct1, &out1);
 
     // A photo that does not exist: refused by name before anything is submitted.
