@@ -1,7 +1,7 @@
 //! The Slurm pipeline of `deploy/slurm/` on a real one-node cluster ([`cluster`]). The pipeline
-//! runs the tiny model over the sample photos and must give `reconstruct`'s bytes; submitted
-//! again, it redoes nothing and gives them again; a one-chunk plan, a missing photo and a
-//! failing plan are run too.
+//! runs the tiny model over the sample photos and must give `reconstruct`'s bytes; with a chunk
+//! job failing, it writes nothing, and submitted again it runs only that chunk and gives the
+//! same bytes; a one-chunk plan, a missing photo and a failing plan are run too.
 //!
 //! Needs Slurm and munge (Debian: `apt-get install slurm-wlm munge`) and root (slurmd runs the
 //! jobs as their user); without them a loud skip, or a failure under `CI=true`.
@@ -184,7 +184,7 @@ fn job_logs(work: &Path, kind: &str) -> String {
 }
 
 #[test]
-fn slurm_pipeline_gives_reconstructs_bytes_and_resubmits_to_no_work() {
+fn slurm_pipeline_gives_reconstructs_bytes_and_reruns_only_a_failed_chunk() {
     let Some(m) = model() else {
         return;
     };
@@ -218,25 +218,56 @@ fn slurm_pipeline_gives_reconstructs_bytes_and_resubmits_to_no_work() {
     }
     assert!(!ran.contains("already done"), "{ran}");
 
-    // Submitted again (as after a failure), one chunk to a task and one task at a time: the
-    // plan and every chunk are kept, and the merge writes the same results.
-    let again = t.join("again");
+    // A chunk job that fails (chunk 3's tokens damaged, as by a lost write): the merge leaves
+    // the queue and nothing is written; chunk 2 (run again, its result removed) is kept. One
+    // chunk to a task, one task at a time.
+    let (tokens3, failed) = (work.join("tokens/3.safetensors"), t.join("failed"));
+    let good_tokens = fs::read(&tokens3).unwrap();
+    fs::write(&tokens3, b"damaged").unwrap();
+    for k in [2, 3] {
+        fs::remove_file(work.join(format!("chunks/{k}.safetensors"))).unwrap();
+    }
     fs::remove_dir_all(work.join("slurm/logs")).unwrap();
     let throttled = [
         ("CHUNK_SIZE", chunk_size),
         ("CHUNKS_PER_TASK", "1"),
         ("MAX_PARALLEL", "1"),
     ];
-    submit_and_wait(&cluster, &m, &work, &again, &throttled);
-    let planned = job_logs(&work, "plan");
-    assert!(planned.contains("already holds this plan"), "{planned}");
+    ok(&submit(
+        &cluster,
+        &m,
+        (&work, &failed, &samples()),
+        &throttled,
+    ));
+    assert!(
+        wait_for_queue(&cluster),
+        "jobs left waiting on a failed chunk"
+    );
     let (_, jobs) = jobs_listed(&work);
     assert!(
         jobs.contains(" array=0-2%1 chunks=1-3 per_task=1\n"),
         "{jobs}"
     );
-    let skipped = job_logs(&work, "chunks");
-    assert_eq!(skipped.matches("already done").count(), 3, "{skipped}");
+    let ran = job_logs(&work, "chunks");
+    assert!(
+        ran.contains("tokens/3.safetensors is not the plan's"),
+        "{ran}"
+    );
+    assert!(work.join("chunks/2.safetensors").is_file(), "{ran}");
+    assert!(!failed.exists() && job_logs(&work, "merge").is_empty());
+
+    // Submitted again once the damage is repaired: only chunk 3 runs, and the merge writes
+    // the same results.
+    fs::write(&tokens3, good_tokens).unwrap();
+    fs::remove_dir_all(work.join("slurm/logs")).unwrap();
+    let again = t.join("again");
+    submit_and_wait(&cluster, &m, &work, &again, &throttled);
+    let planned = job_logs(&work, "plan");
+    assert!(planned.contains("already holds this plan"), "{planned}");
+    let ran = job_logs(&work, "chunks");
+    assert_eq!(ran.matches("already done").count(), 2, "{ran}");
+    let chunk3 = ran.matches("chunk 3: ").count();
+    assert!(chunk3 == 1 && !ran.contains("chunk 3: already"), "{ran}");
     assert_same_results(&direct, &again);
 
     // One chunk (the plan runs it): no array, the merge straight after the plan.
