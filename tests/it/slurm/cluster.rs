@@ -92,6 +92,8 @@ pub fn wait_until(what: &str, limit: Duration, mut done: impl FnMut() -> bool) -
 }
 
 const NODE: &str = "davggt0";
+/// A partition beside the default one, to see that a job went where it was sent.
+pub const OTHER_PARTITION: &str = "other";
 
 /// A one-node cluster of its own. Dropping it cancels every job and stops the daemons, so a
 /// failing or panicking test leaves nothing running.
@@ -197,7 +199,11 @@ impl Cluster {
             c.command(&sinfo)
                 .args(["-h", "-N", "-o", "%t"])
                 .output()
-                .is_ok_and(|o| String::from_utf8_lossy(&o.stdout).trim() == "idle")
+                .is_ok_and(|o| {
+                    // One line per partition the node is in.
+                    let states = String::from_utf8_lossy(&o.stdout).into_owned();
+                    !states.trim().is_empty() && states.lines().all(|l| l.trim() == "idle")
+                })
         });
         assert!(idle, "the cluster did not come up:\n{}", c.logs());
         c
@@ -276,10 +282,21 @@ ReturnToService=2
 MinJobAge=600
 NodeName={NODE} NodeAddr=127.0.0.1 CPUs={cpus} RealMemory=1000 State=UNKNOWN
 PartitionName=test Nodes={NODE} Default=YES MaxTime=INFINITE State=UP
+PartitionName={OTHER_PARTITION} Nodes={NODE} MaxTime=INFINITE State=UP
 ",
             host = short_hostname(),
             socket = munge_socket.display(),
         )
+    }
+
+    /// `scontrol show job ID`, one line per job (an array: per task).
+    pub fn job_info(&self, id: &str) -> String {
+        let o = self
+            .command(self.tool("scontrol"))
+            .args(["show", "job", "-o", id])
+            .output()
+            .unwrap();
+        String::from_utf8_lossy(&o.stdout).into_owned()
     }
 
     /// Every job still in the queue.

@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 
 use crate::common::{davggt_cmd, json};
 use crate::stages::{SETTINGS, assert_same_results, model, ok, samples};
-use cluster::{Cluster, tools, wait_until};
+use cluster::{Cluster, OTHER_PARTITION, tools, wait_until};
 
 /// One of the stages test's settings (`--size`, `--seed`, …).
 fn setting(name: &str) -> &'static str {
@@ -202,7 +202,12 @@ fn slurm_pipeline_gives_reconstructs_bytes_and_reruns_only_a_failed_chunk() {
     let chunk_size = setting("--chunk-size");
     assert_eq!(reconstruct(&m, &direct, chunk_size), 4);
     let (work, out) = (t.join("work"), t.join("out"));
-    let four = [("CHUNK_SIZE", chunk_size), ("CHUNKS_PER_TASK", "2")];
+    let four = [
+        ("CHUNK_SIZE", chunk_size),
+        ("CHUNKS_PER_TASK", "2"),
+        ("PARTITION", OTHER_PARTITION),
+        ("EXTRA_SBATCH_ARGS", "--comment=davggt-test --nice=1"),
+    ];
     submit_and_wait(&cluster, &m, &work, &out, &four);
     assert_same_results(&direct, &out);
     let (kinds, jobs) = jobs_listed(&work);
@@ -211,6 +216,21 @@ fn slurm_pipeline_gives_reconstructs_bytes_and_reruns_only_a_failed_chunk() {
         jobs.contains(" array=0-1 chunks=1-3 per_task=2\n"),
         "{jobs}"
     );
+    // Every job, each array task too, got the partition and the extra options.
+    for line in jobs.lines() {
+        let info = cluster.job_info(line.split(' ').nth(1).unwrap());
+        let tasks = if line.starts_with("chunks ") { 2 } else { 1 };
+        assert_eq!(info.lines().count(), tasks, "{info}");
+        for task in info.lines() {
+            let partition = format!(" Partition={OTHER_PARTITION} ");
+            assert!(task.contains(&partition), "{task}");
+            assert!(
+                task.contains(" Comment=davggt-test") && task.contains(" Nice=1 "),
+                "{task}"
+            );
+            assert!(task.contains(" JobState=COMPLETED "), "{task}");
+        }
+    }
     let ran = job_logs(&work, "chunks");
     for k in 1..4 {
         let n = ran.matches(&format!("chunk {k}: ")).count();
