@@ -346,3 +346,49 @@ fn submit_sh_documents_every_variable_it_reads() {
     let listed: std::collections::BTreeSet<_> = listed.into_iter().collect();
     assert_eq!(read, listed, "read by the scripts vs listed in submit.sh");
 }
+
+/// `chunk_count` of `lib.sh` (how the fan-out job learns K) on a plan written pretty, as davggt
+/// writes it, and compact, and its errors on a plan without chunks and on no plan at all.
+#[test]
+fn chunk_count_reads_the_plans_chunks() {
+    let lib = Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/slurm/lib.sh");
+    let tmp = tempfile::tempdir().unwrap();
+    let count = |plan: &Path| {
+        std::process::Command::new("bash")
+            .arg("-c")
+            .arg(r#". "$0" && chunk_count "$1""#)
+            .arg(&lib)
+            .arg(plan)
+            .output()
+            .unwrap()
+    };
+    let hashes: Vec<String> = (0..5).map(|k| format!("{k:064x}")).collect();
+    let plan = serde_json::json!({
+        "format": "davggt-work/1",
+        "layout": {"chunks": [[0, 1], [0, 2]], "initial": [[0, 1, 2]]},
+        "token_sha256": hashes,
+        "similarity_sha256": null,
+    });
+    for (name, text) in [
+        ("pretty.json", serde_json::to_string_pretty(&plan).unwrap()),
+        ("compact.json", plan.to_string()),
+    ] {
+        let p = tmp.path().join(name);
+        fs::write(&p, text).unwrap();
+        let o = count(&p);
+        assert_eq!(
+            String::from_utf8_lossy(&o.stdout).trim(),
+            "5",
+            "{name}: {o:?}"
+        );
+    }
+    let none = tmp.path().join("none.json");
+    fs::write(&none, r#"{"format": "davggt-work/1"}"#).unwrap();
+    let absent = tmp.path().join("absent.json");
+    for (p, says) in [(&none, "names no chunk"), (&absent, "does not exist")] {
+        let o = count(p);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(says), "{err}");
+        assert!(err.contains(&*p.display().to_string()), "{err}");
+    }
+}
