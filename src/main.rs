@@ -28,6 +28,9 @@ enum Command {
     Track(cli::track::Args),
     /// Draw a results folder (points and camera frustums) into a PNG, headless.
     Render(cli::render::Args),
+    /// Look at a results folder in a window: points, camera frustums, orbit, the view through
+    /// each camera, a live confidence filter.
+    View(cli::view::Args),
     /// Staged reconstruction, first stage: everything before the other chunks, into a work
     /// directory.
     Plan(cli::plan::Args),
@@ -111,6 +114,7 @@ fn run() -> anyhow::Result<()> {
         Command::Partition(a) => cli::partition::run(a),
         Command::Reconstruct(a) => cli::reconstruct::run(a),
         Command::Render(a) => cli::render::run(a),
+        Command::View(a) => cli::view::run(a),
         Command::Track(a) => cli::track::run(a),
         Command::Plan(a) => cli::plan::run(a),
         Command::RunChunk(a) => cli::run_chunk::run(a),

@@ -27,3 +27,5 @@ pub mod run_chunk;
 pub mod selftest;
 pub mod track;
 pub mod track_args;
+pub mod view;
+pub mod view_window;

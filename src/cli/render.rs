@@ -21,26 +21,89 @@ pub struct Args {
     /// Picture height in pixels (default: the photo's with --camera, else 720).
     #[arg(long)]
     height: Option<u32>,
+    #[command(flatten)]
+    view: ViewArgs,
+}
+
+/// What is seen and how: shared by `render` and `view`.
+#[derive(clap::Args)]
+pub struct ViewArgs {
     /// Look through frame K's camera (its pose and intrinsics, at its photo's size).
     #[arg(long, value_name = "K", conflicts_with = "orbit")]
-    camera: Option<usize>,
+    pub camera: Option<usize>,
     /// Look at the scene's centre from azimuth AZ and elevation EL in degrees, in the first
     /// camera's frame (0,0: along its view; positive EL from above). Default: 0,30.
     #[arg(long, value_name = "AZ,EL", value_parser = parse_orbit, allow_hyphen_values = true)]
-    orbit: Option<(f64, f64)>,
+    pub orbit: Option<(f64, f64)>,
     /// Side of each point's square in pixels (1: single pixels).
     #[arg(long, default_value_t = 2.0, value_name = "PX")]
-    point_size: f32,
+    pub point_size: f32,
     /// Point colours: the photo's, one per frame (as its frustum), or by confidence rank.
     #[arg(long, value_enum, default_value_t = ColorArg::Rgb)]
-    color: ColorArg,
+    pub color: ColorArg,
     /// Leave out the points below this percentile (0–100) of confidence.
     #[arg(long, value_name = "P")]
-    conf_percentile: Option<f64>,
+    pub conf_percentile: Option<f64>,
+}
+
+impl ViewArgs {
+    /// Checks the numbers given, naming the option that is wrong.
+    pub fn check(&self) -> Result<()> {
+        if let Some(p) = self.conf_percentile
+            && !(0.0..=100.0).contains(&p)
+        {
+            bail!("--conf-percentile {p} is not within 0–100");
+        }
+        if !(self.point_size.is_finite() && self.point_size >= 1.0) {
+            bail!("--point-size {} is not at least 1 pixel", self.point_size);
+        }
+        Ok(())
+    }
+
+    pub fn choice(&self) -> ViewChoice {
+        match (self.camera, self.orbit) {
+            (Some(k), _) => ViewChoice::Camera(k),
+            (None, Some((azimuth, elevation))) => ViewChoice::Orbit { azimuth, elevation },
+            (None, None) => ViewChoice::Preview,
+        }
+    }
+
+    pub fn style(&self) -> Style {
+        Style {
+            color: self.color.into(),
+            conf_percentile: self.conf_percentile,
+            hide_frustum: None,
+        }
+    }
+}
+
+/// The picture's size from `--width` and `--height`, either or both missing: one side given, the
+/// other keeps the aspect of `default`.
+pub fn picture_size(
+    width: Option<u32>,
+    height: Option<u32>,
+    default: (u32, u32),
+) -> Result<Option<(u32, u32)>> {
+    if width == Some(0) || height == Some(0) {
+        bail!("--width and --height must be at least 1");
+    }
+    let (dw, dh) = default;
+    Ok(match (width, height) {
+        (None, None) => None,
+        (Some(w), Some(h)) => Some((w, h)),
+        (Some(w), None) => Some((
+            w,
+            ((w as f64 * dh as f64 / dw as f64).round() as u32).max(1),
+        )),
+        (None, Some(h)) => Some((
+            ((h as f64 * dw as f64 / dh as f64).round() as u32).max(1),
+            h,
+        )),
+    })
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-enum ColorArg {
+pub enum ColorArg {
     Rgb,
     Frame,
     Confidence,
@@ -87,50 +150,23 @@ pub fn run(a: Args) -> Result<()> {
             a.out.display()
         );
     }
-    if let Some(p) = a.conf_percentile
-        && !(0.0..=100.0).contains(&p)
-    {
-        bail!("--conf-percentile {p} is not within 0–100");
-    }
-    if a.width == Some(0) || a.height == Some(0) {
-        bail!("--width and --height must be at least 1");
-    }
+    a.view.check()?;
     let scene = SceneData::open(&a.results)?;
-    let view = match (a.camera, a.orbit) {
-        (Some(k), _) => ViewChoice::Camera(k),
-        (None, Some((azimuth, elevation))) => ViewChoice::Orbit { azimuth, elevation },
-        (None, None) => ViewChoice::Preview,
-    };
+    let view = a.view.choice();
     let opts = RenderOptions {
         view,
         size: None,
-        point_size: a.point_size,
-        style: Style {
-            color: a.color.into(),
-            conf_percentile: a.conf_percentile,
-            hide_frustum: None,
-        },
+        point_size: a.view.point_size,
+        style: a.view.style(),
     };
-    // One side given: the other keeps the default picture's aspect.
-    let (dw, dh) = match view {
+    let default = match view {
         ViewChoice::Camera(k) => {
             let c = opts.camera(&scene).map(|_| scene.cameras[k])?;
             (c.width, c.height)
         }
         _ => davggt::view::render::DEFAULT_SIZE,
     };
-    let size = match (a.width, a.height) {
-        (None, None) => None,
-        (Some(w), Some(h)) => Some((w, h)),
-        (Some(w), None) => Some((
-            w,
-            ((w as f64 * dh as f64 / dw as f64).round() as u32).max(1),
-        )),
-        (None, Some(h)) => Some((
-            ((h as f64 * dw as f64 / dh as f64).round() as u32).max(1),
-            h,
-        )),
-    };
+    let size = picture_size(a.width, a.height, default)?;
     let opts = RenderOptions { size, ..opts };
     let gpu = open_gpu().context("davggt render draws on a GPU adapter")?;
     let t = std::time::Instant::now();

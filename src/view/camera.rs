@@ -37,6 +37,26 @@ impl Pinhole {
         }
     }
 
+    /// The same camera on an image of another size, its photo scaled alike on both axes to fit
+    /// and centred (a window of another shape shows the photo's view undistorted, with margins).
+    pub fn fitted(&self, width: u32, height: u32) -> Pinhole {
+        let s = f64::min(
+            width as f64 / self.width as f64,
+            height as f64 / self.height as f64,
+        );
+        let ox = 0.5 * (width as f64 - s * self.width as f64);
+        let oy = 0.5 * (height as f64 - s * self.height as f64);
+        Pinhole {
+            fx: self.fx * s,
+            fy: self.fy * s,
+            skew: self.skew * s,
+            cx: (self.cx + 0.5) * s + ox - 0.5,
+            cy: (self.cy + 0.5) * s + oy - 0.5,
+            width,
+            height,
+        }
+    }
+
     /// A centred camera with square pixels and a vertical field of view of `fov_y` radians.
     pub fn centred(width: u32, height: u32, fov_y: f64) -> Pinhole {
         let f = 0.5 * height as f64 / (0.5 * fov_y).tan();
@@ -121,6 +141,21 @@ impl ViewCamera {
     /// Through frame `cam`'s own camera, on an image of `width × height` (its photo's size gives
     /// pixel for pixel the photo's projection).
     pub fn through(cam: &FrameCamera, width: u32, height: u32) -> ViewCamera {
+        let mut v = ViewCamera::through_photo(cam);
+        v.pinhole = v.pinhole.resized(width, height);
+        v
+    }
+
+    /// Through frame `cam`'s camera on a `width × height` image, the photo fitted undistorted
+    /// ([`Pinhole::fitted`]).
+    pub fn through_fitted(cam: &FrameCamera, width: u32, height: u32) -> ViewCamera {
+        let mut v = ViewCamera::through_photo(cam);
+        v.pinhole = v.pinhole.fitted(width, height);
+        v
+    }
+
+    /// Through frame `cam`'s camera at its photo's size.
+    fn through_photo(cam: &FrameCamera) -> ViewCamera {
         let k = cam.intrinsic;
         let photo = Pinhole {
             fx: k[0][0],
@@ -134,7 +169,7 @@ impl ViewCamera {
         ViewCamera {
             rotation: cam.rotation,
             translation: cam.translation,
-            pinhole: photo.resized(width, height),
+            pinhole: photo,
         }
     }
 
@@ -150,22 +185,30 @@ impl ViewCamera {
         width: u32,
         height: u32,
     ) -> ViewCamera {
-        let r = reference.rotation;
-        let (right, down, forward) = (r.row(0), r.row(1), r.row(2));
-        let up = -down;
-        let (az, el) = (az.to_radians(), el.to_radians());
-        let level = az.cos() * forward + az.sin() * right;
-        let dir = (el.cos() * level - el.sin() * up).normalize();
+        let distance = fit_distance(bounds, width, height);
+        ViewCamera::orbit_at(reference, bounds.centre, distance, az, el, width, height)
+    }
+
+    /// Looking at `target` from `distance` away, at azimuth `az` and elevation `el` (degrees)
+    /// in the reference camera's frame as [`ViewCamera::orbit`] has them.
+    pub fn orbit_at(
+        reference: &FrameCamera,
+        target: DVec3,
+        distance: f64,
+        az: f64,
+        el: f64,
+        width: u32,
+        height: u32,
+    ) -> ViewCamera {
+        let frame = OrbitFrame::of(reference);
+        let dir = frame.direction(az, el);
         let pinhole = Pinhole::centred(width, height, ORBIT_FOV_Y_DEGREES.to_radians());
-        // The half-angle of the narrower side decides the distance at which the sphere fits.
-        let half = (0.5 * width.min(height) as f64 / pinhole.fy).atan();
-        let distance = bounds.radius / half.sin();
-        let eye = bounds.centre - distance * dir;
+        let eye = target - distance * dir;
         let z = dir;
-        let mut x = down.cross(z);
+        let mut x = frame.down.cross(z);
         if x.length() < 1e-9 {
             // Straight up or down: the reference's right stays right.
-            x = right;
+            x = frame.right;
         }
         let x = x.normalize();
         let y = z.cross(x);
@@ -175,6 +218,11 @@ impl ViewCamera {
             translation: -(rotation * eye),
             pinhole,
         }
+    }
+
+    /// The camera centre in world coordinates.
+    pub fn centre(&self) -> DVec3 {
+        -(self.rotation.transpose() * self.translation)
     }
 
     /// The picture written as `preview.png`: above and behind the first camera, looking at the
@@ -252,6 +300,49 @@ impl ViewCamera {
         let far = zmax * 1.01;
         (f64::max(zmin * 0.5, far * 1e-4), far)
     }
+}
+
+/// The axes orbits turn about: a reference camera's right, down and forward in world coordinates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OrbitFrame {
+    pub right: DVec3,
+    pub down: DVec3,
+    pub forward: DVec3,
+}
+
+impl OrbitFrame {
+    pub fn of(reference: &FrameCamera) -> OrbitFrame {
+        let r = reference.rotation;
+        OrbitFrame {
+            right: r.row(0),
+            down: r.row(1),
+            forward: r.row(2),
+        }
+    }
+
+    /// The unit viewing direction at azimuth `az` and elevation `el` (degrees).
+    pub fn direction(&self, az: f64, el: f64) -> DVec3 {
+        let (az, el) = (az.to_radians(), el.to_radians());
+        let level = az.cos() * self.forward + az.sin() * self.right;
+        (el.cos() * level + el.sin() * self.down).normalize()
+    }
+
+    /// The azimuth and elevation (degrees) of viewing direction `dir`: the inverse of
+    /// [`OrbitFrame::direction`].
+    pub fn angles(&self, dir: DVec3) -> (f64, f64) {
+        let d = dir.normalize();
+        let el = d.dot(self.down).clamp(-1.0, 1.0).asin();
+        let az = d.dot(self.right).atan2(d.dot(self.forward));
+        (az.to_degrees(), el.to_degrees())
+    }
+}
+
+/// How far from `bounds.centre` an orbit of a `width × height` picture stands for the bounding
+/// sphere to fit: the half-angle of the narrower side decides it.
+pub fn fit_distance(bounds: Bounds, width: u32, height: u32) -> f64 {
+    let pinhole = Pinhole::centred(width, height, ORBIT_FOV_Y_DEGREES.to_radians());
+    let half = (0.5 * width.min(height) as f64 / pinhole.fy).atan();
+    bounds.radius / half.sin()
 }
 
 /// The preview's azimuth (degrees): along the first camera's view.

@@ -40,6 +40,9 @@ pub struct Renderer {
 pub struct GpuDrawing {
     points: Option<wgpu::Buffer>,
     point_count: u32,
+    /// The points drawn: a range of the uploaded ones (a viewer whose points are in confidence
+    /// order filters them by moving its start).
+    point_range: std::ops::Range<u32>,
     lines: Option<wgpu::Buffer>,
     line_vertices: u32,
     uniform: wgpu::Buffer,
@@ -170,6 +173,7 @@ impl Renderer {
         Ok(GpuDrawing {
             points: buffer("points", &drawing.points)?,
             point_count: drawing.points.len() as u32,
+            point_range: 0..drawing.points.len() as u32,
             lines: buffer("frustum vertices", &drawing.lines)?,
             line_vertices: drawing.lines.len() as u32,
             uniform,
@@ -211,10 +215,10 @@ impl Renderer {
             pass.set_vertex_buffer(0, b.slice(..));
             if d.point_size <= 1.0 {
                 pass.set_pipeline(&self.pixels);
-                pass.draw(0..d.point_count, 0..1);
+                pass.draw(d.point_range.clone(), 0..1);
             } else {
                 pass.set_pipeline(&self.squares);
-                pass.draw(0..4, 0..d.point_count);
+                pass.draw(0..4, d.point_range.clone());
             }
         }
     }
@@ -260,70 +264,118 @@ impl Renderer {
             wgpu::TextureUsages::RENDER_ATTACHMENT,
             "view depth",
         );
+        let color_view = color.create_view(&Default::default());
+        let depth_view = depth.create_view(&Default::default());
+        let mut enc = device.create_command_encoder(&Default::default());
+        {
+            let mut pass = begin_scene_pass(&mut enc, &color_view, &depth_view);
+            self.draw(&mut pass, d);
+        }
+        let readback = Readback::record(device, &mut enc, &color);
+        queue.submit([enc.finish()]);
+        readback.finish(device)
+    }
+}
+
+/// A render pass for [`Renderer::draw`]: `color` cleared to [`BACKGROUND`], `depth` (of
+/// [`DEPTH_FORMAT`]) cleared to the far plane and not kept.
+pub fn begin_scene_pass<'e>(
+    enc: &'e mut wgpu::CommandEncoder,
+    color: &wgpu::TextureView,
+    depth: &wgpu::TextureView,
+) -> wgpu::RenderPass<'e> {
+    let bg = |c: u8| c as f64 / 255.0;
+    enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+        label: Some("view"),
+        color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+            view: color,
+            depth_slice: None,
+            resolve_target: None,
+            ops: wgpu::Operations {
+                load: wgpu::LoadOp::Clear(wgpu::Color {
+                    r: bg(BACKGROUND[0]),
+                    g: bg(BACKGROUND[1]),
+                    b: bg(BACKGROUND[2]),
+                    a: 1.0,
+                }),
+                store: wgpu::StoreOp::Store,
+            },
+        })],
+        depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+            view: depth,
+            depth_ops: Some(wgpu::Operations {
+                load: wgpu::LoadOp::Clear(1.0),
+                store: wgpu::StoreOp::Discard,
+            }),
+            stencil_ops: None,
+        }),
+        timestamp_writes: None,
+        occlusion_query_set: None,
+        multiview_mask: None,
+    })
+}
+
+/// A colour texture's copy into a buffer, recorded in the caller's encoder, read back as an RGBA8
+/// image once the commands are submitted.
+pub struct Readback {
+    buffer: wgpu::Buffer,
+    width: u32,
+    height: u32,
+    padded_row: u32,
+    /// The texture stores blue first (a window's surface): swapped to RGBA on reading.
+    bgra: bool,
+}
+
+impl Readback {
+    /// Records the copy of `texture` (4 bytes a pixel, RGBA or BGRA; it must allow `COPY_SRC`).
+    pub fn record(
+        device: &wgpu::Device,
+        enc: &mut wgpu::CommandEncoder,
+        texture: &wgpu::Texture,
+    ) -> Readback {
+        let (width, height) = (texture.width(), texture.height());
         // Rows of a texture→buffer copy start at multiples of 256 bytes.
-        let row = width * 4;
-        let padded_row =
-            row.div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT) * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
-        let readback = device.create_buffer(&wgpu::BufferDescriptor {
+        let padded_row = (width * 4).div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT)
+            * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
+        let buffer = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("view readback"),
             size: padded_row as u64 * height as u64,
             usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
             mapped_at_creation: false,
         });
-        let color_view = color.create_view(&Default::default());
-        let depth_view = depth.create_view(&Default::default());
-        let mut enc = device.create_command_encoder(&Default::default());
-        {
-            let bg = |c: u8| c as f64 / 255.0;
-            let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("view"),
-                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                    view: &color_view,
-                    depth_slice: None,
-                    resolve_target: None,
-                    ops: wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(wgpu::Color {
-                            r: bg(BACKGROUND[0]),
-                            g: bg(BACKGROUND[1]),
-                            b: bg(BACKGROUND[2]),
-                            a: 1.0,
-                        }),
-                        store: wgpu::StoreOp::Store,
-                    },
-                })],
-                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                    view: &depth_view,
-                    depth_ops: Some(wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(1.0),
-                        store: wgpu::StoreOp::Discard,
-                    }),
-                    stencil_ops: None,
-                }),
-                timestamp_writes: None,
-                occlusion_query_set: None,
-                multiview_mask: None,
-            });
-            self.draw(&mut pass, d);
-        }
         enc.copy_texture_to_buffer(
             wgpu::TexelCopyTextureInfo {
-                texture: &color,
+                texture,
                 mip_level: 0,
                 origin: wgpu::Origin3d::ZERO,
                 aspect: wgpu::TextureAspect::All,
             },
             wgpu::TexelCopyBufferInfo {
-                buffer: &readback,
+                buffer: &buffer,
                 layout: wgpu::TexelCopyBufferLayout {
                     offset: 0,
                     bytes_per_row: Some(padded_row),
                     rows_per_image: Some(height),
                 },
             },
-            size,
+            texture.size(),
         );
-        queue.submit([enc.finish()]);
-        let slice = readback.slice(..);
+        let bgra = matches!(
+            texture.format(),
+            wgpu::TextureFormat::Bgra8Unorm | wgpu::TextureFormat::Bgra8UnormSrgb
+        );
+        Readback {
+            buffer,
+            width,
+            height,
+            padded_row,
+            bgra,
+        }
+    }
+
+    /// Waits for the copy (its commands must have been submitted) and reads the image.
+    pub fn finish(self, device: &wgpu::Device) -> Result<image::RgbaImage> {
+        let slice = self.buffer.slice(..);
         let (tx, rx) = std::sync::mpsc::channel();
         slice.map_async(wgpu::MapMode::Read, move |r| {
             let _ = tx.send(r);
@@ -334,17 +386,37 @@ impl Renderer {
         rx.recv()
             .context("reading the render back")?
             .context("reading the render back")?;
-        let mut pixels = Vec::with_capacity((row * height) as usize);
+        let row = (self.width * 4) as usize;
+        let mut pixels = Vec::with_capacity(row * self.height as usize);
         {
             let mapped = slice
                 .get_mapped_range()
                 .context("reading the render back")?;
-            for r in mapped.chunks_exact(padded_row as usize) {
-                pixels.extend_from_slice(&r[..row as usize]);
+            for r in mapped.chunks_exact(self.padded_row as usize) {
+                pixels.extend_from_slice(&r[..row]);
             }
         }
-        readback.unmap();
-        Ok(image::RgbaImage::from_raw(width, height, pixels).expect("width × height × 4 bytes"))
+        self.buffer.unmap();
+        if self.bgra {
+            for p in pixels.chunks_exact_mut(4) {
+                p.swap(0, 2);
+            }
+        }
+        Ok(image::RgbaImage::from_raw(self.width, self.height, pixels)
+            .expect("width × height × 4 bytes"))
+    }
+}
+
+impl GpuDrawing {
+    /// How many points were uploaded.
+    pub fn point_count(&self) -> u32 {
+        self.point_count
+    }
+
+    /// Draws only the uploaded points `range` (clamped to those uploaded) from now on.
+    pub fn set_point_range(&mut self, range: std::ops::Range<u32>) {
+        let end = range.end.min(self.point_count);
+        self.point_range = range.start.min(end)..end;
     }
 }
 

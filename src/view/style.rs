@@ -136,13 +136,7 @@ impl Drawing {
             );
         }
         let threshold = match (style.conf_percentile, conf) {
-            (Some(p), Some(c)) => {
-                if !(0.0..=100.0).contains(&p) {
-                    bail!("the confidence percentile {p} is not within 0–100");
-                }
-                let mut v = c.to_vec();
-                crate::io::export::points::percentile(&mut v, p)
-            }
+            (Some(p), Some(c)) => confidence_threshold(c, p)?,
             _ => None,
         };
         let keep: Vec<usize> = (0..pts.len())
@@ -200,6 +194,16 @@ impl Drawing {
             .chain(&self.lines)
             .map(|v| glam::Vec3::from_array(v.position).as_dvec3())
     }
+}
+
+/// The confidence at percentile `p` (0–100, numpy's linear interpolation) of `conf`: points
+/// at or above it pass the filter. `None` for no points.
+pub fn confidence_threshold(conf: &[f32], p: f64) -> Result<Option<f32>> {
+    if !(0.0..=100.0).contains(&p) {
+        bail!("the confidence percentile {p} is not within 0–100");
+    }
+    let mut v = conf.to_vec();
+    Ok(crate::io::export::points::percentile(&mut v, p))
 }
 
 /// Each kept point's confidence rank in [0, 1] (ties share the lowest rank).

@@ -29,3 +29,4 @@ mod shaders_validate;
 mod stages;
 mod track_cli;
 mod track_parity;
+mod viewer;

@@ -15,16 +15,24 @@ use crate::common::{self, davggt, json, tiny};
 
 /// A test camera: camera-from-world rotation and translation, `K`, photo size.
 #[derive(Clone, Copy)]
-struct Cam {
-    r: DMat3,
-    t: DVec3,
-    k: [[f64; 3]; 3],
-    size: (u32, u32),
+pub(crate) struct Cam {
+    pub(crate) r: DMat3,
+    pub(crate) t: DVec3,
+    pub(crate) k: [[f64; 3]; 3],
+    pub(crate) size: (u32, u32),
 }
 
 impl Cam {
     /// A camera at `centre` with rotation `r` (camera from world).
-    fn at(centre: DVec3, r: DMat3, fx: f64, fy: f64, cx: f64, cy: f64, size: (u32, u32)) -> Cam {
+    pub(crate) fn at(
+        centre: DVec3,
+        r: DMat3,
+        fx: f64,
+        fy: f64,
+        cx: f64,
+        cy: f64,
+        size: (u32, u32),
+    ) -> Cam {
         Cam {
             r,
             t: -(r * centre),
@@ -34,7 +42,7 @@ impl Cam {
     }
 
     /// `K [R|t] X`, dehomogenised: integer pixel centres.
-    fn project(&self, x: DVec3) -> DVec2 {
+    pub(crate) fn project(&self, x: DVec3) -> DVec2 {
         let c = self.r * x + self.t;
         let k = self.k;
         DVec2::new(
@@ -44,7 +52,7 @@ impl Cam {
     }
 
     /// The world point seen at pixel `p` at depth `d`.
-    fn unproject(&self, p: DVec2, d: f64) -> DVec3 {
+    pub(crate) fn unproject(&self, p: DVec2, d: f64) -> DVec3 {
         let k = self.k;
         let y = (p.y - k[1][2]) / k[1][1];
         let x = (p.x - k[0][2] - k[0][1] * y) / k[0][0];
@@ -57,11 +65,11 @@ impl Cam {
 }
 
 /// A point: position, colour, confidence, frame.
-type Pt = (DVec3, [u8; 3], f32, u32);
+pub(crate) type Pt = (DVec3, [u8; 3], f32, u32);
 
 /// Writes `points.ply` with the library's PLY writer and a `cameras.json` holding the fields a
 /// results folder has for each frame.
-fn write_results(dir: &Path, points: &[Pt], cams: &[Cam]) {
+pub(crate) fn write_results(dir: &Path, points: &[Pt], cams: &[Cam]) {
     std::fs::create_dir_all(dir).unwrap();
     let pc = PointCloud {
         xyz: points.iter().map(|p| p.0.to_array()).collect(),
@@ -129,7 +137,7 @@ fn centroid(px: &[(i64, i64)]) -> DVec2 {
 
 /// The camera looked through: turned off the world axes, off-centre principal point, unequal
 /// focal lengths.
-fn main_camera() -> Cam {
+pub(crate) fn main_camera() -> Cam {
     let r = DMat3::from_axis_angle(DVec3::new(0.3, -1.0, 0.2).normalize(), 0.4);
     Cam::at(
         DVec3::new(0.5, -0.2, -1.0),
@@ -143,7 +151,7 @@ fn main_camera() -> Cam {
 }
 
 /// A second camera behind the first (its frustum out of the first's view).
-fn behind(c: &Cam) -> Cam {
+pub(crate) fn behind(c: &Cam) -> Cam {
     let forward = c.r.row(2);
     Cam {
         t: -(c.r * (c.centre() - 2.0 * forward)),
@@ -352,7 +360,7 @@ fn frustums_are_drawn_where_their_edges_project_in_an_orbit() {
 }
 
 /// numpy's `percentile` with linear interpolation, written out here.
-fn numpy_percentile(values: &[f32], p: f64) -> f32 {
+pub(crate) fn numpy_percentile(values: &[f32], p: f64) -> f32 {
     let mut v = values.to_vec();
     v.sort_by(f32::total_cmp);
     let pos = p / 100.0 * (v.len() - 1) as f64;
@@ -485,7 +493,7 @@ fn cli_color_frame_gives_each_frame_its_colour() {
     }
 }
 
-fn fails_naming(args: &[&str], names: &str) {
+pub(crate) fn fails_naming(args: &[&str], names: &str) {
     let o = davggt(args);
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
