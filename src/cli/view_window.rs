@@ -104,22 +104,32 @@ impl ApplicationHandler for App {
     }
 
     fn about_to_wait(&mut self, event_loop: &ActiveEventLoop) {
-        let Some(v) = self.viewer.as_ref() else {
+        let Some(v) = self.viewer.as_mut() else {
             return;
         };
         if v.timed.is_some() {
             event_loop.set_control_flow(ControlFlow::Poll);
             v.window.request_redraw();
-        } else if let Some(shot) = &v.screenshot {
-            let due = v.opened + shot.0;
-            if Instant::now() >= due {
-                v.window.request_redraw();
-            } else {
-                event_loop.set_control_flow(ControlFlow::WaitUntil(due));
-            }
-        } else {
-            event_loop.set_control_flow(ControlFlow::Wait);
+            return;
         }
+        let now = Instant::now();
+        if v.settle_at.is_some_and(|t| now >= t) {
+            // The view has stopped moving: one frame with every point.
+            v.settle_at = None;
+            v.window.request_redraw();
+        }
+        let shot_due = v.screenshot.as_ref().map(|s| v.opened + s.0);
+        if shot_due.is_some_and(|t| now >= t) {
+            v.window.request_redraw();
+        }
+        let wake = [v.settle_at, shot_due.filter(|t| *t > now)]
+            .into_iter()
+            .flatten()
+            .min();
+        event_loop.set_control_flow(match wake {
+            Some(t) => ControlFlow::WaitUntil(t),
+            None => ControlFlow::Wait,
+        });
     }
 }
 
@@ -130,11 +140,19 @@ enum Flow {
 
 /// Frame times of a timed run.
 struct Timed {
-    remaining: u32,
+    /// Frames with every point, then as many while moving.
+    frames: u32,
     /// Degrees the orbit turns each frame.
     step: f64,
     times: Vec<Duration>,
 }
+
+/// Frames within this long of the last move draw at most [`MOVING_POINTS`].
+const SETTLE: Duration = Duration::from_millis(250);
+/// The points drawn while the view moves: the most confident this many of those kept, so that a
+/// software renderer still follows the pointer (lavapipe draws them in about a fifth of the time
+/// a million take).
+const MOVING_POINTS: usize = 200_000;
 
 struct Viewer {
     window: Arc<Window>,
@@ -166,6 +184,8 @@ struct Viewer {
     screenshot: Option<(Duration, PathBuf)>,
     exit_after_screenshot: bool,
     timed: Option<Timed>,
+    /// Until then the view counts as moving (fewer points drawn); then one full frame.
+    settle_at: Option<Instant>,
     /// The last frame's drawing time, for the controls.
     last_frame: Duration,
 }
@@ -273,8 +293,8 @@ impl Viewer {
         );
         let egui_renderer = egui_wgpu::Renderer::new(&device, format, Default::default());
         let timed = opts.timed_frames.map(|n| Timed {
-            remaining: n.max(1) + 1,
-            step: 360.0 / n.max(1) as f64,
+            frames: n,
+            step: 360.0 / n as f64,
             times: Vec::new(),
         });
         Ok(Viewer {
@@ -308,6 +328,7 @@ impl Viewer {
             screenshot: opts.screenshot.clone(),
             exit_after_screenshot: opts.exit_after_screenshot,
             timed,
+            settle_at: None,
             last_frame: Duration::ZERO,
         })
     }
@@ -374,6 +395,7 @@ impl Viewer {
             _ => {}
         }
         if moved {
+            self.settle_at = Some(Instant::now() + SETTLE);
             self.window.request_redraw();
         }
         Ok(flow)
@@ -438,10 +460,10 @@ impl Viewer {
                     None => format!("orbit ({n} cameras)"),
                 });
                 ui.horizontal(|ui| {
-                    if ui.button("◀ previous (P)").clicked() {
+                    if ui.button("< previous (P)").clicked() {
                         self.nav.previous_camera();
                     }
-                    if ui.button("next (N) ▶").clicked() {
+                    if ui.button("next (N) >").clicked() {
                         self.nav.next_camera();
                     }
                     if ui.button("fit (F)").clicked() {
@@ -473,6 +495,7 @@ impl Viewer {
         if let Some(t) = &self.timed {
             self.nav.turn(-t.step / DEGREES_PER_PIXEL, 0.0);
         }
+
         let raw = self.egui_state.take_egui_input(&self.window);
         // A handle of its own (egui's context is shared): the controls borrow the viewer.
         let egui = self.egui.clone();
@@ -498,6 +521,16 @@ impl Viewer {
 
         // The frustum looked through would frame the picture: it is left out, as in `render`.
         self.style.hide_frustum = self.nav.through();
+        if self.style != self.live.style() && self.timed.is_none() {
+            // A slider being dragged moves the picture as a drag of the view does.
+            self.settle_at = Some(Instant::now() + SETTLE);
+        }
+        // A timed run's frames after the first 1 + N count as moving.
+        let moving = match &self.timed {
+            Some(t) => t.times.len() > t.frames as usize,
+            None => self.settle_at.is_some_and(|t| Instant::now() < t),
+        };
+        self.live.set_point_budget(moving.then_some(MOVING_POINTS));
         if self.style != self.live.style() {
             match self.live.set_style(&self.device, self.style) {
                 Ok(()) => self.style_error = None,
@@ -604,18 +637,20 @@ impl Viewer {
         }
         self.last_frame = start.elapsed();
         if let Some(t) = &mut self.timed {
-            t.remaining -= 1;
             t.times.push(self.last_frame);
-            if t.remaining == 0 {
+            let n = t.frames as usize;
+            // The first frame, which builds the pipelines, is left out.
+            let report = |times: &[Duration], points: usize, what: &str| {
                 println!(
                     "{}",
-                    frame_report(
-                        &t.times[1..],
-                        self.live.drawn_points(),
-                        size,
-                        &self.adapter_name
-                    )
-                );
+                    frame_report(times, points, size, &self.adapter_name, what)
+                )
+            };
+            if t.times.len() == 1 + n {
+                report(&t.times[1..], self.live.drawn_points(), "every point");
+            }
+            if t.times.len() == 1 + 2 * n {
+                report(&t.times[1 + n..], self.live.drawn_points(), "while moving");
                 flow = Flow::Exit;
             }
         }
@@ -626,8 +661,14 @@ impl Viewer {
 /// The largest point size the controls offer, in pixels.
 const MAX_POINT_SIZE: f32 = 16.0;
 
-/// The line a timed run prints (the first frame, which builds the pipelines, left out).
-fn frame_report(times: &[Duration], points: usize, size: (u32, u32), adapter: &str) -> String {
+/// The line a timed run prints for `times`.
+fn frame_report(
+    times: &[Duration],
+    points: usize,
+    size: (u32, u32),
+    adapter: &str,
+    what: &str,
+) -> String {
     let mut ms: Vec<f64> = times.iter().map(|t| t.as_secs_f64() * 1e3).collect();
     if ms.is_empty() {
         return "no frames timed".into();
@@ -635,8 +676,8 @@ fn frame_report(times: &[Duration], points: usize, size: (u32, u32), adapter: &s
     ms.sort_by(f64::total_cmp);
     let mean = ms.iter().sum::<f64>() / ms.len() as f64;
     format!(
-        "{} frames of {points} points at {}×{} on {adapter}: mean {mean:.1} ms, median {:.1} ms, \
-         worst {:.1} ms a frame",
+        "{} frames ({what}: {points} points) at {}×{} on {adapter}: mean {mean:.1} ms, \
+         median {:.1} ms, worst {:.1} ms a frame",
         ms.len(),
         size.0,
         size.1,

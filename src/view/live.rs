@@ -30,8 +30,11 @@ pub struct LiveScene {
     /// The style the upload was built for.
     built: Style,
     style: Style,
-    /// Indices into `scene.points` of the points drawn.
+    /// Indices into `scene.points` of the points that pass the filter.
     kept: Range<usize>,
+    /// At most this many points drawn (the most confident of those kept), for quick frames
+    /// while the view moves.
+    budget: Option<usize>,
 }
 
 impl LiveScene {
@@ -57,6 +60,7 @@ impl LiveScene {
             built: style,
             style,
             kept: 0..0,
+            budget: None,
         };
         live.set_style(device, style)?;
         Ok(live)
@@ -71,14 +75,43 @@ impl LiveScene {
         self.style
     }
 
-    /// How many points pass the confidence filter.
+    /// How many points are drawn.
     pub fn drawn_points(&self) -> usize {
+        self.drawn().len()
+    }
+
+    /// How many points pass the confidence filter.
+    pub fn kept_points(&self) -> usize {
         self.kept.len()
     }
 
-    /// The points drawn: indices into [`LiveScene::scene`]'s points.
+    /// The points drawn: indices into [`LiveScene::scene`]'s points. Those kept by the filter,
+    /// the most confident `budget` of them when a budget is set.
     pub fn drawn(&self) -> Range<usize> {
-        self.kept.clone()
+        match self.budget {
+            Some(b) if b < self.kept.len() => self.kept.end - b..self.kept.end,
+            _ => self.kept.clone(),
+        }
+    }
+
+    /// Draws at most `budget` points from now on (`None`: all those kept): the most confident,
+    /// which stand for the cloud while the view moves on a device too slow for all of them.
+    pub fn set_point_budget(&mut self, budget: Option<usize>) {
+        self.budget = budget;
+        self.update_range();
+    }
+
+    /// The uploaded points to draw for [`LiveScene::drawn`].
+    fn update_range(&mut self) {
+        let drawn = self.drawn();
+        // Coloured by confidence rank, the upload holds the kept points alone (the filter was
+        // applied to rank among them); otherwise it holds every point.
+        let offset = match self.built.color {
+            ColorMode::Confidence => self.kept.start,
+            _ => 0,
+        };
+        self.drawing
+            .set_point_range((drawn.start - offset) as u32..(drawn.end - offset) as u32);
     }
 
     /// Changes what is drawn: the filter alone moves the drawn range; colours, the hidden
@@ -104,17 +137,9 @@ impl LiveScene {
             self.lines = lines;
             self.built = style;
         }
-        if self.built.color == ColorMode::Confidence {
-            // The upload holds the kept points alone (the filter was applied to colour by rank
-            // among them).
-            let n = self.drawing.point_count();
-            self.drawing.set_point_range(0..n);
-        } else {
-            self.drawing
-                .set_point_range(kept.start as u32..kept.end as u32);
-        }
         self.kept = kept;
         self.style = style;
+        self.update_range();
         Ok(())
     }
 
@@ -141,7 +166,7 @@ impl LiveScene {
         size: (u32, u32),
         point_size: f32,
     ) {
-        let points = self.scene.points.xyz[self.kept.clone()].iter();
+        let points = self.scene.points.xyz[self.drawn()].iter();
         let positions = points
             .chain(self.lines.iter().map(|v| &v.position))
             .map(|p| glam::Vec3::from_array(*p).as_dvec3());

@@ -105,6 +105,37 @@ fn live_filter_draws_exactly_the_points_at_or_above_the_percentile() {
             );
         }
     }
+    // A budget draws the most confident of the points kept, and only as many as it allows.
+    live.set_style(
+        &gpu.device,
+        Style {
+            conf_percentile: Some(20.0),
+            ..Style::default()
+        },
+    )
+    .unwrap();
+    let kept = live.drawn();
+    live.set_point_budget(Some(500));
+    let drawn = live.drawn();
+    assert_eq!(drawn.len(), 500);
+    let held = live.scene().points.conf.clone().unwrap();
+    let least_drawn = drawn.clone().map(|i| held[i]).fold(f32::INFINITY, f32::min);
+    let most_left = (kept.start..drawn.start)
+        .map(|i| held[i])
+        .fold(f32::NEG_INFINITY, f32::max);
+    assert!(
+        most_left <= least_drawn,
+        "{most_left} left out, {least_drawn} drawn"
+    );
+    live.set_point_budget(Some(kept.len() + 10));
+    assert_eq!(
+        live.drawn(),
+        kept,
+        "a budget above the kept points draws them all"
+    );
+    live.set_point_budget(None);
+    assert_eq!(live.drawn(), kept);
+
     // A scene whose points carry no confidence cannot be filtered by it.
     let d = tempfile::tempdir().unwrap();
     write_results(d.path(), &[], &[main_camera()]);
