@@ -46,8 +46,10 @@ impl LiveScene {
         mut scene: SceneData,
         style: Style,
     ) -> Result<LiveScene> {
-        let with_conf = sort_by_confidence(&mut scene.points);
+        // Before the sort: the bounds sample a big cloud with a stride, and the frustums' size
+        // comes from them, as in `render_image` of the scene as read.
         let bounds = Bounds::of_scene(&scene);
+        let with_conf = sort_by_confidence(&mut scene.points);
         let renderer = Renderer::new(device, color_format);
         let (drawing, lines) = upload(&renderer, device, &scene, &style, bounds)?;
         let mut live = LiveScene {

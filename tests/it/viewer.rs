@@ -157,6 +157,23 @@ fn live_filter_draws_exactly_the_points_at_or_above_the_percentile() {
     );
 }
 
+/// A cloud big enough for the bounds to sample it with a stride: the live scene's bounds (and
+/// so its frustums' size) are those of the scene as read, not of its confidence order.
+#[test]
+fn live_bounds_are_those_of_the_scene_as_read() {
+    let Some(gpu) = common::gpu() else {
+        return;
+    };
+    let t = tempfile::tempdir().unwrap();
+    cloud_results(t.path(), 450_000, 6);
+    let scene = SceneData::open(t.path()).unwrap();
+    let want = davggt::view::Bounds::of_scene(&scene).centre;
+    let live = LiveScene::new(&gpu.device, OFFSCREEN_FORMAT, scene, Style::default()).unwrap();
+    let sorted = davggt::view::Bounds::of_scene(live.scene()).centre;
+    assert_ne!(sorted, want, "the sample differs in confidence order");
+    assert_eq!(live.centre(), want);
+}
+
 /// What the window draws (the live scene seen through the navigator's camera) is what
 /// `render_image` draws for the same view, pixel for pixel.
 #[test]
@@ -428,9 +445,11 @@ fn png(p: &Path) -> image::RgbaImage {
 
 /// The window under Xvfb: `--screenshot-after … --exit` writes what its surface shows (the
 /// scene, read back before the controls are drawn over it), and that is `davggt render` of the
-/// same view and size. Tolerance: at most 0.5% of the pixels may differ, for points at exactly
-/// the same depth on one pixel, which the window draws in confidence order and `render` in the
-/// file's (none such here, so the count seen is printed).
+/// same view and size. Tolerance: at most 0.5% of the pixels may differ. Where two points' squares
+/// meet at the same depth (as rounded), the first drawn keeps the pixel, and the window draws in
+/// confidence order, `render` in the file's: on a dense 50,000-point cloud 0.02% of the pixels
+/// differ so, and none once the file itself is in confidence order. Here none are expected; the
+/// count seen is printed.
 #[test]
 fn window_screenshot_matches_the_headless_render_under_xvfb() {
     if common::gpu().is_none() {
