@@ -490,6 +490,12 @@ impl Viewer {
             });
     }
 
+    fn free_textures(&mut self, ids: &[egui::TextureId]) {
+        for id in ids {
+            self.egui_renderer.free_texture(id);
+        }
+    }
+
     fn redraw(&mut self) -> Result<Flow> {
         let start = Instant::now();
         if let Some(t) = &self.timed {
@@ -549,9 +555,11 @@ impl Viewer {
             wgpu::CurrentSurfaceTexture::Success(f)
             | wgpu::CurrentSurfaceTexture::Suboptimal(f) => f,
             wgpu::CurrentSurfaceTexture::Timeout | wgpu::CurrentSurfaceTexture::Occluded => {
+                self.free_textures(&freed);
                 return Ok(Flow::Go);
             }
             wgpu::CurrentSurfaceTexture::Outdated | wgpu::CurrentSurfaceTexture::Lost => {
+                self.free_textures(&freed);
                 self.surface.configure(&self.device, &self.config);
                 self.window.request_redraw();
                 return Ok(Flow::Go);
@@ -606,9 +614,7 @@ impl Viewer {
         }
         self.queue
             .submit(extra.into_iter().chain(std::iter::once(enc.finish())));
-        for id in &freed {
-            self.egui_renderer.free_texture(id);
-        }
+        self.free_textures(&freed);
         let mut flow = Flow::Go;
         if let Some(r) = readback {
             let picture = r.finish(&self.device)?;

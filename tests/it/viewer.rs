@@ -352,6 +352,17 @@ fn view_refuses_bad_folders_and_options_naming_them() {
         "--conf-percentile",
     );
     fails_naming(&["view", g, "--frames", "0"], "--frames");
+    // No display at all: a clear error, not a crash.
+    let o = davggt_cmd()
+        .env_remove("DISPLAY")
+        .env_remove("WAYLAND_DISPLAY")
+        .env_remove("WAYLAND_SOCKET")
+        .args(["view", g])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("needs a display"), "{err}");
 }
 
 /// A private X server for one test, stopped when dropped.
