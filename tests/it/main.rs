@@ -30,3 +30,4 @@ mod slurm;
 mod stages;
 mod track_cli;
 mod track_parity;
+mod viewer;

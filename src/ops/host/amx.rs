@@ -245,59 +245,90 @@ thread_local! {
 #[derive(Clone, Copy)]
 struct CLine([f32; 16]);
 
-/// Packs activations `x` `[m, k]` as the A operand into `p` (reused between calls).
+/// Packs activations `x` `[m, k]` as the A operand into `p`, reusing its lines when they are
+/// enough (every line in use is rewritten, padding included, so nothing needs zeroing): a
+/// transformer block alternates k = 1024 and 4096, and a fresh buffer per call cost 5% of a
+/// forward in page faults.
 fn pack_activations(x: &[f32], m: usize, k: usize, with_lo: bool, p: &mut Option<Packed>) {
+    let (pairs, steps) = (m.div_ceil(32), k.div_ceil(32));
+    let lines = pairs * steps * STEP;
     let fits = p.as_ref().is_some_and(|p| {
-        p.pairs == m.div_ceil(32) && p.steps == k.div_ceil(32) && p.has_lo() == with_lo
+        p.hi.len() >= lines && (!with_lo || p.lo.as_ref().is_some_and(|l| l.len() >= lines))
     });
     if !fits {
-        *p = Some(Packed::zeroed(m, k, with_lo));
+        let old = p.as_ref().map_or(0, |p| p.hi.len());
+        let grown = lines.max(old);
+        *p = Some(Packed {
+            hi: zeroed_lines(grown),
+            lo: with_lo.then(|| zeroed_lines(grown)),
+            pairs,
+            steps,
+            len: m,
+            k,
+        });
     }
     let p = p.as_mut().unwrap();
-    p.len = m;
-    p.k = k;
-    let steps = p.steps;
+    (p.pairs, p.steps, p.len, p.k) = (pairs, steps, m, k);
     let hi = LinesPtr(p.hi.as_mut_ptr());
-    let lo = p.lo.as_mut().map(|l| LinesPtr(l.as_mut_ptr()));
-    (0..p.pairs * 2).into_par_iter().for_each(|tile_row| {
+    let lo =
+        p.lo.as_mut()
+            .filter(|_| with_lo)
+            .map(|l| LinesPtr(l.as_mut_ptr()));
+    (0..pairs * 2).into_par_iter().for_each(|tile_row| {
         let (hi, lo) = (hi, lo);
         let (pair, tile) = (tile_row / 2, tile_row % 2);
         for r in 0..TILE {
             let row = pair * 32 + tile * TILE + r;
             for s in 0..steps {
                 let line = (pair * steps + s) * STEP + tile * TILE + r;
-                // SAFETY: each line belongs to one (pair, tile, row) and so to one task.
-                let (h, l) = unsafe {
-                    (
-                        &mut (*hi.0.add(line)).0,
-                        lo.map(|lo| &mut (*lo.0.add(line)).0),
-                    )
-                };
                 let k0 = s * 32;
                 let n = if row < m {
                     k.saturating_sub(k0).min(32)
                 } else {
                     0
                 };
-                let mut v = [0f32; 32];
-                if n > 0 {
-                    v[..n].copy_from_slice(&x[row * k + k0..row * k + k0 + n]);
-                }
-                match l {
-                    Some(l) => {
-                        for ((hv, lv), &x) in h.iter_mut().zip(l.iter_mut()).zip(&v) {
-                            (*hv, *lv) = split(x);
-                        }
-                    }
-                    None => {
-                        for (hv, &x) in h.iter_mut().zip(&v) {
-                            *hv = bf16(x);
-                        }
-                    }
+                let src = if n > 0 {
+                    &x[row * k + k0..row * k + k0 + n]
+                } else {
+                    &[][..]
+                };
+                // SAFETY: each line belongs to one (pair, tile, row) and so to one task; AMX
+                // CPUs have AVX-512 (BW, VL).
+                unsafe {
+                    split_line(
+                        src,
+                        &mut (*hi.0.add(line)).0,
+                        lo.map(|lo| &mut (*lo.0.add(line)).0),
+                    );
                 }
             }
         }
     });
+}
+
+/// One line of A: `src` (up to 32 values, zero past its end) as bf16 halves.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+unsafe fn split_line(src: &[f32], h: &mut [u16; 32], l: Option<&mut [u16; 32]>) {
+    let mut v = [0f32; 32];
+    v[..src.len()].copy_from_slice(src);
+    match l {
+        Some(l) => {
+            for ((hv, lv), &x) in h.iter_mut().zip(l.iter_mut()).zip(&v) {
+                (*hv, *lv) = split(x);
+            }
+        }
+        None => {
+            for (hv, &x) in h.iter_mut().zip(&v) {
+                *hv = bf16(x);
+            }
+        }
+    }
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+unsafe fn split_line(_src: &[f32], _h: &mut [u16; 32], _l: Option<&mut [u16; 32]>) {
+    unreachable!("AMX is x86-64 only")
 }
 
 #[repr(C, align(64))]
