@@ -506,73 +506,222 @@ pub fn matmul(x: &[f32], m: usize, k: usize, w: &Packed, precise: bool, finish: 
         {
             pack_activations(x, m, k, terms != Terms::One, &mut slot);
             let a = slot.as_ref().unwrap();
-            let n = w.len;
             let row_tasks = a.pairs.div_ceil(TASK_ROW_PAIRS);
             let col_tasks = w.pairs.div_ceil(TASK_COL_PAIRS);
-            let steps = a.steps;
-            let a_hi = LinesPtr(a.hi.as_ptr() as *mut Line);
-            let a_lo =
-                a.lo.as_ref()
-                    .map_or(a_hi, |l| LinesPtr(l.as_ptr() as *mut Line));
-            let b_hi = LinesPtr(w.hi.as_ptr() as *mut Line);
-            let b_lo =
-                w.lo.as_ref()
-                    .map_or(b_hi, |l| LinesPtr(l.as_ptr() as *mut Line));
             (0..row_tasks * col_tasks).into_par_iter().for_each(|t| {
-                let (a_hi, a_lo, b_hi, b_lo) = (a_hi, a_lo, b_hi, b_lo);
                 let (ti, tj) = (t / col_tasks, t % col_tasks);
-                let (i0, i1) = (
-                    ti * TASK_ROW_PAIRS,
-                    ((ti + 1) * TASK_ROW_PAIRS).min(a.pairs),
-                );
-                let (j0, j1) = (
-                    tj * TASK_COL_PAIRS,
-                    ((tj + 1) * TASK_COL_PAIRS).min(w.pairs),
-                );
-                let ld = (j1 - j0) * 32;
-                C_SCRATCH.with(|cs| {
-                    let mut cs = cs.borrow_mut();
-                    let need = (i1 - i0) * 32 * ld / 16;
-                    if cs.len() < need {
-                        cs.resize(need, CLine([0.0; 16]));
-                    }
-                    let c = cs.as_mut_ptr() as *mut f32;
-                    // SAFETY: AMX is available; every pointer below stays inside the packed
-                    // operands (pairs × steps × STEP lines) and the scratch block.
-                    unsafe {
-                        configure_tiles();
-                        for s0 in (0..steps).step_by(SLAB) {
-                            let ns = SLAB.min(steps - s0);
-                            for i in i0..i1 {
-                                let ao = (i * steps + s0) * STEP;
-                                for j in j0..j1 {
-                                    let bo = (j * steps + s0) * STEP;
-                                    block(
-                                        terms,
-                                        a_hi.0.add(ao),
-                                        a_lo.0.add(ao),
-                                        b_hi.0.add(bo),
-                                        b_lo.0.add(bo),
-                                        ns,
-                                        c.add((i - i0) * 32 * ld + (j - j0) * 32),
-                                        ld,
-                                        s0 == 0,
-                                    );
-                                }
-                            }
-                        }
-                        release_tiles();
-                    }
-                    let r0 = i0 * 32;
-                    let c0 = j0 * 32;
-                    let rows = (i1 * 32).min(m) - r0;
-                    let cols = (j1 * 32).min(n) - c0;
-                    // SAFETY: the scratch holds `need × 16` initialised floats.
-                    let block = unsafe { std::slice::from_raw_parts(c, need * 16) };
-                    finish(r0, c0, rows, cols, block, ld);
-                });
+                let rows = ti * TASK_ROW_PAIRS..((ti + 1) * TASK_ROW_PAIRS).min(a.pairs);
+                let cols = tj * TASK_COL_PAIRS..((tj + 1) * TASK_COL_PAIRS).min(w.pairs);
+                // SAFETY: AMX is available (checked above).
+                unsafe { product_block(terms, a, w, rows, cols, finish) };
             });
         }
         A_PACK.with(|cell| *cell.borrow_mut() = slot);
+    }
+}
+
+/// `C = A·Bᵀ` for row pairs `rows` of `a` and column pairs `cols` of `b`, into this thread's
+/// accumulator block, then `finish` on it. No parallel loop inside: the tile state and the
+/// scratch are this thread's.
+///
+/// # Safety
+/// AMX is available; `a` and `b` share their k-steps.
+#[cfg(target_arch = "x86_64")]
+unsafe fn product_block(
+    terms: Terms,
+    a: &Packed,
+    b: &Packed,
+    rows: std::ops::Range<usize>,
+    cols: std::ops::Range<usize>,
+    finish: &Finish<'_>,
+) {
+    debug_assert_eq!(a.steps, b.steps);
+    let steps = a.steps;
+    let (i0, i1, j0, j1) = (rows.start, rows.end, cols.start, cols.end);
+    let a_hi = a.hi.as_ptr();
+    let a_lo = a.lo.as_ref().map_or(a_hi, |l| l.as_ptr());
+    let b_hi = b.hi.as_ptr();
+    let b_lo = b.lo.as_ref().map_or(b_hi, |l| l.as_ptr());
+    let ld = (j1 - j0) * 32;
+    C_SCRATCH.with(|cs| {
+        let mut cs = cs.borrow_mut();
+        let need = (i1 - i0) * 32 * ld / 16;
+        if cs.len() < need {
+            cs.resize(need, CLine([0.0; 16]));
+        }
+        let c = cs.as_mut_ptr() as *mut f32;
+        // SAFETY: every pointer stays inside the packed operands (pairs × steps × STEP lines)
+        // and the scratch block; the caller guarantees AMX.
+        unsafe {
+            configure_tiles();
+            for s0 in (0..steps).step_by(SLAB) {
+                let ns = SLAB.min(steps - s0);
+                for i in i0..i1 {
+                    let ao = (i * steps + s0) * STEP;
+                    for j in j0..j1 {
+                        let bo = (j * steps + s0) * STEP;
+                        block(
+                            terms,
+                            a_hi.add(ao),
+                            a_lo.add(ao),
+                            b_hi.add(bo),
+                            b_lo.add(bo),
+                            ns,
+                            c.add((i - i0) * 32 * ld + (j - j0) * 32),
+                            ld,
+                            s0 == 0,
+                        );
+                    }
+                }
+            }
+            release_tiles();
+        }
+        let r0 = i0 * 32;
+        let c0 = j0 * 32;
+        let nr = (i1 * 32).min(a.len) - r0;
+        let nc = (j1 * 32).min(b.len) - c0;
+        // SAFETY: the scratch holds `need × 16` initialised floats.
+        let block = unsafe { std::slice::from_raw_parts(c, need * 16) };
+        finish(r0, c0, nr, nc, block, ld);
+    });
+}
+
+/// Packs a weight `w` `[m, k]` (row-major f32) as the A operand, for products where the weight
+/// is on the left (a convolution's `W · patches`).
+pub fn pack_left_weight(w: &[f32], m: usize, k: usize, keep_lo: bool) -> Packed {
+    let mut p = None;
+    pack_activations(w, m, k, keep_lo, &mut p);
+    p.unwrap()
+}
+
+/// Packs `p` `[k, n]` (k rows of n values, row stride `ld`) as the B operand into `out`,
+/// reusing its lines when they are enough.
+fn pack_right_kmajor(
+    p: &[f32],
+    ld: usize,
+    k: usize,
+    n: usize,
+    with_lo: bool,
+    out: &mut Option<Packed>,
+) {
+    let (pairs, steps) = (n.div_ceil(32), k.div_ceil(32));
+    let lines = pairs * steps * STEP;
+    let fits = out.as_ref().is_some_and(|o| {
+        o.hi.len() >= lines && (!with_lo || o.lo.as_ref().is_some_and(|l| l.len() >= lines))
+    });
+    if !fits {
+        *out = Some(Packed {
+            hi: zeroed_lines(lines),
+            lo: with_lo.then(|| zeroed_lines(lines)),
+            pairs,
+            steps,
+            len: n,
+            k,
+        });
+    }
+    let o = out.as_mut().unwrap();
+    (o.pairs, o.steps, o.len, o.k) = (pairs, steps, n, k);
+    let lo = o.lo.as_mut().filter(|_| with_lo).map(|l| &mut l[..]);
+    // SAFETY: AMX CPUs have AVX-512 (BW, VL).
+    unsafe { interleave_rows(p, ld, k, n, steps, &mut o.hi, lo) };
+}
+
+/// The B layout from k-major rows: each k pair's two rows split into bf16 halves, then
+/// interleaved as the tiles' (k, k + 1) pairs; rows past `k` and columns past `n` are zero.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+unsafe fn interleave_rows(
+    p: &[f32],
+    ld: usize,
+    k: usize,
+    n: usize,
+    steps: usize,
+    hi: &mut [Line],
+    mut lo: Option<&mut [Line]>,
+) {
+    let width = n.div_ceil(32) * 32;
+    let mut halves = vec![0u16; 4 * width];
+    for s in 0..steps {
+        for r in 0..TILE {
+            let (h0, rest) = halves.split_at_mut(width);
+            let (h1, rest) = rest.split_at_mut(width);
+            let (l0, l1) = rest.split_at_mut(width);
+            for (e, (h, l)) in [(h0, l0), (h1, l1)].into_iter().enumerate() {
+                let kk = s * 32 + 2 * r + e;
+                if kk < k {
+                    for ((hv, lv), &v) in
+                        h.iter_mut().zip(l.iter_mut()).zip(&p[kk * ld..kk * ld + n])
+                    {
+                        (*hv, *lv) = split(v);
+                    }
+                    h[n..].fill(0);
+                    l[n..].fill(0);
+                } else {
+                    h.fill(0);
+                    l.fill(0);
+                }
+            }
+            let (h0, rest) = halves.split_at(width);
+            let (h1, rest) = rest.split_at(width);
+            let (l0, l1) = rest.split_at(width);
+            for t16 in 0..width / TILE {
+                let (pair, tile) = (t16 / 2, t16 % 2);
+                let line = (pair * steps + s) * STEP + tile * TILE + r;
+                let cols = t16 * TILE..(t16 + 1) * TILE;
+                let put = |dst: &mut Line, a: &[u16], b: &[u16]| {
+                    for (c, (&x, &y)) in a[cols.clone()].iter().zip(&b[cols.clone()]).enumerate() {
+                        dst.0[2 * c] = x;
+                        dst.0[2 * c + 1] = y;
+                    }
+                };
+                put(&mut hi[line], h0, h1);
+                if let Some(lo) = lo.as_deref_mut() {
+                    put(&mut lo[line], l0, l1);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+unsafe fn interleave_rows(
+    _p: &[f32],
+    _ld: usize,
+    _k: usize,
+    _n: usize,
+    _steps: usize,
+    _hi: &mut [Line],
+    _lo: Option<&mut [Line]>,
+) {
+    unreachable!("AMX is x86-64 only")
+}
+
+thread_local! {
+    static RIGHT_PACK: RefCell<Option<Packed>> = const { RefCell::new(None) };
+}
+
+/// `C[m×n] = A·P` for a left operand packed by [`pack_left_weight`] and `p` `[k, n]` (row
+/// stride `ld`), on this thread alone (the caller parallelises over its blocks), `finish` as
+/// in [`matmul`].
+pub fn matmul_left(a: &Packed, p: &[f32], ld: usize, n: usize, precise: bool, finish: &Finish<'_>) {
+    let k = a.k;
+    assert!(available(), "AMX tiles are not available");
+    debug_assert!(k == 0 || p.len() >= (k - 1) * ld + n);
+    #[cfg(target_arch = "x86_64")]
+    {
+        let precise = precise && a.has_lo();
+        let terms = if precise { Terms::Three } else { Terms::One };
+        let mut slot = RIGHT_PACK.with(|cell| cell.borrow_mut().take());
+        pack_right_kmajor(p, ld, k, n, precise, &mut slot);
+        let b = slot.as_ref().unwrap();
+        for i in (0..a.pairs).step_by(TASK_ROW_PAIRS) {
+            for j in (0..b.pairs).step_by(TASK_COL_PAIRS) {
+                let rows = i..(i + TASK_ROW_PAIRS).min(a.pairs);
+                let cols = j..(j + TASK_COL_PAIRS).min(b.pairs);
+                // SAFETY: AMX is available (checked above).
+                unsafe { product_block(terms, a, b, rows, cols, finish) };
+            }
+        }
+        RIGHT_PACK.with(|cell| *cell.borrow_mut() = slot);
     }
 }

@@ -147,7 +147,9 @@ impl Host {
     /// weight is a matrix a Linear may read.
     fn pack_slot(&self, shape: &[usize]) -> Option<Arc<OnceLock<PackedWeight>>> {
         let amx = matches!(self.matmul, MatmulPrecision::Bf16x3 | MatmulPrecision::Bf16);
-        (amx && shape.len() == 2 && shape[0] > 1 && shape[1] > 1).then(|| Arc::new(OnceLock::new()))
+        let matrix = shape.len() == 2 && shape[0] > 1 && shape[1] > 1;
+        let conv = shape.len() == 4 && shape[0] > 1;
+        (amx && (matrix || conv)).then(|| Arc::new(OnceLock::new()))
     }
 
     /// `w`'s tile-layout copy for a product of `m` rows, packed now if this is its first; `None`
@@ -176,6 +178,27 @@ impl Host {
                 w.rows(k, c0, c1, &mut scratch).to_vec()
             });
             w.release_mapped_pages();
+            let live = self.bufs.count(packed.bytes());
+            PackedWeight {
+                packed,
+                _live: live,
+            }
+        });
+        Some(&p.packed)
+    }
+
+    /// A convolution weight `[co, ci, kh, kw]` as the left operand of its tile products, packed
+    /// on first use; `None` when the convolution stays on the f32 route.
+    fn packed_conv_weight<'a>(&self, w: &'a HostTensor) -> Option<&'a amx::Packed> {
+        let slot = w.packed.as_ref()?;
+        let precise = self.matmul == MatmulPrecision::Bf16x3;
+        if precise && w.half_bits().is_some_and(|(_, bf16)| !bf16) {
+            return None;
+        }
+        let p = slot.get_or_init(|| {
+            let co = w.shape[0];
+            let kk = w.numel() / co;
+            let packed = amx::pack_left_weight(&w.values(), co, kk, precise);
             let live = self.bufs.count(packed.bytes());
             PackedWeight {
                 packed,
@@ -319,7 +342,7 @@ impl Backend for Host {
                 packed: self.pack_slot(shape),
             });
         }
-        if let Some(slot) = self.pack_slot(shape) {
+        if let Some(slot) = self.pack_slot(shape).filter(|_| shape.len() == 2) {
             // Straight to tiles, the f32 copy never made: the weight is held once.
             let (n, k) = (shape[0], shape[1]);
             let packed =
@@ -654,9 +677,18 @@ impl Backend for Host {
                 padding,
             )?;
             let (ho, wo) = (s.ho, s.wo);
-            let (xv, wv, bv) = (x.values(), w.values(), b.map(|b| b.values()));
+            let (xv, bv) = (x.values(), b.map(|b| b.values()));
             let mut out = self.out(s.n * s.co * ho * wo);
-            self.run(|| conv::conv2d(&xv, &wv, bv.as_deref(), s, &mut out.data));
+            match self.run(|| self.packed_conv_weight(w)) {
+                Some(wp) => {
+                    let precise = self.matmul == MatmulPrecision::Bf16x3;
+                    self.run(|| conv::conv2d_amx(&xv, wp, bv.as_deref(), s, precise, &mut out.data))
+                }
+                None => {
+                    let wv = w.values();
+                    self.run(|| conv::conv2d(&xv, &wv, bv.as_deref(), s, &mut out.data))
+                }
+            }
             Ok(self.tensor(out, &[s.n, s.co, ho, wo]))
         })
     }
