@@ -4,7 +4,8 @@
 use anyhow::Result;
 use davggt::model::{Config, TrackConfig, TrackHead, Vggt, Weights};
 use davggt::ops::host::Host;
-use davggt::pipeline::{ChunkBackend, ChunkModel, FrameSource, VggtChunkModel};
+use davggt::pipeline::{ChunkBackend, ChunkModel, FrameSource, TokensOnly, VggtChunkModel};
+use davggt::scene::ImageSize;
 
 use super::device::{Device, DeviceArgs};
 
@@ -88,14 +89,46 @@ fn build<B: ChunkBackend, R>(
     name: &str,
     f: impl FnOnce(&mut dyn ChunkModel, &str) -> Result<R>,
 ) -> Result<R> {
-    let mut model = Vggt::new(&backend, cfg, weights)?;
-    model.opts.max_tensor_bytes = limit;
-    let size = source.size();
-    model.check_sizes(largest_pass, size.height, size.width)?;
+    let model = checked_vggt(&backend, cfg, weights, limit, largest_pass, source.size())?;
     let mut chunk_model = VggtChunkModel::new(backend, model, source)?;
     if let Some(t) = tracker {
         let head = TrackHead::new(&chunk_model.backend, &t.weights, &t.cfg)?;
         chunk_model = chunk_model.with_tracker(head, t.queries)?;
     }
     f(&mut chunk_model, name)
+}
+
+/// VGGT on `backend`, its passes of up to `largest_pass` frames of `size` checked to fit.
+fn checked_vggt<B: ChunkBackend>(
+    backend: &B,
+    cfg: &Config,
+    weights: &Weights,
+    limit: Option<u64>,
+    largest_pass: usize,
+    size: ImageSize,
+) -> Result<Vggt<B>> {
+    let mut model = Vggt::new(backend, cfg, weights)?;
+    model.opts.max_tensor_bytes = limit;
+    model.check_sizes(largest_pass, size.height, size.width)?;
+    Ok(model)
+}
+
+/// A chunk worker's model: the GPU `device` names (its own budget) with its own upload of the
+/// weights, over `frames` frames of `size` it reads from the token cache only.
+pub fn open_chunk_worker(
+    device: &DeviceArgs,
+    cfg: &Config,
+    weights: &Weights,
+    frames: usize,
+    size: ImageSize,
+    largest_pass: usize,
+) -> Result<Box<dyn ChunkModel>> {
+    let gpu = device.gpu()?;
+    let limit = gpu.limits.max_buffer_size;
+    let model = checked_vggt(&gpu, cfg, weights, Some(limit), largest_pass, size)?;
+    Ok(Box::new(VggtChunkModel::new(
+        gpu,
+        model,
+        Box::new(TokensOnly { frames, size }),
+    )?))
 }

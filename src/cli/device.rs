@@ -62,6 +62,9 @@ pub struct DeviceArgs {
     /// the run stops with a clear error, as a device of that size would.
     #[arg(long, value_name = "SIZE")]
     pub gpu_memory: Option<String>,
+    /// The adapter at this index of `list_adapters` (set by `--devices`, not a flag).
+    #[arg(skip)]
+    pub adapter_index: Option<usize>,
 }
 
 /// The backend a command runs on (one per process, so the size difference is no concern).
@@ -189,7 +192,9 @@ impl DeviceArgs {
 
     /// The headless GPU, with f16 weight storage when asked and supported.
     pub fn gpu(&self) -> Result<Gpu> {
-        let gpu = Gpu::new_headless(gpu_options(self.gpu_memory.as_deref())?)?;
+        let mut opts = gpu_options(self.gpu_memory.as_deref())?;
+        opts.adapter_index = self.adapter_index;
+        let gpu = Gpu::new_headless(opts)?;
         if self.f16_weights && !gpu.set_weights_f16(true) {
             eprintln!("note: this device has no f16 support; weights stay f32");
         }

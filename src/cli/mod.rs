@@ -7,6 +7,7 @@ pub mod bench_model;
 pub mod bench_partition;
 pub mod chunk_model;
 pub mod device;
+pub mod devices;
 pub mod hub;
 pub mod infer;
 pub mod info;

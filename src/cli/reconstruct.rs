@@ -8,10 +8,12 @@ use std::time::Instant;
 
 use anyhow::Result;
 use davggt::pipeline::sources::PreprocessedFrames;
-use davggt::pipeline::{self, Event};
+use davggt::pipeline::{self, ChunkDevices, ChunkWorker, Event};
 
+use super::chunk_model::open_chunk_worker;
 use super::chunk_model::{TrackerSpec, with_chunk_model};
-use super::device::DeviceArgs;
+use super::device::{DeviceArgs, DeviceKind};
+use super::devices::DevicesArgs;
 use super::memory_check::check_run_memory;
 use super::model_args::ModelArgs;
 use super::pipeline_args::PipelineArgs;
@@ -33,6 +35,8 @@ pub struct Args {
     pipeline: PipelineArgs,
     #[command(flatten)]
     device: DeviceArgs,
+    #[command(flatten)]
+    devices: DevicesArgs,
     /// No progress bars.
     #[arg(long)]
     no_progress: bool,
@@ -77,9 +81,22 @@ pub fn run(a: Args) -> Result<()> {
     } else {
         None
     };
+    let chosen = a.devices.chosen(&a.device)?.unwrap_or_default();
+    if a.tracks && chosen.len() > 1 {
+        anyhow::bail!("--tracks runs on one device; it does not go with several --devices yet");
+    }
+    // Each device of `--devices` is the GPU on that adapter; the first runs every stage.
+    let on_adapter = |adapter: usize| DeviceArgs {
+        device: DeviceKind::Gpu,
+        adapter_index: Some(adapter),
+        ..a.device.clone()
+    };
+    let main_device = chosen
+        .first()
+        .map_or_else(|| a.device.clone(), |d| on_adapter(d.adapter));
     let (pre, paths) = a.pipeline.checked_inputs(&a.images)?;
     let estimated_peak = check_run_memory(
-        &a.device,
+        &main_device,
         &a.model,
         &cfg,
         &a.pipeline.options(),
@@ -106,15 +123,40 @@ pub fn run(a: Args) -> Result<()> {
     let opts = a.pipeline.options();
     let largest = opts.largest_pass(paths.len());
     let mut on_event = progress_printer(a.no_progress);
+    let (n, size) = (paths.len(), davggt::pipeline::FrameSource::size(&frames));
+    // Workers borrow the configuration and the weights from their threads.
+    let (worker_cfg, worker_weights) = (&cfg, &weights);
     let (recon, mut summary) = with_chunk_model(
-        &a.device,
+        &main_device,
         &cfg,
         &weights,
         Box::new(frames),
         largest,
         tracker,
         |m, _| {
-            let (mut recon, summary) = pipeline::reconstruct(m, &opts, &mut on_event)?;
+            let devices = (chosen.len() > 1).then(|| ChunkDevices {
+                main: chosen[0].name.clone(),
+                others: chosen[1..]
+                    .iter()
+                    .map(|d| {
+                        let device = on_adapter(d.adapter);
+                        ChunkWorker {
+                            name: d.name.clone(),
+                            open: Box::new(move || {
+                                open_chunk_worker(
+                                    &device,
+                                    worker_cfg,
+                                    worker_weights,
+                                    n,
+                                    size,
+                                    largest,
+                                )
+                            }),
+                        }
+                    })
+                    .collect(),
+            });
+            let (mut recon, summary) = pipeline::reconstruct_on(m, devices, &opts, &mut on_event)?;
             if tracking {
                 recon.point_tracks = join_chunk_tracks(&summary.chunks, &m.chunk_tracks(), filter);
                 let obs: usize = recon

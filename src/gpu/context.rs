@@ -68,6 +68,9 @@ pub struct GpuOptions {
     /// Substring of the adapter name or backend to pick (case-insensitive); `None`: wgpu's
     /// default choice.
     pub adapter: Option<String>,
+    /// The adapter at this position of [`list_adapters`] (taking precedence over `adapter`):
+    /// the only way to tell apart two adapters of the same name.
+    pub adapter_index: Option<usize>,
     /// Cap the storage-binding size below the device's (tests use this to exercise the split
     /// paths on small tensors).
     pub max_binding_override: Option<u64>,
@@ -175,6 +178,25 @@ pub fn list_adapters() -> Vec<wgpu::AdapterInfo> {
         .collect()
 }
 
+/// `0: name (backend), 1: …` for an error naming the adapters there are.
+fn numbered_adapters(adapters: &[wgpu::Adapter]) -> String {
+    if adapters.is_empty() {
+        return "none".into();
+    }
+    let infos: Vec<_> = adapters.iter().map(|a| a.get_info()).collect();
+    numbered_adapter_names(&infos)
+}
+
+/// `0: name (backend), 1: …`: the adapters with their indices into [`list_adapters`].
+pub fn numbered_adapter_names(infos: &[wgpu::AdapterInfo]) -> String {
+    infos
+        .iter()
+        .enumerate()
+        .map(|(i, a)| format!("{i}: {} ({:?})", a.name, a.backend))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 /// Whether an adapter is a software renderer running on the CPU (Mesa's llvmpipe/lavapipe,
 /// SwiftShader, Microsoft's WARP), where the native CPU backend does the same work faster.
 pub fn is_software_adapter(info: &wgpu::AdapterInfo) -> bool {
@@ -208,8 +230,18 @@ impl Gpu {
             ..wgpu::InstanceDescriptor::new_without_display_handle()
         });
         let want = options.adapter.clone().filter(|s| !s.is_empty());
-        let adapter = match &want {
-            Some(name) => {
+        let adapter = match (&want, options.adapter_index) {
+            (_, Some(index)) => {
+                let mut adapters = instance.enumerate_adapters(wgpu::Backends::all()).await;
+                if index >= adapters.len() {
+                    return Err(GpuError::NoAdapter(format!(
+                        " at index {index} (available: {})",
+                        numbered_adapters(&adapters)
+                    )));
+                }
+                adapters.swap_remove(index)
+            }
+            (Some(name), None) => {
                 let needle = name.to_lowercase();
                 let adapters = instance.enumerate_adapters(wgpu::Backends::all()).await;
                 let mut names = Vec::new();
@@ -233,7 +265,7 @@ impl Gpu {
                     ))
                 })?
             }
-            None => instance
+            (None, None) => instance
                 .request_adapter(&wgpu::RequestAdapterOptions {
                     power_preference: wgpu::PowerPreference::HighPerformance,
                     force_fallback_adapter: false,

@@ -13,7 +13,7 @@ mod tensor;
 pub use alloc::{BufferKind, GpuBuffer, MemoryStats, size_class};
 pub use context::{
     AdapterClass, Gpu, GpuError, GpuOptions, KernelLimits, Result, is_software_adapter,
-    list_adapters, optional_features, parse_bytes,
+    list_adapters, numbered_adapter_names, optional_features, parse_bytes,
 };
 pub use pipeline::{Access, Kernel};
 pub use tensor::{Binding, DType, Tensor};

@@ -17,6 +17,7 @@ use super::merge::Merger;
 use super::options::{PartitionMode, ReconstructOptions};
 use super::progress::{Event, Stage};
 use super::summary::Summary;
+use super::workers::{ChunkDevices, DeviceReport, with_devices};
 use crate::partition::{self, Descriptors, Method, PartitionConfig, Similarity};
 use crate::scene::{Chunking, FramePrediction, ImageSize, Photo, Reconstruction, WorldFrame};
 
@@ -71,6 +72,9 @@ pub struct RunRecord {
     pub live_peak: Option<u64>,
     pub notes: Vec<String>,
     pub token_cache: CacheStats,
+    /// What each device did in the chunk stage, when the chunks ran on several.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub devices: Vec<DeviceReport>,
 }
 
 impl RunRecord {
@@ -222,6 +226,17 @@ pub fn reconstruct(
     opts: &ReconstructOptions,
     progress: &mut dyn FnMut(&Event),
 ) -> Result<(Reconstruction, Summary)> {
+    reconstruct_on(model, None, opts, progress)
+}
+
+/// [`reconstruct`], with the chunks after the reference chunk run on `devices` at once when
+/// given (`model` being the first of them): the same bytes out as on `model` alone.
+pub fn reconstruct_on(
+    model: &mut dyn ChunkModel,
+    devices: Option<ChunkDevices>,
+    opts: &ReconstructOptions,
+    progress: &mut dyn FnMut(&Event),
+) -> Result<(Reconstruction, Summary)> {
     let t_all = Instant::now();
     let n = model.frames();
     check_options(opts, n)?;
@@ -237,12 +252,32 @@ pub fn reconstruct(
     final_reference(&mut run, &encoded.cache, layout, &mut p0)?;
     run.rep.advance(Stage::Chunks, 1);
     let (model, rep, cache) = (&mut *run.model, &mut run.rep, &encoded.cache);
-    let (merger, merge_s) = align_chunks(layout, opts, n, p0, &mut |ci, frames| {
-        let p = run_cached_chunk(model, cache, frames)
-            .with_context(|| format!("running chunk {ci}"))?;
-        rep.advance(Stage::Chunks, ci as u64 + 1);
-        Ok(p)
-    })?;
+    let (merger, merge_s) = match devices {
+        None => align_chunks(layout, opts, n, p0, &mut |ci, frames| {
+            let p = run_cached_chunk(model, cache, frames)
+                .with_context(|| format!("running chunk {ci}"))?;
+            rep.advance(Stage::Chunks, ci as u64 + 1);
+            Ok(p)
+        })?,
+        Some(devices) => {
+            let (aligned, reports) =
+                with_devices(model, devices, cache, &layout.chunks, |ordered| {
+                    align_chunks(layout, opts, n, p0, &mut |ci, _| {
+                        let p = ordered
+                            .get(ci)
+                            .with_context(|| format!("running chunk {ci}"))?;
+                        rep.advance(Stage::Chunks, ci as u64 + 1);
+                        Ok(p)
+                    })
+                })?;
+            for r in &reports {
+                rep.record
+                    .add_peaks(Stage::Chunks, r.peak_gpu_bytes, r.peak_live_gpu_bytes);
+            }
+            rep.record.devices = reports;
+            aligned
+        }
+    };
     run.peak(Stage::Chunks);
     run.finish(Stage::Chunks, t);
     let merged = finish_merge(&mut run.rep, merger, Some(merge_s))?;
@@ -605,5 +640,6 @@ pub fn summarize(
         estimated_peak_bytes: None,
         token_cache: record.token_cache,
         alignment: recon.chunking.alignment.clone(),
+        devices: record.devices,
     }
 }

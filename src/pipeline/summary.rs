@@ -6,6 +6,7 @@ use serde::Serialize;
 
 use super::cache::CacheStats;
 use super::options::{AlignMode, PartitionMode};
+use super::workers::DeviceReport;
 use crate::scene::{ChunkAlignment, ImageSize};
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -52,6 +53,9 @@ pub struct Summary {
     pub estimated_peak_bytes: Option<u64>,
     pub token_cache: CacheStats,
     pub alignment: Vec<ChunkAlignment>,
+    /// What each device did in the chunk stage and its peak, when the chunks ran on several.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub devices: Vec<DeviceReport>,
 }
 
 impl Summary {
@@ -109,6 +113,13 @@ impl Summary {
                 "estimated peak memory: {:.1} MiB\n",
                 e as f64 / (1 << 20) as f64
             );
+        }
+        for d in &self.devices {
+            s += &format!("  {}: chunks {:?}", d.name, d.chunks);
+            if let Some(b) = d.peak_gpu_bytes {
+                s += &format!(", peak {:.1} MiB", b as f64 / (1 << 20) as f64);
+            }
+            s += "\n";
         }
         if self.token_cache.frames_spilled > 0 {
             s += &format!(
