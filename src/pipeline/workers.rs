@@ -89,8 +89,8 @@ impl Claims<'_> {
 
 enum Message {
     Chunk(usize, Result<Vec<FramePrediction>>),
-    /// A worker's device or model failed to open.
-    Failed(anyhow::Error),
+    /// A worker's device or model failed to open (the error in words; the worker returns it).
+    Failed(String),
 }
 
 /// The chunk results in index order (1, 2, …), as a `ChunkSource` hands them to the alignment.
@@ -124,7 +124,7 @@ impl Ordered<'_, '_> {
                 Ok(Message::Chunk(j, p)) => {
                     self.pending.insert(j, p);
                 }
-                Ok(Message::Failed(e)) => return Err(e),
+                Ok(Message::Failed(e)) => return Err(anyhow!(e)),
                 Err(_) => {
                     return Err(anyhow!(
                         "chunk {ci} was claimed by a device worker that stopped without a result"
@@ -179,13 +179,20 @@ pub fn with_devices<R>(
             peak_live_gpu_bytes: ordered.main.peak_live_gpu_bytes(),
         }];
         drop(ordered);
+        let mut failed = None;
         for h in handles {
             match h.join() {
-                Ok(r) => reports.push(r),
+                Ok(Ok(r)) => reports.push(r),
+                Ok(Err(e)) => failed = failed.or(Some(e)),
                 Err(panic) => std::panic::resume_unwind(panic),
             }
         }
-        Ok((out?, reports))
+        // A device that never opened is an error even when the others ran every chunk.
+        let out = out?;
+        match failed {
+            Some(e) => Err(e),
+            None => Ok((out, reports)),
+        }
     })
 }
 
@@ -195,7 +202,7 @@ fn work(
     claims: &Claims,
     cache: &TokenCache,
     tx: mpsc::Sender<Message>,
-) -> DeviceReport {
+) -> Result<DeviceReport> {
     let mut report = DeviceReport {
         name: w.name.clone(),
         ..Default::default()
@@ -204,8 +211,8 @@ fn work(
         Ok(m) => m,
         Err(e) => {
             claims.stop.store(true, Ordering::SeqCst);
-            let _ = tx.send(Message::Failed(e));
-            return report;
+            let _ = tx.send(Message::Failed(format!("{e:#}")));
+            return Err(e);
         }
     };
     while let Some(j) = claims.claim() {
@@ -225,5 +232,5 @@ fn work(
     }
     report.peak_gpu_bytes = model.peak_gpu_bytes();
     report.peak_live_gpu_bytes = model.peak_live_gpu_bytes();
-    report
+    Ok(report)
 }

@@ -5,6 +5,7 @@ mod common;
 mod align;
 mod authors_pipeline;
 mod colmap_tracks;
+mod devices;
 mod early_checks;
 mod exports;
 mod fuzz;
