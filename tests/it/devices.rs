@@ -197,8 +197,19 @@ fn two_devices_write_one_devices_bytes() {
     let tmp = tempfile::tempdir().unwrap();
     let (one, two) = (tmp.path().join("one"), tmp.path().join("two"));
     ok(&gpu_run(&one, &model, &["--device", "gpu"]));
+    let alone = json(&one.join("summary.json"));
+    // A tenth over what one device needs: enough for each device on its own budget, not for
+    // two uploads of the weights (about the refinement's peak) on a shared one.
+    let budget = alone["peak_live_gpu_bytes"].as_u64().unwrap() * 11 / 10;
+    let weights = alone["stage_peak_gpu_bytes"]["refine"].as_u64().unwrap();
+    assert!(2 * weights > budget, "the budget would hold two devices");
+    let budget = budget.to_string();
     // Adapter 0 twice: two devices on a machine with one adapter.
-    let text = ok(&gpu_run(&two, &model, &["--devices", "0,0"]));
+    let text = ok(&gpu_run(
+        &two,
+        &model,
+        &["--devices", "0,0", "--gpu-memory", &budget],
+    ));
     let (a, b) = (tree(&one), tree(&two));
     assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
     let summary = Path::new("summary.json");
