@@ -360,7 +360,11 @@ impl Backend for Host {
         }
         let mut v = pool::fresh(data.len());
         v.copy_from_slice(data);
-        Ok(self.tensor(self.bufs.adopt(v), shape))
+        let mut t = self.tensor(self.bufs.adopt(v), shape);
+        // A convolution weight keeps its f32 values (the f32 route and the layout ops read
+        // them) beside the tile copy made on its first convolution.
+        t.packed = self.pack_slot(shape);
+        Ok(t)
     }
 
     fn upload_mapped_weight(&self, w: &MappedWeight<'_>, shape: &[usize]) -> Result<HostTensor> {
