@@ -6,7 +6,9 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 
-use crate::partition::{self, Descriptors, Method, PartitionConfig, Similarity};
+use crate::partition::{
+    self, Descriptors, Dissimilarity, Method, PartitionConfig, Score, Similarity, split,
+};
 
 #[derive(Clone, Debug)]
 pub struct PartitionOptions {
@@ -64,12 +66,18 @@ fn synthetic(n: usize, d: usize, seed: u64) -> Vec<f32> {
 }
 
 /// CPU time of the calling thread (the search is single-threaded): the machine is shared, so
-/// wall time alone mostly measures the other tenants.
+/// wall time alone mostly measures the other tenants. `CLOCK_THREAD_CPUTIME_ID` is exact to the
+/// nanosecond, where the scheduler's statistics advance by ticks.
 fn thread_cpu_s() -> f64 {
-    std::fs::read_to_string("/proc/thread-self/schedstat")
-        .ok()
-        .and_then(|s| s.split_whitespace().next()?.parse::<f64>().ok())
-        .map_or(f64::NAN, |ns| ns * 1e-9)
+    let mut t = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `t` is a valid timespec for the call to fill.
+    if unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut t) } != 0 {
+        return f64::NAN;
+    }
+    t.tv_sec as f64 + t.tv_nsec as f64 * 1e-9
 }
 
 pub fn run(opts: &PartitionOptions) -> Result<()> {
@@ -116,7 +124,13 @@ pub fn run(opts: &PartitionOptions) -> Result<()> {
         println!(
             "  N={n}: host similarity f64-accumulate {sim_cpu:.3} s, f32 sgemm {sim_f32:.3} s (max diff {worst:.1e})"
         );
-        drop(fast);
+        // Chunks of c = 50 or 100 hold at most 2c − 1 frames.
+        let sums = if Dissimilarity(&sim).sums_exact(199) {
+            "from the blocks"
+        } else {
+            "as the authors do"
+        };
+        println!("  N={n}: the search keeps its chunk sums {sums}");
         let sim_gpu = match &gpu {
             Some(g) if n >= 3000 => {
                 let t = Instant::now();
@@ -146,10 +160,13 @@ pub fn run(opts: &PartitionOptions) -> Result<()> {
                 .collect();
             let (_, rr) = partition::refine_with_positions(&sim, &plan, &pos0, &cfg)?;
             let authors = AUTHORS_S.iter().find(|a| a.0 == n && a.1 == c).map(|a| a.2);
-            let best = if n == 10_000 {
-                sim_gpu.unwrap_or(f64::INFINITY).min(sim_f32)
-            } else {
-                0.0
+            // The similarity a pipeline on this adapter computes.
+            let picked = match (
+                partition::similarity_route(gpu.as_ref().map(|g| &g.info)),
+                sim_gpu,
+            ) {
+                (partition::SimilarityRoute::GpuKernel, Some(t)) => t,
+                _ => sim_f32,
             };
             println!(
                 "{:>6} {:>4} {:>4} {:>9.3} {:>9} {:>9.4} {:>9.4} {:>9.3} {:>7} {:>9.1} {:>9} {:>7}",
@@ -168,13 +185,86 @@ pub fn run(opts: &PartitionOptions) -> Result<()> {
             );
             if n == 10_000 {
                 println!(
-                    "        N = 10,000, c = {c}: similarity (best of f32 host/gpu, wall) + partition (cpu) = {:.3} s",
-                    best + part_cpu
+                    "        N = 10,000, c = {c}: similarity (this adapter's pick, wall) + partition (cpu) = {:.3} s",
+                    picked + part_cpu
                 );
             }
         }
     }
+    fixture_runs(&opts.fixtures)?;
     fixture_methods(&opts.fixtures)
+}
+
+/// The authors' own runs: each fixture run's initial split searched on its similarity (the
+/// results are the authors', bit for bit), timed against that run's `ls_s` (their local search)
+/// and `wall_s` (the whole `random_balanced_ls_revsim_split` call).
+fn fixture_runs(dir: &Path) -> Result<()> {
+    if !dir.exists() {
+        return Ok(());
+    }
+    let reference: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(dir.join("reference.json")).context("reading reference.json")?,
+    )?;
+    println!("\n== the authors' runs (their initial splits, 5 seeds; best of 3 per run) ==");
+    println!(
+        "{:<16} {:>4} {:>7} {:>10} {:>10} {:>10} {:>8} {:>8}",
+        "set", "c", "sums", "ours_cpu", "authors_ls", "authors_s", "x ls", "x wall"
+    );
+    for set in ["traj_n300", "traj_n1000", "redundant_n1000", "traj_n3000"] {
+        let desc = crate::io::tensorfile::read_one(
+            &dir.join(format!("{set}.safetensors")),
+            "descriptors",
+        )?;
+        let (n, d) = (desc.shape[0], desc.shape[1]);
+        let sim = Similarity::from_descriptors(Descriptors::new(desc.data, n, d)?);
+        let runs: serde_json::Value = serde_json::from_slice(
+            &std::fs::read(dir.join(format!("{set}.runs.json")))
+                .with_context(|| format!("reading {set}.runs.json"))?,
+        )?;
+        let refs = reference["sets"][set]["runs"]
+            .as_array()
+            .context("reference.json: no runs")?;
+        let runs = runs["runs"].as_array().context("runs.json: no runs")?;
+        for c in [50u64, 100] {
+            let (mut ours, mut ls, mut wall, mut sums) = (0.0, 0.0, 0.0, "");
+            for (run, r) in runs.iter().zip(refs) {
+                if run["chunk_size"].as_u64() != Some(c) {
+                    continue;
+                }
+                let initial: Vec<Vec<usize>> =
+                    serde_json::from_value(run["initial_chunks"].clone())?;
+                let start = split::strip_anchor(&initial, 0);
+                let score = Dissimilarity(&sim);
+                sums = if partition::search::block_sums_apply(&start, &score) {
+                    "block"
+                } else {
+                    "tracked"
+                };
+                let mut best = f64::INFINITY;
+                for _ in 0..3 {
+                    let mut chunks = start.clone();
+                    let t = thread_cpu_s();
+                    partition::search::local_search(&mut chunks, &score, 5, false);
+                    best = best.min(thread_cpu_s() - t);
+                }
+                ours += best;
+                ls += r["ls_s"].as_f64().unwrap_or(f64::NAN);
+                wall += r["wall_s"].as_f64().unwrap_or(f64::NAN);
+            }
+            println!(
+                "{:<16} {:>4} {:>7} {:>10.4} {:>10.3} {:>10.3} {:>7.1}x {:>7.1}x",
+                set,
+                c,
+                sums,
+                ours,
+                ls,
+                wall,
+                ls / ours,
+                wall / ours
+            );
+        }
+    }
+    Ok(())
 }
 
 fn fixture_methods(dir: &Path) -> Result<()> {

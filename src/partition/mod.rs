@@ -11,7 +11,7 @@
 //! # let (data, n, d) = (vec![0f32; 4], 2, 2);
 //! // 1. Descriptors [N, d] (the mean of each frame's normalised DINO patch tokens:
 //! //    `partition::descriptors(&backend, &tokens)` on the GPU), then the N×N similarity,
-//! //    on the host or, with a `Gpu`, through `Similarity::from_descriptors_gpu`.
+//! //    on the host or, with a real GPU, through `Similarity::from_descriptors_gpu`.
 //! let sim = Similarity::from_descriptors(Descriptors::new(data, n, d)?);
 //! // 2. Phase 1: seeded balanced split + swap search on δ = 1 − max(s, 0).
 //! let cfg = PartitionConfig::default(); // c = 50, 5 passes, seed 42, anchor 0, K = ⌊N/c⌋
@@ -29,9 +29,12 @@
 //! All search arithmetic is float64 in the authors' order ([`search`]); the initial split can
 //! come from the caller (`initial_split`), from NumPy's legacy MT19937 (`RngKind::NumpyLegacy`,
 //! identical to `RandomState(seed).permutation`) or from ChaCha8 (the default). The gain matrix
-//! of a chunk pair is a dense sweep over a cache-resident slab, and the per-frame chunk sums
-//! `u_k(i)` are updated in O(N) per swap.
+//! of a chunk pair is a dense sweep over a cache-resident slab. Where every chunk sum is exact
+//! in float64 (δ of a symmetric similarity whose entries share a small enough unit, as real
+//! descriptors' do), the sums come from the pair blocks in O(c) per swap; elsewhere the
+//! per-frame chunk sums `u_k(i)` are updated in O(N) per swap, as the authors do.
 
+mod block_search;
 pub mod refine;
 pub mod search;
 mod similarity;
@@ -41,7 +44,8 @@ use std::time::Instant;
 
 pub use search::{Dense, Dissimilarity, Score, SearchStats};
 pub use similarity::{
-    Descriptors, Similarity, SimilarityBackend, descriptors, mean_pool, similarity_host,
+    Descriptors, Similarity, SimilarityBackend, SimilarityRoute, descriptors, mean_pool,
+    similarity_host, similarity_route,
 };
 
 /// Errors of the partitioner: bad input (with what was wrong) or a GPU failure.

@@ -10,6 +10,11 @@
 //! matrix is a straight sweep; a swap patches one row and one column of it and the two `u_k` rows
 //! in O(N). A pair whose two chunks have not changed since it was last exhausted cannot have a
 //! gain now, so later passes skip it (exactly: it would find the same gains and stop again).
+//!
+//! When every sum the search forms is exact in float64 (δ of a symmetric float32 similarity
+//! whose entries are all multiples of one small power of two: [`Score::sums_exact`]), the order
+//! of the additions cannot change a single bit, and [`super::block_search`] keeps only the sums
+//! a pair reads, from its block, in O(|F| + |G|) per swap instead of O(N).
 
 /// A score matrix the search maximises within chunks. `U` must have a zero diagonal.
 pub trait Score {
@@ -22,6 +27,12 @@ pub trait Score {
     fn column(&self, j: usize, out: &mut [f64]);
     /// A lower bound on every entry of U (lets the search rule out a pair from its u_k alone).
     fn lower_bound(&self) -> f64;
+    /// Whether every sum of up to `terms` entries of U, and every difference of two such sums,
+    /// is exact in float64 whatever the order of the additions, and U is symmetric. Then the
+    /// search may form the authors' `u_k` sums in any order and get the same bits.
+    fn sums_exact(&self, _terms: usize) -> bool {
+        false
+    }
     /// The authors' update after f (in chunk 1) and g (in chunk 2) trade places:
     /// `u1 += U[:, g] − U[:, f]`, `u2 += U[:, f] − U[:, g]`. `buf` is scratch of length 2·N.
     #[inline(always)]
@@ -61,11 +72,16 @@ impl Score for Dissimilarity<'_> {
     fn gather(&self, i: usize, cols: &[u32], out: &mut [f64]) {
         let row = self.0.row(i);
         assert!(cols.iter().all(|&c| (c as usize) < row.len()));
-        for (o, &c) in out.iter_mut().zip(cols) {
-            // SAFETY: every index was checked against the row above; without the per-element
-            // check the loop becomes one vector gather.
-            *o = delta_of(unsafe { *row.get_unchecked(c as usize) });
+        let out = &mut out[..cols.len()];
+        #[cfg(target_arch = "x86_64")]
+        if crate::ops::host::simd::features().avx512 {
+            // SAFETY: the CPU has AVX-512F, every index is in the row, `out` is as long as `cols`.
+            unsafe { gather_delta_avx512(row, cols, out) };
+        } else {
+            gather_delta(row, cols, out);
         }
+        #[cfg(not(target_arch = "x86_64"))]
+        gather_delta(row, cols, out);
         // The diagonal is rare in a gather (only when i is among cols); patch it afterwards.
         for (o, &c) in out.iter_mut().zip(cols) {
             if c as usize == i {
@@ -75,6 +91,24 @@ impl Score for Dissimilarity<'_> {
     }
     fn lower_bound(&self) -> f64 {
         0.0
+    }
+    /// Every δ = 1 − max(s, 0) is a multiple of q, the unit in the last place of the smallest
+    /// positive max(s, 0) (never above that of 1), and |δ| ≤ D = max(1, max s − 1). Every value
+    /// the search forms (a sum of ≤ `terms` δ's, the difference of two, a gain) is then a
+    /// multiple of q below (4·terms + 4)·D in magnitude: exact when that is under 2⁵³·q.
+    fn sums_exact(&self, terms: usize) -> bool {
+        if !self.0.is_symmetric() {
+            return false;
+        }
+        let (min_pos, max) = self.0.value_range();
+        let ulp_of_one = f32::EPSILON as f64;
+        let q = if min_pos.is_finite() {
+            f32_ulp(min_pos).min(ulp_of_one)
+        } else {
+            ulp_of_one
+        };
+        let d = (max as f64 - 1.0).max(1.0);
+        (4.0 * terms as f64 + 4.0) * d <= q * (1u64 << 53) as f64
     }
     #[inline(always)]
     fn column(&self, j: usize, out: &mut [f64]) {
@@ -106,6 +140,52 @@ impl Score for Dissimilarity<'_> {
             u2[i] += uf - ug;
         }
     }
+}
+
+/// The unit in the last place of a positive finite f32, as f64.
+fn f32_ulp(x: f32) -> f64 {
+    let e = ((x.to_bits() >> 23) & 0xff) as i32;
+    // Subnormals (e = 0) share the spacing of the smallest normal binade.
+    2f64.powi(e.max(1) - 127 - 23)
+}
+
+#[inline(always)]
+fn gather_delta(row: &[f32], cols: &[u32], out: &mut [f64]) {
+    for (o, &c) in out.iter_mut().zip(cols) {
+        *o = delta_of(row[c as usize]);
+    }
+}
+
+/// `out[m] = δ(row[cols[m]])` sixteen at a time: the compiler does not emit vector gathers for
+/// this loop, and scalar loads leave the gather the slowest part of the search.
+///
+/// # Safety
+/// The CPU must have AVX-512F, every `cols[m]` must index `row`, and `out` must be as long as
+/// `cols`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn gather_delta_avx512(row: &[f32], cols: &[u32], out: &mut [f64]) {
+    use std::arch::x86_64::*;
+    let zero = _mm512_setzero_ps();
+    let one = _mm512_set1_pd(1.0);
+    let full = cols.len() / 16 * 16;
+    for m in (0..full).step_by(16) {
+        // SAFETY: m + 16 ≤ cols.len() = out.len(), and every index is in the row (caller).
+        unsafe {
+            let idx = _mm512_loadu_si512(cols.as_ptr().add(m) as *const _);
+            let v = _mm512_max_ps(
+                _mm512_i32gather_ps::<4>(idx, row.as_ptr() as *const _),
+                zero,
+            );
+            let lo = _mm512_cvtps_pd(_mm512_castps512_ps256(v));
+            let hi = _mm512_cvtps_pd(_mm256_castpd_ps(_mm512_extractf64x4_pd::<1>(
+                _mm512_castps_pd(v),
+            )));
+            _mm512_storeu_pd(out.as_mut_ptr().add(m), _mm512_sub_pd(one, lo));
+            _mm512_storeu_pd(out.as_mut_ptr().add(m + 8), _mm512_sub_pd(one, hi));
+        }
+    }
+    gather_delta(row, &cols[full..], &mut out[full..]);
 }
 
 /// A dense float64 score matrix (U′ = δ − εW of the refinement).
@@ -189,6 +269,50 @@ fn row_max(ra: f64, cold: &[f64], block: &[f64]) -> f64 {
     m.into_iter().fold(f64::NEG_INFINITY, f64::max)
 }
 
+/// The authors' pick: the first maximum gain `(rowd[a] + cold[b]) − 2·U[F_a, G_b]` in row-major
+/// order, `row(a)` being `U[F_a, G]`, or `None` when it is not above the threshold.
+#[inline(always)]
+pub(super) fn best_swap<'a>(
+    rowd: &[f64],
+    cold: &[f64],
+    row: impl Fn(usize) -> &'a [f64],
+) -> Option<(usize, usize)> {
+    let (mut best, mut ba) = (f64::NEG_INFINITY, 0usize);
+    for (a, &ra) in rowd.iter().enumerate() {
+        let m = row_max(ra, cold, row(a));
+        if m > best {
+            best = m;
+            ba = a;
+        }
+    }
+    if best.is_nan() || best <= SWAP_EPS {
+        return None;
+    }
+    let ra = rowd[ba];
+    let bb = cold
+        .iter()
+        .zip(row(ba))
+        .position(|(&cb, &ub)| (ra + cb) - 2.0 * ub == best)
+        .expect("the row maximum is attained in its row");
+    Some((ba, bb))
+}
+
+/// Closes a pass: counts it, records J when asked, and says whether the search is over (the
+/// pass made no swap).
+pub(super) fn pass_ends_search<S: Score>(
+    stats: &mut SearchStats,
+    chunks: &[Vec<u32>],
+    u: &S,
+    track_objective: bool,
+    improved: bool,
+) -> bool {
+    stats.passes += 1;
+    if track_objective {
+        stats.objective_per_pass.push(objective(chunks, u));
+    }
+    !improved
+}
+
 /// The swap threshold of the authors' code (`delta <= 1e-8` ends a pair).
 pub const SWAP_EPS: f64 = 1e-8;
 
@@ -205,27 +329,66 @@ pub fn local_search<S: Score>(
     iters: usize,
     track_objective: bool,
 ) -> SearchStats {
+    local_search_with(chunks, u, iters, track_objective, Sums::Auto)
+}
+
+/// How the search keeps the chunk sums `u_k(i)`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Sums {
+    /// From the pair blocks when [`Score::sums_exact`] allows, else as the authors do.
+    Auto,
+    /// As the authors do: all N of `u_k1` and `u_k2` after every swap.
+    Tracked,
+}
+
+/// Whether [`local_search`] takes the block-sum route for these chunks.
+pub fn block_sums_apply<S: Score>(chunks: &[Vec<u32>], u: &S) -> bool {
+    u.sums_exact(chunks.iter().map(Vec::len).max().unwrap_or(0))
+}
+
+/// [`local_search`] with the bookkeeping chosen: both give the same bits wherever `Auto` takes
+/// the block-sum route (the tests compare them).
+pub fn local_search_with<S: Score>(
+    chunks: &mut [Vec<u32>],
+    u: &S,
+    iters: usize,
+    track_objective: bool,
+    sums: Sums,
+) -> SearchStats {
+    let blocks = sums == Sums::Auto && block_sums_apply(chunks, u);
     #[cfg(target_arch = "x86_64")]
     {
         #[target_feature(enable = "avx512f,avx512vl,avx2")]
-        unsafe fn avx512<S: Score>(c: &mut [Vec<u32>], u: &S, i: usize, t: bool) -> SearchStats {
-            search_body(c, u, i, t)
+        unsafe fn avx512<S: Score>(
+            c: &mut [Vec<u32>],
+            u: &S,
+            i: usize,
+            t: bool,
+            b: bool,
+        ) -> SearchStats {
+            search_body(c, u, i, t, b)
         }
         #[target_feature(enable = "avx2")]
-        unsafe fn avx2<S: Score>(c: &mut [Vec<u32>], u: &S, i: usize, t: bool) -> SearchStats {
-            search_body(c, u, i, t)
+        unsafe fn avx2<S: Score>(
+            c: &mut [Vec<u32>],
+            u: &S,
+            i: usize,
+            t: bool,
+            b: bool,
+        ) -> SearchStats {
+            search_body(c, u, i, t, b)
         }
         let f = crate::ops::host::simd::features();
         if f.avx512 {
             // SAFETY: the CPU reports AVX-512F/VL.
-            return unsafe { avx512(chunks, u, iters, track_objective) };
+            return unsafe { avx512(chunks, u, iters, track_objective, blocks) };
         }
         if f.avx2 {
             // SAFETY: the CPU reports AVX2.
-            return unsafe { avx2(chunks, u, iters, track_objective) };
+            return unsafe { avx2(chunks, u, iters, track_objective, blocks) };
         }
     }
-    search_body(chunks, u, iters, track_objective)
+    search_body(chunks, u, iters, track_objective, blocks)
 }
 
 #[inline(always)]
@@ -234,16 +397,35 @@ fn search_body<S: Score>(
     u: &S,
     iters: usize,
     track_objective: bool,
+    blocks: bool,
 ) -> SearchStats {
     let mut stats = SearchStats::default();
-    let k = chunks.len();
-    let n = u.n();
     if track_objective {
         stats.objective_per_pass.push(objective(chunks, u));
     }
-    if iters == 0 || k <= 1 {
+    if iters == 0 || chunks.len() <= 1 {
         return stats;
     }
+    if blocks {
+        super::block_search::run(chunks, u, iters, track_objective, &mut stats);
+    } else {
+        tracked_sums(chunks, u, iters, track_objective, &mut stats);
+    }
+    stats
+}
+
+/// The authors' bookkeeping: `u_k(i)` for every chunk and frame, both touched rows updated in
+/// full after each swap.
+#[inline(always)]
+fn tracked_sums<S: Score>(
+    chunks: &mut [Vec<u32>],
+    u: &S,
+    iters: usize,
+    track_objective: bool,
+    stats: &mut SearchStats,
+) {
+    let k = chunks.len();
+    let n = u.n();
     let mut cu = vec![0f64; k * n];
     let mut colbuf = vec![0f64; n];
     for (ki, c) in chunks.iter().enumerate() {
@@ -312,25 +494,12 @@ fn search_body<S: Score>(
                     rowd.extend(chunks[k1].iter().map(|&f| c2[f as usize] - c1[f as usize]));
                     cold.clear();
                     cold.extend(chunks[k2].iter().map(|&g| c1[g as usize] - c2[g as usize]));
-                    let (mut best, mut ba) = (f64::NEG_INFINITY, 0usize);
-                    for (a, &ra) in rowd.iter().enumerate() {
-                        let m = row_max(ra, &cold, &block[a * gl..(a + 1) * gl]);
-                        if m > best {
-                            best = m;
-                            ba = a;
-                        }
-                    }
-                    if best.is_nan() || best <= SWAP_EPS {
+                    let Some((ba, bb)) = best_swap(&rowd, &cold, |a| &block[a * gl..(a + 1) * gl])
+                    else {
                         settled[key] = version[k1];
                         settled[key + 1] = version[k2];
                         break;
-                    }
-                    let ra = rowd[ba];
-                    let bb = cold
-                        .iter()
-                        .zip(&block[ba * gl..(ba + 1) * gl])
-                        .position(|(&cb, &ub)| (ra + cb) - 2.0 * ub == best)
-                        .expect("the row maximum is attained in its row");
+                    };
                     let f = chunks[k1][ba];
                     let g = chunks[k2][bb];
                     chunks[k1][ba] = g;
@@ -349,13 +518,8 @@ fn search_body<S: Score>(
                 }
             }
         }
-        stats.passes += 1;
-        if track_objective {
-            stats.objective_per_pass.push(objective(chunks, u));
-        }
-        if !improved {
+        if pass_ends_search(stats, chunks, u, track_objective, improved) {
             break;
         }
     }
-    stats
 }

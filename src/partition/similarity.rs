@@ -94,20 +94,41 @@ pub fn mean_pool(tokens: &[f32], patches: usize, dim: usize) -> Vec<f32> {
     out
 }
 
-/// Where a backend computes the N×N similarity of the descriptors: on the host by default.
+/// Where a backend computes the N×N similarity of the descriptors: on the host (float32
+/// sgemm) by default.
 pub trait SimilarityBackend {
     fn similarity(&self, d: Descriptors) -> super::Result<Similarity> {
-        Ok(Similarity::from_descriptors(d))
+        Ok(Similarity::from_descriptors_f32(d))
     }
 }
 
 impl SimilarityBackend for crate::ops::cpu::Cpu {}
 impl SimilarityBackend for crate::ops::host::Host {}
 
-// N×N dot products of 1024-wide descriptors: the tiled GPU Gram, not O(N²d) host work.
+/// Which similarity a pipeline on this adapter (`None`: a CPU backend) computes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SimilarityRoute {
+    /// [`Similarity::from_descriptors_f32`].
+    HostF32,
+    /// [`Similarity::from_descriptors_gpu`].
+    GpuKernel,
+}
+
+/// A software adapter (llvmpipe/lavapipe, SwiftShader, WARP) runs the Gram kernel on the same
+/// CPU cores, several times slower than the host sgemm, so only a real GPU gets the kernel.
+pub fn similarity_route(adapter: Option<&wgpu::AdapterInfo>) -> SimilarityRoute {
+    match adapter {
+        Some(info) if !crate::gpu::is_software_adapter(info) => SimilarityRoute::GpuKernel,
+        _ => SimilarityRoute::HostF32,
+    }
+}
+
 impl SimilarityBackend for Gpu {
     fn similarity(&self, d: Descriptors) -> super::Result<Similarity> {
-        Similarity::from_descriptors_gpu(self, d)
+        match similarity_route(Some(&self.info)) {
+            SimilarityRoute::GpuKernel => Similarity::from_descriptors_gpu(self, d),
+            SimilarityRoute::HostF32 => Ok(Similarity::from_descriptors_f32(d)),
+        }
     }
 }
 
@@ -121,6 +142,8 @@ pub struct Similarity {
     /// last bits.
     st: Option<Vec<f32>>,
     descriptors: Option<Descriptors>,
+    /// The smallest positive entry and the largest entry, found on first use.
+    range: std::sync::OnceLock<(f32, f32)>,
 }
 
 impl Similarity {
@@ -160,6 +183,7 @@ impl Similarity {
             s: data,
             st,
             descriptors: None,
+            range: Default::default(),
         })
     }
 
@@ -208,6 +232,7 @@ impl Similarity {
             s,
             st: None,
             descriptors: Some(desc),
+            range: Default::default(),
         }
     }
 
@@ -246,6 +271,7 @@ impl Similarity {
             s,
             st: None,
             descriptors: Some(desc),
+            range: Default::default(),
         }
     }
 
@@ -260,6 +286,7 @@ impl Similarity {
             s,
             st: None,
             descriptors: Some(desc),
+            range: Default::default(),
         })
     }
 
@@ -287,6 +314,17 @@ impl Similarity {
     }
     pub fn matrix(&self) -> &[f32] {
         &self.s
+    }
+    /// `(smallest positive entry, largest entry)`; the first is `f32::INFINITY` when no entry is
+    /// positive. The search reads it to know whether its sums are exact (see `search`).
+    pub fn value_range(&self) -> (f32, f32) {
+        *self.range.get_or_init(|| {
+            self.s
+                .iter()
+                .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| {
+                    (if v > 0.0 { lo.min(v) } else { lo }, hi.max(v))
+                })
+        })
     }
     /// The descriptors it was built from, when it was (k-means needs them).
     pub fn descriptors(&self) -> Option<&Descriptors> {

@@ -6,7 +6,7 @@ use std::path::Path;
 use davggt::io::tensorfile;
 use davggt::partition::{
     self, Descriptors, Dissimilarity, KRule, Method, PartitionConfig, Plan, RngKind, Score,
-    Similarity, split,
+    Similarity, search, split,
 };
 use serde_json::Value;
 
@@ -107,6 +107,11 @@ fn check_set(name: &str) {
         let ours = split::insert_anchor(&split::strip_anchor(&split::round_robin(&perm, k), 0), 0);
         assert_eq!(ours, initial, "{what}: numpy-legacy initial split");
 
+        // The fixture similarities qualify for the block-sum search, so these runs check it.
+        assert!(
+            search::block_sums_apply(&split::strip_anchor(&initial, 0), &Dissimilarity(&set.sim)),
+            "{what}: the block-sum search does not apply"
+        );
         let cfg = PartitionConfig {
             chunk_size: c,
             seed,
@@ -482,4 +487,127 @@ fn edge_cases() {
         )
         .is_err()
     );
+}
+
+/// Searches from the same seeded split with the authors' bookkeeping and with `Auto`.
+fn both_bookkeepings(sim: &Similarity, k: usize, seed: u64) -> (Vec<Vec<u32>>, Vec<Vec<u32>>) {
+    let d = Dissimilarity(sim);
+    let perm = split::permutation(sim.n(), seed, RngKind::ChaCha).unwrap();
+    let start = split::strip_anchor(&split::round_robin(&perm, k), 0);
+    let (mut tracked, mut auto) = (start.clone(), start);
+    let st = search::local_search_with(&mut tracked, &d, 5, true, search::Sums::Tracked);
+    let sa = search::local_search_with(&mut auto, &d, 5, true, search::Sums::Auto);
+    assert!(st.swaps > 0, "the instance must make the search swap");
+    assert_eq!(st, sa, "swaps, passes and the objective per pass");
+    (tracked, auto)
+}
+
+#[test]
+fn block_sums_give_the_authors_swaps() {
+    // Uneven chunk sizes (n not a multiple of k) and several chunk counts.
+    for (n, d, k, seed) in [(181, 12, 6, 1), (240, 8, 3, 2), (317, 24, 9, 3)] {
+        let sim = random_sim(n, d, seed);
+        let perm = split::permutation(n, seed, RngKind::ChaCha).unwrap();
+        let start = split::strip_anchor(&split::round_robin(&perm, k), 0);
+        assert!(
+            search::block_sums_apply(&start, &Dissimilarity(&sim)),
+            "n={n}: the block-sum search should apply"
+        );
+        let (tracked, auto) = both_bookkeepings(&sim, k, seed);
+        assert_eq!(tracked, auto, "n={n} k={k}: chunk lists");
+    }
+}
+
+#[test]
+fn block_sums_stand_aside_where_sums_would_round() {
+    let sim = random_sim(120, 8, 4);
+    let n = sim.n();
+    let start = split::strip_anchor(&split::round_robin(&(0..n).collect::<Vec<_>>(), 4), 0);
+    assert!(search::block_sums_apply(&start, &Dissimilarity(&sim)));
+    // One tiny positive similarity puts δ's last bits far below the sums' unit in the last
+    // place: sums of such δ's round, so their order matters and the authors' is kept.
+    let mut m = sim.matrix().to_vec();
+    m[5 * n + 7] = 1e-30;
+    m[7 * n + 5] = 1e-30;
+    let tiny = Similarity::from_matrix(m.clone(), n).unwrap();
+    assert!(!search::block_sums_apply(&start, &Dissimilarity(&tiny)));
+    // An asymmetric matrix: u_k1(g) is no longer a column sum of the block.
+    m[5 * n + 7] = 0.25;
+    m[7 * n + 5] = 0.5;
+    let asym = Similarity::from_matrix(m, n).unwrap();
+    assert!(!search::block_sums_apply(&start, &Dissimilarity(&asym)));
+    // Both still search, and as the authors' bookkeeping does.
+    for s in [&tiny, &asym] {
+        let (tracked, auto) = both_bookkeepings(s, 4, 5);
+        assert_eq!(tracked, auto);
+    }
+}
+
+fn adapter(name: &str, device_type: davggt::wgpu::DeviceType) -> davggt::wgpu::AdapterInfo {
+    davggt::wgpu::AdapterInfo {
+        name: name.into(),
+        vendor: 0,
+        device: 0,
+        device_type,
+        device_pci_bus_id: String::new(),
+        driver: String::new(),
+        driver_info: String::new(),
+        backend: davggt::wgpu::Backend::Vulkan,
+        subgroup_min_size: 0,
+        subgroup_max_size: 0,
+        transient_saves_memory: None,
+        limit_bucket: None,
+    }
+}
+
+#[test]
+fn the_similarity_runs_on_a_real_gpu_only() {
+    use davggt::partition::{SimilarityBackend, SimilarityRoute, similarity_route};
+    use davggt::wgpu::DeviceType;
+    // Software adapters run the kernel on the CPU's cores: the host sgemm is faster there.
+    for (name, kind) in [
+        ("llvmpipe (LLVM 15.0.6, 256 bits)", DeviceType::Cpu),
+        ("SwiftShader Device (Subzero)", DeviceType::Other),
+        ("Microsoft Basic Render Driver", DeviceType::Other),
+        ("Some software renderer", DeviceType::Cpu),
+    ] {
+        let a = adapter(name, kind);
+        assert_eq!(
+            similarity_route(Some(&a)),
+            SimilarityRoute::HostF32,
+            "{name}"
+        );
+    }
+    for (name, kind) in [
+        ("NVIDIA H100 80GB HBM3", DeviceType::DiscreteGpu),
+        ("Intel(R) Arc(tm) Graphics", DeviceType::IntegratedGpu),
+    ] {
+        let a = adapter(name, kind);
+        assert_eq!(
+            similarity_route(Some(&a)),
+            SimilarityRoute::GpuKernel,
+            "{name}"
+        );
+    }
+    assert_eq!(similarity_route(None), SimilarityRoute::HostF32);
+
+    // What the backends compute follows the route.
+    let raw = common::rand_vec(70 * 24, 11);
+    let desc = Descriptors::new(raw, 70, 24).unwrap();
+    let host = Similarity::from_descriptors_f32(desc.clone());
+    let cpu = common::host();
+    assert_eq!(
+        cpu.similarity(desc.clone()).unwrap().matrix(),
+        host.matrix()
+    );
+    if let Some(gpu) = common::gpu() {
+        let got = gpu.similarity(desc.clone()).unwrap();
+        match similarity_route(Some(&gpu.info)) {
+            SimilarityRoute::HostF32 => assert_eq!(got.matrix(), host.matrix()),
+            SimilarityRoute::GpuKernel => {
+                let kernel = Similarity::from_descriptors_gpu(&gpu, desc).unwrap();
+                assert_eq!(got.matrix(), kernel.matrix());
+            }
+        }
+    }
 }
