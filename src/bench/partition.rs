@@ -206,9 +206,10 @@ fn fixture_runs(dir: &Path) -> Result<()> {
         &std::fs::read(dir.join("reference.json")).context("reading reference.json")?,
     )?;
     println!("\n== the authors' runs (their initial splits, 5 seeds; best of 3 per run) ==");
+    println!("(tracked_cpu: the same search keeping the sums as the authors do, for comparison)");
     println!(
-        "{:<16} {:>4} {:>7} {:>10} {:>10} {:>10} {:>8} {:>8}",
-        "set", "c", "sums", "ours_cpu", "authors_ls", "authors_s", "x ls", "x wall"
+        "{:<16} {:>4} {:>7} {:>11} {:>10} {:>10} {:>10} {:>8} {:>8}",
+        "set", "c", "sums", "tracked_cpu", "ours_cpu", "authors_ls", "authors_s", "x ls", "x wall"
     );
     for set in ["traj_n300", "traj_n1000", "redundant_n1000", "traj_n3000"] {
         let desc = crate::io::tensorfile::read_one(
@@ -226,7 +227,7 @@ fn fixture_runs(dir: &Path) -> Result<()> {
             .context("reference.json: no runs")?;
         let runs = runs["runs"].as_array().context("runs.json: no runs")?;
         for c in [50u64, 100] {
-            let (mut ours, mut ls, mut wall, mut sums) = (0.0, 0.0, 0.0, "");
+            let (mut ours, mut tracked, mut ls, mut wall, mut sums) = (0.0, 0.0, 0.0, 0.0, "");
             for (run, r) in runs.iter().zip(refs) {
                 if run["chunk_size"].as_u64() != Some(c) {
                     continue;
@@ -240,22 +241,27 @@ fn fixture_runs(dir: &Path) -> Result<()> {
                 } else {
                     "tracked"
                 };
-                let mut best = f64::INFINITY;
-                for _ in 0..3 {
-                    let mut chunks = start.clone();
-                    let t = thread_cpu_s();
-                    partition::search::local_search(&mut chunks, &score, 5, false);
-                    best = best.min(thread_cpu_s() - t);
-                }
-                ours += best;
+                let best_of_3 = |how| {
+                    let mut best = f64::INFINITY;
+                    for _ in 0..3 {
+                        let mut chunks = start.clone();
+                        let t = thread_cpu_s();
+                        partition::search::local_search_with(&mut chunks, &score, 5, false, how);
+                        best = best.min(thread_cpu_s() - t);
+                    }
+                    best
+                };
+                ours += best_of_3(partition::search::Sums::Auto);
+                tracked += best_of_3(partition::search::Sums::Tracked);
                 ls += r["ls_s"].as_f64().unwrap_or(f64::NAN);
                 wall += r["wall_s"].as_f64().unwrap_or(f64::NAN);
             }
             println!(
-                "{:<16} {:>4} {:>7} {:>10.4} {:>10.3} {:>10.3} {:>7.1}x {:>7.1}x",
+                "{:<16} {:>4} {:>7} {:>11.4} {:>10.4} {:>10.3} {:>10.3} {:>7.1}x {:>7.1}x",
                 set,
                 c,
                 sums,
+                tracked,
                 ours,
                 ls,
                 wall,
