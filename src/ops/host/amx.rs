@@ -118,6 +118,9 @@ pub struct Packed {
     /// Rows (A) or columns (B), and the reduction length, before padding.
     pub len: usize,
     pub k: usize,
+    /// The left (A) layout: a tile line is one row's 32 k-values; else the right (B) one, a
+    /// line is a k pair of 16 columns.
+    left: bool,
 }
 
 /// `lines` zeroed lines, backed by huge pages where the kernel allows: the products walk
@@ -151,6 +154,7 @@ impl Packed {
             steps,
             len,
             k,
+            left: false,
         }
     }
 
@@ -227,9 +231,13 @@ pub fn unpack_rows(p: &Packed, c0: usize, c1: usize, out: &mut [f32]) {
         let c = c0 + ci;
         let (pair, tile, cc) = (c / 32, (c % 32) / TILE, c % TILE);
         for (kk, v) in col.iter_mut().enumerate() {
-            let (s, r, e) = (kk / 32, (kk % 32) / 2, kk % 2);
+            let s = kk / 32;
+            let (r, at) = if p.left {
+                (cc, kk % 32)
+            } else {
+                ((kk % 32) / 2, 2 * cc + kk % 2)
+            };
             let line = (pair * p.steps + s) * STEP + tile * TILE + r;
-            let at = 2 * cc + e;
             *v = widen(p.hi[line].0[at]) + p.lo.as_ref().map_or(0.0, |lo| widen(lo[line].0[at]));
         }
     }
@@ -265,6 +273,7 @@ fn pack_activations(x: &[f32], m: usize, k: usize, with_lo: bool, p: &mut Option
             steps,
             len: m,
             k,
+            left: true,
         });
     }
     let p = p.as_mut().unwrap();
@@ -587,7 +596,7 @@ unsafe fn product_block(
 }
 
 /// Packs a weight `w` `[m, k]` (row-major f32) as the A operand, for products where the weight
-/// is on the left (a convolution's `W · patches`).
+/// is on the left (a convolution's `W · patches`). `keep_lo` keeps the low halves.
 pub fn pack_left_weight(w: &[f32], m: usize, k: usize, keep_lo: bool) -> Packed {
     let mut p = None;
     pack_activations(w, m, k, keep_lo, &mut p);
@@ -617,6 +626,7 @@ fn pack_right_kmajor(
             steps,
             len: n,
             k,
+            left: false,
         });
     }
     let o = out.as_mut().unwrap();

@@ -191,6 +191,9 @@ impl Host {
     /// on first use; `None` when the convolution stays on the f32 route.
     fn packed_conv_weight<'a>(&self, w: &'a HostTensor) -> Option<&'a amx::Packed> {
         let slot = w.packed.as_ref()?;
+        if let Some(p) = slot.get() {
+            return Some(&p.packed);
+        }
         let precise = self.matmul == MatmulPrecision::Bf16x3;
         if precise && w.half_bits().is_some_and(|(_, bf16)| !bf16) {
             return None;
@@ -199,6 +202,7 @@ impl Host {
             let co = w.shape[0];
             let kk = w.numel() / co;
             let packed = amx::pack_left_weight(&w.values(), co, kk, precise);
+            w.release_mapped_pages();
             let live = self.bufs.count(packed.bytes());
             PackedWeight {
                 packed,
@@ -358,13 +362,26 @@ impl Backend for Host {
                 packed: Some(slot),
             });
         }
+        if let Some(slot) = self.pack_slot(shape) {
+            // A convolution weight `[co, ci, kh, kw]`: the left operand of its products, also
+            // held only as tiles (with its low halves, so its values read back at 16 bits).
+            let co = shape[0];
+            let kk = data.len() / co;
+            let packed = self.run(|| amx::pack_left_weight(data, co, kk, true));
+            let live = self.bufs.count(packed.bytes());
+            let _ = slot.set(PackedWeight {
+                packed,
+                _live: live,
+            });
+            return Ok(HostTensor {
+                store: Arc::new(Store::Tiles),
+                shape: shape.to_vec(),
+                packed: Some(slot),
+            });
+        }
         let mut v = pool::fresh(data.len());
         v.copy_from_slice(data);
-        let mut t = self.tensor(self.bufs.adopt(v), shape);
-        // A convolution weight keeps its f32 values (the f32 route and the layout ops read
-        // them) beside the tile copy made on its first convolution.
-        t.packed = self.pack_slot(shape);
-        Ok(t)
+        Ok(self.tensor(self.bufs.adopt(v), shape))
     }
 
     fn upload_mapped_weight(&self, w: &MappedWeight<'_>, shape: &[usize]) -> Result<HostTensor> {
