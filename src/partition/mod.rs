@@ -34,7 +34,6 @@
 //! descriptors' do), the sums come from the pair blocks in O(c) per swap; elsewhere the
 //! per-frame chunk sums `u_k(i)` are updated in O(N) per swap, as the authors do.
 
-mod block_search;
 pub mod refine;
 pub mod search;
 mod similarity;

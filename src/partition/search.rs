@@ -13,8 +13,10 @@
 //!
 //! When every sum the search forms is exact in float64 (δ of a symmetric float32 similarity
 //! whose entries are all multiples of one small power of two: [`Score::sums_exact`]), the order
-//! of the additions cannot change a single bit, and [`super::block_search`] keeps only the sums
+//! of the additions cannot change a single bit, and [`block_sums`] keeps only the sums
 //! a pair reads, from its block, in O(|F| + |G|) per swap instead of O(N).
+
+mod block_sums;
 
 /// A score matrix the search maximises within chunks. `U` must have a zero diagonal.
 pub trait Score {
@@ -407,7 +409,7 @@ fn search_body<S: Score>(
         return stats;
     }
     if blocks {
-        super::block_search::run(chunks, u, iters, track_objective, &mut stats);
+        block_sums::run(chunks, u, iters, track_objective, &mut stats);
     } else {
         tracked_sums(chunks, u, iters, track_objective, &mut stats);
     }

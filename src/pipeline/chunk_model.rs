@@ -98,3 +98,23 @@ pub trait ChunkModel {
     /// so what one stage pooled does not count against the next.
     fn release_device_memory(&mut self) {}
 }
+
+/// One chunk through the aggregator and heads from its tokens (`[S, patches, dim]` in chunk
+/// order), checked so the merge can index without panicking.
+pub fn run_chunk(
+    model: &mut dyn ChunkModel,
+    tokens: &EncodedFrames,
+    frames: &[usize],
+) -> Result<Vec<FramePrediction>> {
+    ensure!(
+        tokens.frames == frames.len(),
+        "{} frames of tokens for a chunk of {}",
+        tokens.frames,
+        frames.len()
+    );
+    let p = model.run_chunk_of(tokens, frames)?;
+    check_chunk(&p, frames.len(), model.image_size())?;
+    // As the authors' `empty_cache`: each chunk starts from the weights alone.
+    model.release_device_memory();
+    Ok(p)
+}

@@ -33,12 +33,10 @@ pub mod work;
 pub mod workers;
 
 pub use cache::{CacheStats, TokenCache, TokenDtype};
-pub use chunk_model::{ChunkModel, ChunkTracks, EncodedFrames};
+pub use chunk_model::{ChunkModel, ChunkTracks, EncodedFrames, run_chunk};
 pub use options::{AlignMode, PartitionMode, ReconstructOptions};
 pub use progress::{Event, Stage};
-pub use run::{
-    ChunkLayout, Planned, RunRecord, plan, reconstruct, reconstruct_on, run_chunk, select_anchors,
-};
+pub use run::{ChunkLayout, Planned, RunRecord, plan, reconstruct, reconstruct_on, select_anchors};
 pub use summary::Summary;
 pub use vggt_chunk_model::{ChunkBackend, FrameSource, MemoryFrames, VggtChunkModel};
 pub use workers::{ChunkDevices, ChunkWorker, DeviceReport, TokensOnly};

@@ -12,7 +12,7 @@ use anyhow::{Context, Result, ensure};
 use serde::{Deserialize, Serialize};
 
 use super::cache::{CacheStats, TokenCache};
-use super::chunk_model::{ChunkModel, EncodedFrames, check_chunk};
+use super::chunk_model::{ChunkModel, run_chunk};
 use super::merge::Merger;
 use super::options::{PartitionMode, ReconstructOptions};
 use super::progress::{Event, Stage};
@@ -148,26 +148,6 @@ impl Run<'_> {
     fn note(&mut self, s: String) {
         self.rep.note(s);
     }
-}
-
-/// One chunk through the aggregator and heads from its tokens (`[S, patches, dim]` in chunk
-/// order), checked so the merge can index without panicking.
-pub fn run_chunk(
-    model: &mut dyn ChunkModel,
-    tokens: &EncodedFrames,
-    frames: &[usize],
-) -> Result<Vec<FramePrediction>> {
-    ensure!(
-        tokens.frames == frames.len(),
-        "{} frames of tokens for a chunk of {}",
-        tokens.frames,
-        frames.len()
-    );
-    let p = model.run_chunk_of(tokens, frames)?;
-    check_chunk(&p, frames.len(), model.image_size())?;
-    // As the authors' `empty_cache`: each chunk starts from the weights alone.
-    model.release_device_memory();
-    Ok(p)
 }
 
 fn run_cached_chunk(

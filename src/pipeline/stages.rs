@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail, ensure};
 
-use super::chunk_model::ChunkModel;
+use super::chunk_model::{self, ChunkModel};
 use super::options::ReconstructOptions;
 use super::progress::{Event, Stage};
 use super::run::{self, Reporter};
@@ -155,8 +155,8 @@ pub fn run_work_chunk(
     let tokens = work.read_tokens(k, &m.token_sha256[k], frames.len())?;
     model.reset_peak_gpu_bytes();
     let t = Instant::now();
-    let p =
-        run::run_chunk(model, &tokens, &frames).with_context(|| format!("running chunk {k}"))?;
+    let p = chunk_model::run_chunk(model, &tokens, &frames)
+        .with_context(|| format!("running chunk {k}"))?;
     let seconds = t.elapsed().as_secs_f64();
     let meta = ChunkMeta {
         format: FORMAT.into(),

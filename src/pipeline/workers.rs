@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use super::cache::TokenCache;
 use super::chunk_model::ChunkModel;
-use super::run::run_chunk;
+use super::chunk_model::run_chunk;
 use super::vggt_chunk_model::FrameSource;
 use crate::scene::{FramePrediction, ImageSize};
 

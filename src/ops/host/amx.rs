@@ -118,9 +118,6 @@ pub struct Packed {
     /// Rows (A) or columns (B), and the reduction length, before padding.
     pub len: usize,
     pub k: usize,
-    /// The left (A) layout: a tile line is one row's 32 k-values; else the right (B) one, a
-    /// line is a k pair of 16 columns.
-    left: bool,
 }
 
 /// `lines` zeroed lines, backed by huge pages where the kernel allows: the products walk
@@ -154,7 +151,6 @@ impl Packed {
             steps,
             len,
             k,
-            left: false,
         }
     }
 
@@ -231,12 +227,7 @@ pub fn unpack_rows(p: &Packed, c0: usize, c1: usize, out: &mut [f32]) {
         let c = c0 + ci;
         let (pair, tile, cc) = (c / 32, (c % 32) / TILE, c % TILE);
         for (kk, v) in col.iter_mut().enumerate() {
-            let s = kk / 32;
-            let (r, at) = if p.left {
-                (cc, kk % 32)
-            } else {
-                ((kk % 32) / 2, 2 * cc + kk % 2)
-            };
+            let (s, r, at) = (kk / 32, (kk % 32) / 2, 2 * cc + kk % 2);
             let line = (pair * p.steps + s) * STEP + tile * TILE + r;
             *v = widen(p.hi[line].0[at]) + p.lo.as_ref().map_or(0.0, |lo| widen(lo[line].0[at]));
         }
@@ -273,7 +264,6 @@ fn pack_activations(x: &[f32], m: usize, k: usize, with_lo: bool, p: &mut Option
             steps,
             len: m,
             k,
-            left: true,
         });
     }
     let p = p.as_mut().unwrap();
@@ -593,145 +583,4 @@ unsafe fn product_block(
         let block = unsafe { std::slice::from_raw_parts(c, need * 16) };
         finish(r0, c0, nr, nc, block, ld);
     });
-}
-
-/// Packs a weight `w` `[m, k]` (row-major f32) as the A operand, for products where the weight
-/// is on the left (a convolution's `W · patches`). `keep_lo` keeps the low halves.
-pub fn pack_left_weight(w: &[f32], m: usize, k: usize, keep_lo: bool) -> Packed {
-    let mut p = None;
-    pack_activations(w, m, k, keep_lo, &mut p);
-    p.unwrap()
-}
-
-/// Packs `p` `[k, n]` (k rows of n values, row stride `ld`) as the B operand into `out`,
-/// reusing its lines when they are enough.
-fn pack_right_kmajor(
-    p: &[f32],
-    ld: usize,
-    k: usize,
-    n: usize,
-    with_lo: bool,
-    out: &mut Option<Packed>,
-) {
-    let (pairs, steps) = (n.div_ceil(32), k.div_ceil(32));
-    let lines = pairs * steps * STEP;
-    let fits = out.as_ref().is_some_and(|o| {
-        o.hi.len() >= lines && (!with_lo || o.lo.as_ref().is_some_and(|l| l.len() >= lines))
-    });
-    if !fits {
-        *out = Some(Packed {
-            hi: zeroed_lines(lines),
-            lo: with_lo.then(|| zeroed_lines(lines)),
-            pairs,
-            steps,
-            len: n,
-            k,
-            left: false,
-        });
-    }
-    let o = out.as_mut().unwrap();
-    (o.pairs, o.steps, o.len, o.k) = (pairs, steps, n, k);
-    let lo = o.lo.as_mut().filter(|_| with_lo).map(|l| &mut l[..]);
-    // SAFETY: AMX CPUs have AVX-512 (BW, VL).
-    unsafe { interleave_rows(p, ld, k, n, steps, &mut o.hi, lo) };
-}
-
-/// The B layout from k-major rows: each k pair's two rows split into bf16 halves, then
-/// interleaved as the tiles' (k, k + 1) pairs; rows past `k` and columns past `n` are zero.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
-unsafe fn interleave_rows(
-    p: &[f32],
-    ld: usize,
-    k: usize,
-    n: usize,
-    steps: usize,
-    hi: &mut [Line],
-    mut lo: Option<&mut [Line]>,
-) {
-    let width = n.div_ceil(32) * 32;
-    let mut halves = vec![0u16; 4 * width];
-    for s in 0..steps {
-        for r in 0..TILE {
-            let (h0, rest) = halves.split_at_mut(width);
-            let (h1, rest) = rest.split_at_mut(width);
-            let (l0, l1) = rest.split_at_mut(width);
-            for (e, (h, l)) in [(h0, l0), (h1, l1)].into_iter().enumerate() {
-                let kk = s * 32 + 2 * r + e;
-                if kk < k {
-                    for ((hv, lv), &v) in
-                        h.iter_mut().zip(l.iter_mut()).zip(&p[kk * ld..kk * ld + n])
-                    {
-                        (*hv, *lv) = split(v);
-                    }
-                    h[n..].fill(0);
-                    l[n..].fill(0);
-                } else {
-                    h.fill(0);
-                    l.fill(0);
-                }
-            }
-            let (h0, rest) = halves.split_at(width);
-            let (h1, rest) = rest.split_at(width);
-            let (l0, l1) = rest.split_at(width);
-            for t16 in 0..width / TILE {
-                let (pair, tile) = (t16 / 2, t16 % 2);
-                let line = (pair * steps + s) * STEP + tile * TILE + r;
-                let cols = t16 * TILE..(t16 + 1) * TILE;
-                let put = |dst: &mut Line, a: &[u16], b: &[u16]| {
-                    for (c, (&x, &y)) in a[cols.clone()].iter().zip(&b[cols.clone()]).enumerate() {
-                        dst.0[2 * c] = x;
-                        dst.0[2 * c + 1] = y;
-                    }
-                };
-                put(&mut hi[line], h0, h1);
-                if let Some(lo) = lo.as_deref_mut() {
-                    put(&mut lo[line], l0, l1);
-                }
-            }
-        }
-    }
-}
-
-#[cfg(not(target_arch = "x86_64"))]
-unsafe fn interleave_rows(
-    _p: &[f32],
-    _ld: usize,
-    _k: usize,
-    _n: usize,
-    _steps: usize,
-    _hi: &mut [Line],
-    _lo: Option<&mut [Line]>,
-) {
-    unreachable!("AMX is x86-64 only")
-}
-
-thread_local! {
-    static RIGHT_PACK: RefCell<Option<Packed>> = const { RefCell::new(None) };
-}
-
-/// `C[m×n] = A·P` for a left operand packed by [`pack_left_weight`] and `p` `[k, n]` (row
-/// stride `ld`), on this thread alone (the caller parallelises over its blocks), `finish` as
-/// in [`matmul`].
-pub fn matmul_left(a: &Packed, p: &[f32], ld: usize, n: usize, precise: bool, finish: &Finish<'_>) {
-    let k = a.k;
-    assert!(available(), "AMX tiles are not available");
-    debug_assert!(k == 0 || p.len() >= (k - 1) * ld + n);
-    #[cfg(target_arch = "x86_64")]
-    {
-        let precise = precise && a.has_lo();
-        let terms = if precise { Terms::Three } else { Terms::One };
-        let mut slot = RIGHT_PACK.with(|cell| cell.borrow_mut().take());
-        pack_right_kmajor(p, ld, k, n, precise, &mut slot);
-        let b = slot.as_ref().unwrap();
-        for i in (0..a.pairs).step_by(TASK_ROW_PAIRS) {
-            for j in (0..b.pairs).step_by(TASK_COL_PAIRS) {
-                let rows = i..(i + TASK_ROW_PAIRS).min(a.pairs);
-                let cols = j..(j + TASK_COL_PAIRS).min(b.pairs);
-                // SAFETY: AMX is available (checked above).
-                unsafe { product_block(terms, a, b, rows, cols, finish) };
-            }
-        }
-        RIGHT_PACK.with(|cell| *cell.borrow_mut() = slot);
-    }
 }

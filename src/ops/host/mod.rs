@@ -74,10 +74,6 @@ impl MatmulPrecision {
     }
 }
 
-/// Fewest rows a product needs to pack a memory-mapped weight into tiles: a few-row product
-/// alone does not pay for the packing.
-const AMX_MIN_ROWS: usize = 32;
-
 /// Options of the native CPU backend.
 #[derive(Debug, Clone, Default)]
 pub struct HostOptions {
@@ -148,21 +144,18 @@ impl Host {
     fn pack_slot(&self, shape: &[usize]) -> Option<Arc<OnceLock<PackedWeight>>> {
         let amx = matches!(self.matmul, MatmulPrecision::Bf16x3 | MatmulPrecision::Bf16);
         let matrix = shape.len() == 2 && shape[0] > 1 && shape[1] > 1;
-        let conv = shape.len() == 4 && shape[0] > 1;
-        (amx && (matrix || conv)).then(|| Arc::new(OnceLock::new()))
+        (amx && matrix).then(|| Arc::new(OnceLock::new()))
     }
 
-    /// `w`'s tile-layout copy for a product of `m` rows, packed now if this is its first; `None`
-    /// when the product stays on the f32 route.
-    fn packed_weight<'a>(&self, w: &'a HostTensor, m: usize) -> Option<&'a amx::Packed> {
+    /// `w`'s tile-layout copy, packed now if this is its first product; `None` when the
+    /// product stays on the f32 route.
+    fn packed_weight<'a>(&self, w: &'a HostTensor) -> Option<&'a amx::Packed> {
         let slot = w.packed.as_ref()?;
-        // Once packed, every product takes the tiles: a weight held only as tiles has no f32
-        // copy to read, and a few-row product is bound by reading the weight either way.
+        // Every product of a packable weight takes the tiles, few-row ones too (they are bound
+        // by reading the weight either way): a result must not depend on how many rows share
+        // the product, so frames batched differently give the same bits.
         if let Some(p) = slot.get() {
             return Some(&p.packed);
-        }
-        if m < AMX_MIN_ROWS {
-            return None;
         }
         let half = w.half_bits().map(|(_, bf16)| bf16);
         let precise = self.matmul == MatmulPrecision::Bf16x3;
@@ -177,31 +170,6 @@ impl Host {
                 let mut scratch = Vec::new();
                 w.rows(k, c0, c1, &mut scratch).to_vec()
             });
-            w.release_mapped_pages();
-            let live = self.bufs.count(packed.bytes());
-            PackedWeight {
-                packed,
-                _live: live,
-            }
-        });
-        Some(&p.packed)
-    }
-
-    /// A convolution weight `[co, ci, kh, kw]` as the left operand of its tile products, packed
-    /// on first use; `None` when the convolution stays on the f32 route.
-    fn packed_conv_weight<'a>(&self, w: &'a HostTensor) -> Option<&'a amx::Packed> {
-        let slot = w.packed.as_ref()?;
-        if let Some(p) = slot.get() {
-            return Some(&p.packed);
-        }
-        let precise = self.matmul == MatmulPrecision::Bf16x3;
-        if precise && w.half_bits().is_some_and(|(_, bf16)| !bf16) {
-            return None;
-        }
-        let p = slot.get_or_init(|| {
-            let co = w.shape[0];
-            let kk = w.numel() / co;
-            let packed = amx::pack_left_weight(&w.values(), co, kk, precise);
             w.release_mapped_pages();
             let live = self.bufs.count(packed.bytes());
             PackedWeight {
@@ -346,28 +314,11 @@ impl Backend for Host {
                 packed: self.pack_slot(shape),
             });
         }
-        if let Some(slot) = self.pack_slot(shape).filter(|_| shape.len() == 2) {
+        if let Some(slot) = self.pack_slot(shape) {
             // Straight to tiles, the f32 copy never made: the weight is held once.
             let (n, k) = (shape[0], shape[1]);
             let packed =
                 self.run(|| amx::pack_weight(n, k, true, &|c0, c1| data[c0 * k..c1 * k].to_vec()));
-            let live = self.bufs.count(packed.bytes());
-            let _ = slot.set(PackedWeight {
-                packed,
-                _live: live,
-            });
-            return Ok(HostTensor {
-                store: Arc::new(Store::Tiles),
-                shape: shape.to_vec(),
-                packed: Some(slot),
-            });
-        }
-        if let Some(slot) = self.pack_slot(shape) {
-            // A convolution weight `[co, ci, kh, kw]`: the left operand of its products, also
-            // held only as tiles (with its low halves, so its values read back at 16 bits).
-            let co = shape[0];
-            let kk = data.len() / co;
-            let packed = self.run(|| amx::pack_left_weight(data, co, kk, true));
             let live = self.bufs.count(packed.bytes());
             let _ = slot.set(PackedWeight {
                 packed,
@@ -469,7 +420,7 @@ impl Backend for Host {
                 (Epilogue::Residual { .. }, None) => unreachable!("residual read above"),
             };
             let mut out = self.out(m * n);
-            self.run(|| match self.packed_weight(w, m) {
+            self.run(|| match self.packed_weight(w) {
                 Some(p) => gemm::linear_amx(
                     &xv,
                     m,
@@ -698,18 +649,9 @@ impl Backend for Host {
                 padding,
             )?;
             let (ho, wo) = (s.ho, s.wo);
-            let (xv, bv) = (x.values(), b.map(|b| b.values()));
+            let (xv, wv, bv) = (x.values(), w.values(), b.map(|b| b.values()));
             let mut out = self.out(s.n * s.co * ho * wo);
-            match self.run(|| self.packed_conv_weight(w)) {
-                Some(wp) => {
-                    let precise = self.matmul == MatmulPrecision::Bf16x3;
-                    self.run(|| conv::conv2d_amx(&xv, wp, bv.as_deref(), s, precise, &mut out.data))
-                }
-                None => {
-                    let wv = w.values();
-                    self.run(|| conv::conv2d(&xv, &wv, bv.as_deref(), s, &mut out.data))
-                }
-            }
+            self.run(|| conv::conv2d(&xv, &wv, bv.as_deref(), s, &mut out.data));
             Ok(self.tensor(out, &[s.n, s.co, ho, wo]))
         })
     }

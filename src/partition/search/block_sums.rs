@@ -13,7 +13,7 @@
 //! score row at a time: each row of U is then read once while in cache, where pair-by-pair
 //! gathers would return to the same |C_k1| rows for every pair.
 
-use super::search::{Score, SearchStats, best_swap, pass_ends_search};
+use super::{Score, SearchStats, best_swap, pass_ends_search};
 
 /// Runs up to `iters` passes on anchor-free chunks (at least two), recording into `stats`.
 #[inline(always)]
