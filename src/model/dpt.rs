@@ -39,16 +39,33 @@ pub fn uv_embed(c: usize, h: usize, w: usize, aspect: f64) -> Vec<f32> {
     let omega: Vec<f64> = (0..q)
         .map(|k| 1.0 / 100f64.powf(k as f64 / q as f64))
         .collect();
+    // The first half of the channels depends on the column alone, the second on the row
+    // alone: the trigonometry per column and per row, then broadcast (the same values as
+    // per pixel, a thousandth of the calls at 518×392).
+    let along = |coords: &[f32], k: usize| -> [Vec<f32>; 2] {
+        let (sin, cos) = coords
+            .iter()
+            .map(|&t| {
+                let a = t as f64 * omega[k];
+                ((a.sin() as f32) * 0.1, (a.cos() as f32) * 0.1)
+            })
+            .unzip();
+        [sin, cos]
+    };
     let mut out = vec![0f32; c * h * w];
-    for y in 0..h {
-        for x in 0..w {
-            for k in 0..q {
-                let ax = xs[x] as f64 * omega[k];
-                let ay = ys[y] as f64 * omega[k];
-                let vals = [ax.sin(), ax.cos(), ay.sin(), ay.cos()];
-                for (blk, v) in vals.iter().enumerate() {
-                    out[((blk * q + k) * h + y) * w + x] = (*v as f32) * 0.1;
-                }
+    for k in 0..q {
+        let [sx, cx] = along(&xs, k);
+        let [sy, cy] = along(&ys, k);
+        for (blk, vals) in [(0, &sx), (1, &cx)] {
+            let plane = &mut out[(blk * q + k) * h * w..(blk * q + k + 1) * h * w];
+            plane
+                .chunks_exact_mut(w)
+                .for_each(|r| r.copy_from_slice(vals));
+        }
+        for (blk, vals) in [(2, &sy), (3, &cy)] {
+            let plane = &mut out[(blk * q + k) * h * w..(blk * q + k + 1) * h * w];
+            for (r, &v) in plane.chunks_exact_mut(w).zip(vals.iter()) {
+                r.fill(v);
             }
         }
     }
@@ -312,5 +329,49 @@ impl<B: Backend> DptHead<B> {
         let c = b.unary(&c, Unary::Expp1)?;
         let c = b.reshape(&c, &[n, h * w])?;
         Ok((v, c))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The separable [`uv_embed`] equals the embedding evaluated pixel by pixel, bit for bit.
+    #[test]
+    fn uv_embed_equals_the_per_pixel_formula() {
+        for (c, h, w) in [(64usize, 7usize, 9usize), (18, 1, 5), (8, 4, 1)] {
+            let aspect = w as f64 / h as f64;
+            let got = uv_embed(c, h, w, aspect);
+            let diag = (aspect * aspect + 1.0).sqrt();
+            let lin = |span: f64, n: usize, i: usize| -> f32 {
+                let start = (-span * (n as f64 - 1.0) / n as f64) as f32;
+                let end = (span * (n as f64 - 1.0) / n as f64) as f32;
+                if n == 1 {
+                    return start;
+                }
+                let step = (end - start) / (n - 1) as f32;
+                if i < n / 2 {
+                    start + step * i as f32
+                } else {
+                    end - step * (n - 1 - i) as f32
+                }
+            };
+            let q = c / 4;
+            for y in 0..h {
+                for x in 0..w {
+                    for k in 0..q {
+                        let omega = 1.0 / 100f64.powf(k as f64 / q as f64);
+                        let ax = lin(aspect / diag, w, x) as f64 * omega;
+                        let ay = lin(1.0 / diag, h, y) as f64 * omega;
+                        for (blk, v) in [ax.sin(), ax.cos(), ay.sin(), ay.cos()].iter().enumerate()
+                        {
+                            let at = ((blk * q + k) * h + y) * w + x;
+                            assert_eq!(got[at], (*v as f32) * 0.1, "{c}×{h}×{w} at {at}");
+                        }
+                    }
+                }
+            }
+            assert!(got[4 * q * h * w..].iter().all(|&v| v == 0.0));
+        }
     }
 }

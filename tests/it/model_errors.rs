@@ -163,7 +163,9 @@ fn permutation_of_frames_1_and_2_permutes_outputs_gpu() {
 
 /// Portrait input and an odd patch-grid width (the DPT's stride-2 ⌈·/2⌉ path); frame batching
 /// must not change results. `other` (the GPU) is compared with the CPU reference when given.
-fn check_odd_sizes<B: Backend>(b: &B, t: &Tiny, label: &str, cpu_ref: bool) {
+/// `cpu_ref`: compare with the reference backend too; `exact`: frames batched differently
+/// (DINO and DPT chunks of one frame) must give the same bits, not only close values.
+fn check_odd_sizes<B: Backend>(b: &B, t: &Tiny, label: &str, cpu_ref: bool, exact: bool) {
     let mut m = model(b, t);
     let cpu_model = cpu_ref.then(|| model(&Cpu, t));
     for (h, w) in [(112usize, 84usize), (70, 98)] {
@@ -195,7 +197,12 @@ fn check_odd_sizes<B: Backend>(b: &B, t: &Tiny, label: &str, cpu_ref: bool) {
             ("world_points", &chunked.world_points, &all.world_points),
             ("pose_enc_list", &chunked.pose_enc_list, &all.pose_enc_list),
         ] {
-            common::assert_close(&format!("{label} {h}x{w} chunked {name}"), a, e, 1e-5, 1e-6);
+            let what = format!("{label} {h}x{w} chunked {name}");
+            if exact {
+                assert!(a == e, "{what}: not the same bits as one batch");
+            } else {
+                common::assert_close(&what, a, e, 1e-5, 1e-6);
+            }
         }
         if let Some(cm) = &cpu_model {
             let r = run(&Cpu, cm, &data, &shape);
@@ -221,20 +228,32 @@ fn check_odd_sizes<B: Backend>(b: &B, t: &Tiny, label: &str, cpu_ref: bool) {
 #[test]
 fn odd_sizes_and_frame_batching_cpu() {
     let Some(t) = tiny() else { return };
-    check_odd_sizes(&Cpu, &t, "cpu", false);
+    check_odd_sizes(&Cpu, &t, "cpu", false, false);
 }
 
 #[test]
 fn odd_sizes_and_frame_batching_host_matches_cpu() {
     let Some(t) = tiny() else { return };
-    check_odd_sizes(&common::host(), &t, "host", true);
+    check_odd_sizes(&common::host(), &t, "host", true, true);
+}
+
+#[test]
+fn odd_sizes_and_frame_batching_host_f32_matches_cpu() {
+    let Some(t) = tiny() else { return };
+    let host = davggt::ops::host::Host::new(davggt::ops::host::HostOptions {
+        threads: Some(2),
+        matmul: davggt::ops::host::MatmulPrecision::F32,
+        ..Default::default()
+    })
+    .unwrap();
+    check_odd_sizes(&host, &t, "host f32", true, true);
 }
 
 #[test]
 fn odd_sizes_and_frame_batching_gpu_matches_cpu() {
     let Some(t) = tiny() else { return };
     let Some(g) = common::gpu() else { return };
-    check_odd_sizes(&g, &t, "gpu", true);
+    check_odd_sizes(&g, &t, "gpu", true, false);
 }
 
 /// `forward_from_tokens` with cached DINO tokens equals the full forward.

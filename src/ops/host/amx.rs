@@ -27,6 +27,8 @@ use std::sync::OnceLock;
 
 use rayon::prelude::*;
 
+use crate::ops::shapes::ConvDims;
+
 /// One 64-byte line: 32 bf16 values.
 #[repr(C, align(64))]
 #[derive(Clone, Copy)]
@@ -118,6 +120,9 @@ pub struct Packed {
     /// Rows (A) or columns (B), and the reduction length, before padding.
     pub len: usize,
     pub k: usize,
+    /// The left (A) layout: a tile line is one row's 32 k-values; else the right (B) one, a
+    /// line is a k pair of 16 columns.
+    left: bool,
 }
 
 /// `lines` zeroed lines, backed by huge pages where the kernel allows: the products walk
@@ -151,6 +156,7 @@ impl Packed {
             steps,
             len,
             k,
+            left: false,
         }
     }
 
@@ -227,7 +233,12 @@ pub fn unpack_rows(p: &Packed, c0: usize, c1: usize, out: &mut [f32]) {
         let c = c0 + ci;
         let (pair, tile, cc) = (c / 32, (c % 32) / TILE, c % TILE);
         for (kk, v) in col.iter_mut().enumerate() {
-            let (s, r, at) = (kk / 32, (kk % 32) / 2, 2 * cc + kk % 2);
+            let s = kk / 32;
+            let (r, at) = if p.left {
+                (cc, kk % 32)
+            } else {
+                ((kk % 32) / 2, 2 * cc + kk % 2)
+            };
             let line = (pair * p.steps + s) * STEP + tile * TILE + r;
             *v = widen(p.hi[line].0[at]) + p.lo.as_ref().map_or(0.0, |lo| widen(lo[line].0[at]));
         }
@@ -264,6 +275,7 @@ fn pack_activations(x: &[f32], m: usize, k: usize, with_lo: bool, p: &mut Option
             steps,
             len: m,
             k,
+            left: true,
         });
     }
     let p = p.as_mut().unwrap();
@@ -583,4 +595,394 @@ unsafe fn product_block(
         let block = unsafe { std::slice::from_raw_parts(c, need * 16) };
         finish(r0, c0, nr, nc, block, ld);
     });
+}
+
+/// Packs a weight `w` `[m, k]` (row-major f32) as the A operand, for products where the weight
+/// is on the left (a convolution's `W · patches`). `keep_lo` keeps the low halves.
+pub fn pack_left_weight(w: &[f32], m: usize, k: usize, keep_lo: bool) -> Packed {
+    let mut p = None;
+    pack_activations(w, m, k, keep_lo, &mut p);
+    p.unwrap()
+}
+
+/// Packs `p` `[k, n]` (k rows of n values, row stride `ld`) as the B operand into `out`,
+/// reusing its lines when they are enough.
+fn pack_right_kmajor(
+    p: &[f32],
+    ld: usize,
+    k: usize,
+    n: usize,
+    with_lo: bool,
+    out: &mut Option<Packed>,
+) {
+    let (pairs, steps) = (n.div_ceil(32), k.div_ceil(32));
+    right_slot(out, pairs, steps, n, k, with_lo);
+    let o = out.as_mut().unwrap();
+    let lo = o.lo.as_mut().filter(|_| with_lo).map(|l| &mut l[..]);
+    // SAFETY: AMX CPUs have AVX-512 (BW, VL).
+    unsafe { interleave_rows(p, ld, k, n, steps, &mut o.hi, lo) };
+}
+
+/// The B layout from k-major rows: each k pair's two rows split into bf16 halves, then
+/// interleaved as the tiles' (k, k + 1) pairs; rows past `k` and columns past `n` are zero.
+/// One line is 16 columns of two rows: two vector loads, the rounding of [`split`] on 16 lanes
+/// at once, and one 64-byte store per half (a scalar version of this was half of a DPT
+/// head's convolution time).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+unsafe fn interleave_rows(
+    p: &[f32],
+    ld: usize,
+    k: usize,
+    n: usize,
+    steps: usize,
+    hi: &mut [Line],
+    mut lo: Option<&mut [Line]>,
+) {
+    use std::arch::x86_64::*;
+    let groups = n.div_ceil(32) * 2;
+    let row = |kk: usize, c0: usize, mask: __mmask16| -> __m512 {
+        if kk < k && mask != 0 {
+            // SAFETY: the mask covers columns c0.. below n of row kk < k.
+            unsafe { _mm512_maskz_loadu_ps(mask, p.as_ptr().add(kk * ld + c0)) }
+        } else {
+            _mm512_setzero_ps()
+        }
+    };
+    for s in 0..steps {
+        for r in 0..TILE {
+            let k0 = s * 32 + 2 * r;
+            for g in 0..groups {
+                let c0 = g * TILE;
+                let cols = n.saturating_sub(c0).min(TILE);
+                let mask = ((1u32 << cols) - 1) as __mmask16;
+                let (va, vb) = (row(k0, c0, mask), row(k0 + 1, c0, mask));
+                let line = (g / 2 * steps + s) * STEP + g % 2 * TILE + r;
+                // SAFETY: `line` is inside the operand's pairs × steps × STEP lines.
+                unsafe { store_pair(va, vb, hi, lo.as_deref_mut(), line) };
+            }
+        }
+    }
+}
+
+/// One right-operand line (and its low halves): 16 columns of rows k (`va`) and k + 1
+/// (`vb`), split as [`split`] does on 16 lanes at once; lane c holds (k, c) in its low half
+/// and (k + 1, c) in its high half.
+///
+/// # Safety
+/// AVX-512 F/BW; `line` indexes `hi` (and `lo`).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+unsafe fn store_pair(
+    va: std::arch::x86_64::__m512,
+    vb: std::arch::x86_64::__m512,
+    hi: &mut [Line],
+    lo: Option<&mut [Line]>,
+    line: usize,
+) {
+    use std::arch::x86_64::*;
+    /// [`bf16`] of 16 lanes, the result in each lane's high half (the low half zero): the
+    /// bits of the bf16 value widened back to f32.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+    fn round(v: __m512) -> __m512i {
+        let b = _mm512_castps_si512(v);
+        let lsb = _mm512_and_si512(_mm512_srli_epi32::<16>(b), _mm512_set1_epi32(1));
+        let r = _mm512_add_epi32(b, _mm512_add_epi32(lsb, _mm512_set1_epi32(0x7fff)));
+        let r = _mm512_and_si512(r, _mm512_set1_epi32(0xffff_0000u32 as i32));
+        let nan = _mm512_cmp_ps_mask::<_CMP_UNORD_Q>(v, v);
+        _mm512_mask_mov_epi32(r, nan, _mm512_set1_epi32(0x7fc0_0000))
+    }
+    let pack = |a: __m512i, b: __m512i| _mm512_or_si512(_mm512_srli_epi32::<16>(a), b);
+    let (ha, hb) = (round(va), round(vb));
+    assert!(line < hi.len());
+    // SAFETY: checked above; a line is 64 bytes.
+    unsafe { _mm512_storeu_si512(hi.as_mut_ptr().add(line) as *mut _, pack(ha, hb)) };
+    if let Some(lo) = lo {
+        let la = round(_mm512_sub_ps(va, _mm512_castsi512_ps(ha)));
+        let lb = round(_mm512_sub_ps(vb, _mm512_castsi512_ps(hb)));
+        assert!(line < lo.len());
+        // SAFETY: as above.
+        unsafe { _mm512_storeu_si512(lo.as_mut_ptr().add(line) as *mut _, pack(la, lb)) };
+    }
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+unsafe fn interleave_rows(
+    _p: &[f32],
+    _ld: usize,
+    _k: usize,
+    _n: usize,
+    _steps: usize,
+    _hi: &mut [Line],
+    _lo: Option<&mut [Line]>,
+) {
+    unreachable!("AMX is x86-64 only")
+}
+
+thread_local! {
+    static RIGHT_PACK: RefCell<Option<Packed>> = const { RefCell::new(None) };
+}
+
+/// `C[m×n] = A·P` for a left operand packed by [`pack_left_weight`] and `p` `[k, n]` (row
+/// stride `ld`), on this thread alone (the caller parallelises over its blocks), `finish` as
+/// in [`matmul`].
+pub fn matmul_left(a: &Packed, p: &[f32], ld: usize, n: usize, precise: bool, finish: &Finish<'_>) {
+    let k = a.k;
+    debug_assert!(k == 0 || p.len() >= (k - 1) * ld + n);
+    product_left(a, precise, finish, |with_lo, slot| {
+        pack_right_kmajor(p, ld, k, n, with_lo, slot)
+    });
+}
+
+/// `C = A·patches` for a convolution whose weight `a` was packed by [`pack_left_weight`]: the
+/// patches of output rows `y0..y1` of one image `x` `[ci, h, w]` are gathered straight into
+/// the right operand's tile layout (no f32 patch matrix between), on this thread alone.
+pub fn conv_left(
+    a: &Packed,
+    x: &[f32],
+    s: ConvDims,
+    y0: usize,
+    y1: usize,
+    precise: bool,
+    finish: &Finish<'_>,
+) {
+    debug_assert_eq!(a.k, s.ci * s.kh * s.kw);
+    debug_assert!(x.len() >= s.ci * s.h * s.w);
+    product_left(a, precise, finish, |with_lo, slot| {
+        pack_patches_right(x, s, y0, y1, with_lo, slot)
+    });
+}
+
+/// The products of a left operand with a right one that `pack` writes into this thread's
+/// reused buffer (`pack(with_lo, slot)`).
+fn product_left(
+    a: &Packed,
+    precise: bool,
+    finish: &Finish<'_>,
+    pack: impl FnOnce(bool, &mut Option<Packed>),
+) {
+    assert!(available(), "AMX tiles are not available");
+    #[cfg(target_arch = "x86_64")]
+    {
+        let precise = precise && a.has_lo();
+        let terms = if precise { Terms::Three } else { Terms::One };
+        let mut slot = RIGHT_PACK.with(|cell| cell.borrow_mut().take());
+        pack(precise, &mut slot);
+        let b = slot.as_ref().unwrap();
+        debug_assert_eq!(a.steps, b.steps);
+        for i in (0..a.pairs).step_by(TASK_ROW_PAIRS) {
+            for j in (0..b.pairs).step_by(TASK_COL_PAIRS) {
+                let rows = i..(i + TASK_ROW_PAIRS).min(a.pairs);
+                let cols = j..(j + TASK_COL_PAIRS).min(b.pairs);
+                // SAFETY: AMX is available (checked above).
+                unsafe { product_block(terms, a, b, rows, cols, finish) };
+            }
+        }
+        RIGHT_PACK.with(|cell| *cell.borrow_mut() = slot);
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = (a, precise, finish, pack);
+    }
+}
+
+/// A right operand of `lines` lines (`pairs` column pairs, `steps` k-steps of a reduction of
+/// `k`) in `out`, its buffers reused when they are large enough.
+fn right_slot(
+    out: &mut Option<Packed>,
+    pairs: usize,
+    steps: usize,
+    len: usize,
+    k: usize,
+    with_lo: bool,
+) {
+    let lines = pairs * steps * STEP;
+    let fits = out.as_ref().is_some_and(|o| {
+        o.hi.len() >= lines && (!with_lo || o.lo.as_ref().is_some_and(|l| l.len() >= lines))
+    });
+    if !fits {
+        *out = Some(Packed {
+            hi: zeroed_lines(lines),
+            lo: with_lo.then(|| zeroed_lines(lines)),
+            pairs,
+            steps,
+            len,
+            k,
+            left: false,
+        });
+    }
+    let o = out.as_mut().unwrap();
+    (o.pairs, o.steps, o.len, o.k) = (pairs, steps, len, k);
+}
+
+/// The patches of output rows `y0..y1` of image `x` `[ci, h, w]` as the right operand: k is
+/// (channel, kernel row, kernel column), a column is an output pixel, zeros outside the
+/// input (padding) and past the reduction and the pixels.
+fn pack_patches_right(
+    x: &[f32],
+    s: ConvDims,
+    y0: usize,
+    y1: usize,
+    with_lo: bool,
+    out: &mut Option<Packed>,
+) {
+    let np = (y1 - y0) * s.wo;
+    let k = s.ci * s.kh * s.kw;
+    let (pairs, steps) = (np.div_ceil(32), k.div_ceil(32));
+    right_slot(out, pairs, steps, np, k, with_lo);
+    let o = out.as_mut().unwrap();
+    // For each group of 16 pixels and kernel tap: the offset of each pixel's input value in a
+    // channel plane, and which pixels have one (the rest are padding).
+    let taps = s.kh * s.kw;
+    let groups = pairs * 2;
+    let mut offsets = vec![[0i32; TILE]; groups * taps];
+    let mut masks = vec![0u16; groups * taps];
+    for g in 0..groups {
+        for t in 0..taps {
+            let (dy, dx) = (t / s.kw, t % s.kw);
+            let (mut off, mut mask) = ([0i32; TILE], 0u16);
+            for (c, o) in off.iter_mut().enumerate() {
+                let p = g * TILE + c;
+                if p >= np {
+                    continue;
+                }
+                let (oy, ox) = (y0 + p / s.wo, p % s.wo);
+                let iy = (oy * s.stride + dy) as isize - s.padding as isize;
+                let ix = (ox * s.stride + dx) as isize - s.padding as isize;
+                if (0..s.h as isize).contains(&iy) && (0..s.w as isize).contains(&ix) {
+                    *o = (iy as usize * s.w + ix as usize) as i32;
+                    mask |= 1 << c;
+                }
+            }
+            offsets[g * taps + t] = off;
+            masks[g * taps + t] = mask;
+        }
+    }
+    let lo = o.lo.as_mut().filter(|_| with_lo).map(|l| &mut l[..]);
+    // SAFETY: AMX CPUs have AVX-512 (F, BW, VL); every gathered offset lies inside a plane.
+    unsafe {
+        gather_rows(
+            x,
+            s.h * s.w,
+            k,
+            taps,
+            steps,
+            &offsets,
+            &masks,
+            &mut o.hi,
+            lo,
+        )
+    };
+}
+
+/// [`interleave_rows`] for rows gathered by [`pack_patches_right`]'s offsets: row `kk` is
+/// channel `kk / taps`, tap `kk % taps`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn gather_rows(
+    x: &[f32],
+    plane: usize,
+    k: usize,
+    taps: usize,
+    steps: usize,
+    offsets: &[[i32; TILE]],
+    masks: &[u16],
+    hi: &mut [Line],
+    mut lo: Option<&mut [Line]>,
+) {
+    use std::arch::x86_64::*;
+    let groups = masks.len() / taps;
+    let row = |kk: usize, g: usize| -> __m512 {
+        if kk >= k {
+            return _mm512_setzero_ps();
+        }
+        let (c, t) = (kk / taps, kk % taps);
+        let at = g * taps + t;
+        // SAFETY: the offsets of the set lanes lie inside channel c's plane.
+        unsafe {
+            let idx = _mm512_loadu_si512(offsets[at].as_ptr() as *const _);
+            _mm512_mask_i32gather_ps::<4>(
+                _mm512_setzero_ps(),
+                masks[at],
+                idx,
+                x.as_ptr().add(c * plane) as *const _,
+            )
+        }
+    };
+    for s in 0..steps {
+        for r in 0..TILE {
+            let k0 = s * 32 + 2 * r;
+            for g in 0..groups {
+                let (va, vb) = (row(k0, g), row(k0 + 1, g));
+                let line = (g / 2 * steps + s) * STEP + g % 2 * TILE + r;
+                // SAFETY: `line` is inside the operand's pairs × steps × STEP lines.
+                unsafe { store_pair(va, vb, hi, lo.as_deref_mut(), line) };
+            }
+        }
+    }
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+#[allow(clippy::too_many_arguments)]
+unsafe fn gather_rows(
+    _x: &[f32],
+    _plane: usize,
+    _k: usize,
+    _taps: usize,
+    _steps: usize,
+    _offsets: &[[i32; TILE]],
+    _masks: &[u16],
+    _hi: &mut [Line],
+    _lo: Option<&mut [Line]>,
+) {
+    unreachable!("AMX is x86-64 only")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The vector B packing equals the scalar [`split`] of every value, lane by lane, with
+    /// zeros past k and n: odd sizes, ties in the rounding, NaN, negatives.
+    #[test]
+    fn right_packing_matches_the_scalar_split() {
+        if !available() {
+            eprintln!("SKIP: this CPU (or OS) offers no AMX bf16 tiles");
+            return;
+        }
+        let (k, n, ld) = (37usize, 45usize, 50usize);
+        let mut p: Vec<f32> = (0..k * ld)
+            .map(|i| ((i as f32) * 0.37).sin() * 10f32.powi((i % 7) as i32 - 3))
+            .collect();
+        p[3] = f32::NAN;
+        p[ld + 4] = f32::from_bits(0x3f80_8000); // a tie: rounds to even
+        p[2 * ld + 5] = f32::from_bits(0x3f81_8000);
+        p[3 * ld + 6] = -0.0;
+        let mut out = None;
+        // A smaller product first: the reused buffer must be fully rewritten.
+        pack_right_kmajor(&p, ld, 5, 7, true, &mut out);
+        pack_right_kmajor(&p, ld, k, n, true, &mut out);
+        let o = out.unwrap();
+        let steps = k.div_ceil(32);
+        for c in 0..n.div_ceil(32) * 32 {
+            for kk in 0..steps * 32 {
+                let (pair, tile, cc) = (c / 32, (c % 32) / TILE, c % TILE);
+                let (s, r, at) = (kk / 32, (kk % 32) / 2, 2 * cc + kk % 2);
+                let line = (pair * steps + s) * STEP + tile * TILE + r;
+                let (h, l) = if kk < k && c < n {
+                    split(p[kk * ld + c])
+                } else {
+                    (0, 0)
+                };
+                assert_eq!(o.hi[line].0[at], h, "hi of k {kk}, column {c}");
+                assert_eq!(
+                    o.lo.as_ref().unwrap()[line].0[at],
+                    l,
+                    "lo of k {kk}, column {c}"
+                );
+            }
+        }
+    }
 }

@@ -5,6 +5,7 @@
 
 use rayon::prelude::*;
 
+use super::amx;
 use super::gemm::{SyncPtr, sgemm, with_scratch};
 use crate::ops::shapes::ConvDims;
 
@@ -78,6 +79,51 @@ pub fn conv2d(x: &[f32], w: &[f32], b: Option<&[f32]>, s: ConvDims, out: &mut [f
                 let seg = unsafe { std::slice::from_raw_parts_mut(out_ptr.add(o * hw_out), np) };
                 seg.iter_mut().for_each(|v| *v += bo);
             }
+        }
+    });
+}
+
+/// [`conv2d`] on AMX tiles with the weight `[co, ci·kh·kw]` packed by
+/// [`amx::pack_left_weight`]; `precise` asks for the bf16x3 sum.
+pub fn conv2d_amx(
+    x: &[f32],
+    w: &amx::Packed,
+    b: Option<&[f32]>,
+    s: ConvDims,
+    precise: bool,
+    out: &mut [f32],
+) {
+    let (ho, wo) = (s.ho, s.wo);
+    let hw_out = ho * wo;
+    let rb = rows_per_block(wo);
+    let blocks = ho.div_ceil(rb);
+    let direct = s.kh == 1 && s.kw == 1 && s.stride == 1 && s.padding == 0;
+    let dst = SyncPtr(out.as_mut_ptr());
+    (0..s.n * blocks).into_par_iter().for_each(|t| {
+        let (img, blk) = (t / blocks, t % blocks);
+        let (y0, y1) = (blk * rb, ((blk + 1) * rb).min(ho));
+        let np = (y1 - y0) * wo;
+        let p0 = y0 * wo;
+        let xi = &x[img * s.ci * s.h * s.w..(img + 1) * s.ci * s.h * s.w];
+        let finish = |r0: usize, c0: usize, rows: usize, cols: usize, block: &[f32], ld: usize| {
+            let d = dst;
+            for i in 0..rows {
+                let o = r0 + i;
+                // SAFETY: this task writes columns p0..p0+np of every output channel of image
+                // `img`; the block covers channels r0.. and columns c0.. of them.
+                let seg = unsafe {
+                    std::slice::from_raw_parts_mut(d.at((img * s.co + o) * hw_out + p0 + c0), cols)
+                };
+                seg.copy_from_slice(&block[i * ld..i * ld + cols]);
+                if let Some(b) = b {
+                    seg.iter_mut().for_each(|v| *v += b[o]);
+                }
+            }
+        };
+        if direct {
+            amx::matmul_left(w, &xi[p0..], s.h * s.w, np, precise, &finish);
+        } else {
+            amx::conv_left(w, xi, s, y0, y1, precise, &finish);
         }
     });
 }

@@ -34,8 +34,16 @@ impl SyncPtr {
     }
 }
 
+/// Longest reduction one `gemm` call gets. The crate picks its own k blocking from m and n
+/// too (a fixed 512 for outputs of at most 64×64, a cache model above), so the order in which
+/// an element's products are summed would depend on how many rows share the call; cut into
+/// pieces of at most this length, the crate keeps each piece whole and the order depends on k
+/// alone. Frames batched differently then give the same bits.
+const K_PIECE: usize = 512;
+
 /// `dst[i, j] (+)= Σ_p a[i·a_rs + p·a_cs] · b[p·b_rs + j·b_cs]` for an `m×n` destination with
-/// row stride `ldd`.
+/// row stride `ldd`. An element's value depends only on its row of `a`, its column of `b` and
+/// k, not on m or n.
 ///
 /// # Safety
 /// Every index the shapes and strides describe must lie inside its allocation, and `dst` must
@@ -66,28 +74,110 @@ pub unsafe fn sgemm(
         }
         return;
     }
-    unsafe {
-        gemm::gemm(
-            m,
-            n,
-            k,
-            dst,
-            1,
-            ldd as isize,
-            accumulate,
-            a,
-            a_cs as isize,
-            a_rs as isize,
-            b,
-            b_cs as isize,
-            b_rs as isize,
-            1.0f32,
-            1.0f32,
-            false,
-            false,
-            false,
-            gemm::Parallelism::None,
-        )
+    // The crate sums a lone row or column (its matrix-vector route) and outputs of at most
+    // 16×16 (its dot-product route) in other orders than its matrix route. Such a product is
+    // grown into a matrix one: a lone column repeated (stride 0), rows of zeros added (a
+    // copy of `a`), computed into a scratch block. (k ≤ 2 has a route of its own whatever
+    // the shape, so it needs nothing.)
+    let n2 = n.max(2);
+    let m2 = if m.max(2) * n2 <= 256 {
+        256 / n2 + 1
+    } else {
+        m.max(2)
+    };
+    if k > 2 && (m2 != m || n2 != n) {
+        let (mut a2, a2_rs, a2_cs) = (Vec::new(), a_rs, a_cs);
+        let (a2_ptr, a2_rs, a2_cs) = if m == 1 && m2 == 2 {
+            (a, 0, a2_cs)
+        } else if m2 == m {
+            (a, a2_rs, a2_cs)
+        } else {
+            a2.resize(m2 * k, 0.0);
+            for i in 0..m {
+                for (p, v) in a2[i * k..(i + 1) * k].iter_mut().enumerate() {
+                    *v = unsafe { *a.add(i * a_rs + p * a_cs) };
+                }
+            }
+            (a2.as_ptr(), k, 1)
+        };
+        let b_cs2 = if n == 1 { 0 } else { b_cs };
+        let mut tmp = vec![0.0f32; m2 * n2];
+        if accumulate {
+            for i in 0..m {
+                for j in 0..n {
+                    tmp[i * n2 + j] = unsafe { *dst.add(i * ldd + j) };
+                }
+            }
+        }
+        unsafe {
+            sgemm_pieces(
+                m2,
+                n2,
+                k,
+                tmp.as_mut_ptr(),
+                n2,
+                accumulate,
+                a2_ptr,
+                a2_rs,
+                a2_cs,
+                b,
+                b_rs,
+                b_cs2,
+            )
+        };
+        for i in 0..m {
+            for j in 0..n {
+                unsafe { *dst.add(i * ldd + j) = tmp[i * n2 + j] };
+            }
+        }
+        return;
+    }
+    unsafe { sgemm_pieces(m, n, k, dst, ldd, accumulate, a, a_rs, a_cs, b, b_rs, b_cs) }
+}
+
+/// [`sgemm`] for k ≥ 1 and a product the crate runs on its matrix route, k in pieces of
+/// equal length (at most [`K_PIECE`]), each added to the last.
+#[allow(clippy::too_many_arguments)]
+unsafe fn sgemm_pieces(
+    m: usize,
+    n: usize,
+    k: usize,
+    dst: *mut f32,
+    ldd: usize,
+    accumulate: bool,
+    a: *const f32,
+    a_rs: usize,
+    a_cs: usize,
+    b: *const f32,
+    b_rs: usize,
+    b_cs: usize,
+) {
+    let piece = k.div_ceil(k.div_ceil(K_PIECE));
+    for p0 in (0..k).step_by(piece) {
+        let kp = piece.min(k - p0);
+        unsafe {
+            gemm::gemm(
+                m,
+                n,
+                kp,
+                dst,
+                1,
+                ldd as isize,
+                accumulate || p0 > 0,
+                a.add(p0 * a_cs),
+                a_cs as isize,
+                a_rs as isize,
+                b.add(p0 * b_rs),
+                b_cs as isize,
+                b_rs as isize,
+                1.0f32,
+                1.0f32,
+                false,
+                false,
+                false,
+                gemm::Parallelism::None,
+            )
+        }
     }
 }
 
@@ -231,6 +321,98 @@ pub fn linear_amx(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Plain-loop `a[m×k] · b[k×n]` (both row-major) in f64.
+    fn reference(a: &[f32], b: &[f32], m: usize, k: usize, n: usize) -> Vec<f32> {
+        let mut out = vec![0.0; m * n];
+        for i in 0..m {
+            for j in 0..n {
+                let s: f64 = (0..k)
+                    .map(|p| a[i * k + p] as f64 * b[p * n + j] as f64)
+                    .sum();
+                out[i * n + j] = s as f32;
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn sgemm_rows_do_not_depend_on_the_batch() {
+        let rand = |len: usize, seed: u64| {
+            let mut s = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (0..len)
+                .map(|_| {
+                    s = s
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+                })
+                .collect::<Vec<_>>()
+        };
+        // Shapes of every route the crate has: matrix-vector (one row or column), dot products
+        // (outputs of at most 16×16), its small-matrix and cache-model blockings (k past 512),
+        // and k ≤ 2.
+        for (m, k, n) in [
+            (70, 768, 16),
+            (9, 1500, 3),
+            (5, 100, 1),
+            (130, 513, 37),
+            (3, 2, 5),
+            (65, 4100, 70),
+        ] {
+            let a = rand(m * k, (m * k) as u64);
+            let b = rand(k * n, (k * n) as u64 + 1);
+            let run = |r0: usize, r1: usize, accumulate: bool| {
+                let mut out = vec![0.5f32; (r1 - r0) * n];
+                // SAFETY: a is m×k, b is k×n, out is (r1−r0)×n, all row-major.
+                unsafe {
+                    sgemm(
+                        r1 - r0,
+                        n,
+                        k,
+                        out.as_mut_ptr(),
+                        n,
+                        accumulate,
+                        a.as_ptr().add(r0 * k),
+                        k,
+                        1,
+                        b.as_ptr(),
+                        n,
+                        1,
+                    )
+                };
+                out
+            };
+            let all = run(0, m, false);
+            let want = reference(&a, &b, m, k, n);
+            for (i, (g, w)) in all.iter().zip(&want).enumerate() {
+                let tol = 1e-5 * (k as f32).sqrt() * (1.0 + w.abs());
+                assert!((g - w).abs() <= tol, "{m}×{k}×{n} [{i}]: {g} vs {w}");
+            }
+            let acc = run(0, m, true);
+            for (x, y) in acc.iter().zip(&all) {
+                assert!(
+                    (x - (y + 0.5)).abs() <= 1e-5 * (1.0 + y.abs()),
+                    "{m}×{k}×{n} accumulate"
+                );
+            }
+            // Every row alone and in uneven sub-batches: the same bits as in the whole batch.
+            for (r0, r1) in [
+                (0, 1),
+                (m - 1, m),
+                (m / 3, m),
+                (1.min(m - 1), (m / 2).max(2).min(m)),
+            ] {
+                let part = run(r0, r1, false);
+                assert!(
+                    part == all[r0 * n..r1 * n],
+                    "{m}×{k}×{n}: rows {r0}..{r1} alone differ from the batch"
+                );
+            }
+        }
+    }
 
     #[test]
     fn task_grid_covers_small_and_wide_outputs() {

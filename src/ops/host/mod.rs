@@ -144,7 +144,8 @@ impl Host {
     fn pack_slot(&self, shape: &[usize]) -> Option<Arc<OnceLock<PackedWeight>>> {
         let amx = matches!(self.matmul, MatmulPrecision::Bf16x3 | MatmulPrecision::Bf16);
         let matrix = shape.len() == 2 && shape[0] > 1 && shape[1] > 1;
-        (amx && matrix).then(|| Arc::new(OnceLock::new()))
+        let conv = shape.len() == 4 && shape[0] > 1;
+        (amx && (matrix || conv)).then(|| Arc::new(OnceLock::new()))
     }
 
     /// `w`'s tile-layout copy, packed now if this is its first product; `None` when the
@@ -170,6 +171,31 @@ impl Host {
                 let mut scratch = Vec::new();
                 w.rows(k, c0, c1, &mut scratch).to_vec()
             });
+            w.release_mapped_pages();
+            let live = self.bufs.count(packed.bytes());
+            PackedWeight {
+                packed,
+                _live: live,
+            }
+        });
+        Some(&p.packed)
+    }
+
+    /// A convolution weight `[co, ci, kh, kw]` as the left operand of its tile products, packed
+    /// on first use; `None` when the convolution stays on the f32 route.
+    fn packed_conv_weight<'a>(&self, w: &'a HostTensor) -> Option<&'a amx::Packed> {
+        let slot = w.packed.as_ref()?;
+        if let Some(p) = slot.get() {
+            return Some(&p.packed);
+        }
+        let precise = self.matmul == MatmulPrecision::Bf16x3;
+        if precise && w.half_bits().is_some_and(|(_, bf16)| !bf16) {
+            return None;
+        }
+        let p = slot.get_or_init(|| {
+            let co = w.shape[0];
+            let kk = w.numel() / co;
+            let packed = amx::pack_left_weight(&w.values(), co, kk, precise);
             w.release_mapped_pages();
             let live = self.bufs.count(packed.bytes());
             PackedWeight {
@@ -314,11 +340,28 @@ impl Backend for Host {
                 packed: self.pack_slot(shape),
             });
         }
-        if let Some(slot) = self.pack_slot(shape) {
+        if let Some(slot) = self.pack_slot(shape).filter(|_| shape.len() == 2) {
             // Straight to tiles, the f32 copy never made: the weight is held once.
             let (n, k) = (shape[0], shape[1]);
             let packed =
                 self.run(|| amx::pack_weight(n, k, true, &|c0, c1| data[c0 * k..c1 * k].to_vec()));
+            let live = self.bufs.count(packed.bytes());
+            let _ = slot.set(PackedWeight {
+                packed,
+                _live: live,
+            });
+            return Ok(HostTensor {
+                store: Arc::new(Store::Tiles),
+                shape: shape.to_vec(),
+                packed: Some(slot),
+            });
+        }
+        if let Some(slot) = self.pack_slot(shape) {
+            // A convolution weight `[co, ci, kh, kw]`: the left operand of its products, also
+            // held only as tiles (with its low halves, so its values read back at 16 bits).
+            let co = shape[0];
+            let kk = data.len() / co;
+            let packed = self.run(|| amx::pack_left_weight(data, co, kk, true));
             let live = self.bufs.count(packed.bytes());
             let _ = slot.set(PackedWeight {
                 packed,
@@ -649,9 +692,18 @@ impl Backend for Host {
                 padding,
             )?;
             let (ho, wo) = (s.ho, s.wo);
-            let (xv, wv, bv) = (x.values(), w.values(), b.map(|b| b.values()));
+            let (xv, bv) = (x.values(), b.map(|b| b.values()));
             let mut out = self.out(s.n * s.co * ho * wo);
-            self.run(|| conv::conv2d(&xv, &wv, bv.as_deref(), s, &mut out.data));
+            match self.run(|| self.packed_conv_weight(w)) {
+                Some(wp) => {
+                    let precise = self.matmul == MatmulPrecision::Bf16x3;
+                    self.run(|| conv::conv2d_amx(&xv, wp, bv.as_deref(), s, precise, &mut out.data))
+                }
+                None => {
+                    let wv = w.values();
+                    self.run(|| conv::conv2d(&xv, &wv, bv.as_deref(), s, &mut out.data))
+                }
+            }
             Ok(self.tensor(out, &[s.n, s.co, ho, wo]))
         })
     }

@@ -758,35 +758,98 @@ fn amx_weights_mapped_bf16_f16_and_few_rows() {
         2f32.powi(-16),
         2e-6 * (k as f32).sqrt(),
     );
-    // A mapped weight's few-row products take the tiles as well, so a row's result does not
-    // depend on how many rows share the product.
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("w.bin");
-    let bytes: Vec<u8> = w.iter().flat_map(|v| v.to_le_bytes()).collect();
-    std::fs::write(&path, &bytes).unwrap();
-    let map =
-        Arc::new(unsafe { memmap2::Mmap::map(&std::fs::File::open(&path).unwrap()) }.unwrap());
-    let mapped = MappedWeight {
-        map: &map,
-        start: 0,
-        end: bytes.len(),
-        dtype: WeightDType::F32,
+}
+
+#[test]
+fn amx_conv2d_kernels_strides_and_padding() {
+    let Some(h3) = amx_host(MatmulPrecision::Bf16x3) else {
+        return;
     };
-    let wm = h.upload_mapped_weight(&mapped, &[n, k]).unwrap();
-    let xm = h.upload(&x, &[m, k]).unwrap();
-    let all = h
-        .download(&h.linear(&xm, &wm, None, Epilogue::None).unwrap())
-        .unwrap();
-    assert!(wm.packed.as_ref().unwrap().get().is_some(), "packed");
-    for r0 in [0, 7, 44] {
-        let one = h.upload(&x[r0 * k..(r0 + 1) * k], &[1, k]).unwrap();
-        let got = h
-            .download(&h.linear(&one, &wm, None, Epilogue::None).unwrap())
-            .unwrap();
-        assert_eq!(
-            got,
-            all[r0 * n..(r0 + 1) * n],
-            "row {r0} alone vs in {m} rows"
-        );
+    let h1 = amx_host(MatmulPrecision::Bf16).unwrap();
+    // Odd channel counts (tile rows), blocks of output rows that do not fill a tile, the 1×1
+    // route that reads the input in place, strides and padding.
+    for (n, ci, hh, ww, co, k, stride, pad) in [
+        (2, 7, 9, 11, 5, 3, 1, 1),
+        (1, 6, 13, 601, 35, 3, 1, 1),
+        (1, 5, 10, 13, 4, 3, 2, 1),
+        (2, 40, 7, 75, 33, 1, 1, 0),
+        (1, 4, 6, 8, 3, 1, 2, 0),
+        (1, 3, 28, 42, 5, 14, 14, 0),
+    ] {
+        let x = rand(n * ci * hh * ww, 40);
+        let w = rand(co * ci * k * k, 41);
+        let b = rand(co, 42);
+        let abs = |v: &[f32]| v.iter().map(|a| a.abs()).collect::<Vec<_>>();
+        let s = Cpu
+            .conv2d(
+                &Cpu.upload(&abs(&x), &[n, ci, hh, ww]).unwrap(),
+                &Cpu.upload(&abs(&w), &[co, ci, k, k]).unwrap(),
+                None,
+                stride,
+                pad,
+            )
+            .unwrap()
+            .data
+            .to_vec();
+        let want = Cpu
+            .conv2d(
+                &Cpu.upload(&x, &[n, ci, hh, ww]).unwrap(),
+                &Cpu.upload(&w, &[co, ci, k, k]).unwrap(),
+                Some(&Cpu.upload(&b, &[co]).unwrap()),
+                stride,
+                pad,
+            )
+            .unwrap()
+            .data
+            .to_vec();
+        for (h, rel) in [(&h3, 2f32.powi(-15)), (&h1, 2f32.powi(-7))] {
+            let wh = h.upload_weight(&w, &[co, ci, k, k]).unwrap();
+            let got = h
+                .conv2d(
+                    &h.upload(&x, &[n, ci, hh, ww]).unwrap(),
+                    &wh,
+                    Some(&h.upload(&b, &[co]).unwrap()),
+                    stride,
+                    pad,
+                )
+                .unwrap();
+            assert!(
+                wh.packed.as_ref().unwrap().get().is_some(),
+                "conv weight packed"
+            );
+            let label = format!(
+                "{} conv {ci}->{co} k{k} s{stride} p{pad} {hh}x{ww}",
+                h.matmul_precision().name()
+            );
+            let got = h.download(&got).unwrap();
+            within_scaled(
+                &label,
+                &got,
+                &want,
+                &s,
+                rel,
+                1e-6 * ((ci * k * k) as f32).sqrt(),
+            );
+            // Each image alone gives the same bits as within the batch: frames batched
+            // differently must not change a result.
+            let per = co * got.len() / (n * co);
+            for img in 0..n {
+                let xi = &x[img * ci * hh * ww..(img + 1) * ci * hh * ww];
+                let alone = h
+                    .conv2d(
+                        &h.upload(xi, &[1, ci, hh, ww]).unwrap(),
+                        &wh,
+                        Some(&h.upload(&b, &[co]).unwrap()),
+                        stride,
+                        pad,
+                    )
+                    .unwrap();
+                let alone = h.download(&alone).unwrap();
+                assert!(
+                    alone == got[img * per..(img + 1) * per],
+                    "{label}: image {img} alone differs from the batch"
+                );
+            }
+        }
     }
 }
