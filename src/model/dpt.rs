@@ -12,6 +12,14 @@ use crate::ops::{Backend, Binary, Epilogue, Unary};
 /// `create_uv_grid` + `position_grid_to_embed`, ×0.1, channels-first `[c, h, w]`. The grid is
 /// f32 (torch.linspace), the trigonometry f64 then rounded, as the reference.
 pub fn uv_embed(c: usize, h: usize, w: usize, aspect: f64) -> Vec<f32> {
+    let mut out = vec![0f32; c * h * w];
+    uv_embed_into(&mut out, c, h, w, aspect);
+    out
+}
+
+/// [`uv_embed`] into `out` (`c·h·w` values, every one written).
+pub fn uv_embed_into(out: &mut [f32], c: usize, h: usize, w: usize, aspect: f64) {
+    assert_eq!(out.len(), c * h * w, "uv embedding of {c}×{h}×{w}");
     let diag = (aspect * aspect + 1.0).sqrt();
     let span_x = aspect / diag;
     let span_y = 1.0 / diag;
@@ -52,7 +60,7 @@ pub fn uv_embed(c: usize, h: usize, w: usize, aspect: f64) -> Vec<f32> {
             .unzip();
         [sin, cos]
     };
-    let mut out = vec![0f32; c * h * w];
+    out[4 * q * h * w..].fill(0.0);
     for k in 0..q {
         let [sx, cx] = along(&xs, k);
         let [sy, cy] = along(&ys, k);
@@ -69,7 +77,6 @@ pub fn uv_embed(c: usize, h: usize, w: usize, aspect: f64) -> Vec<f32> {
             }
         }
     }
-    out
 }
 
 /// `ResidualConvUnit`: conv2(relu(conv1(relu(x)))) + relu(x) — the skip adds relu(x) because the
@@ -221,7 +228,7 @@ impl<B: Backend> DptHead<B> {
             let x = b.reshape(&x, &[n, oc, ph, pw])?;
             taps.put(format!("{name}.project.{l}"), &x);
             let x = if self.pos_embed {
-                let pe = b.upload(&uv_embed(oc, ph, pw, aspect), &[oc, ph, pw])?;
+                let pe = b.upload_with(&[oc, ph, pw], &|v| uv_embed_into(v, oc, ph, pw, aspect))?;
                 b.add_broadcast(&x, &pe)?
             } else {
                 x
@@ -303,10 +310,8 @@ impl<B: Backend> DptHead<B> {
         let name = &self.name;
         let o = b.resize_bilinear(&o, ph * ps, pw * ps)?;
         let c2 = self.cfg.features / 2;
-        let pe = b.upload(
-            &uv_embed(c2, ph * ps, pw * ps, aspect),
-            &[c2, ph * ps, pw * ps],
-        )?;
+        let (fh, fw) = (ph * ps, pw * ps);
+        let pe = b.upload_with(&[c2, fh, fw], &|v| uv_embed_into(v, c2, fh, fw, aspect))?;
         let o = b.add_broadcast(&o, &pe)?;
         taps.put(format!("{name}.output_conv2_in"), &o);
         let o = output_conv2_0.forward(b, &o)?;
@@ -341,7 +346,10 @@ mod tests {
     fn uv_embed_equals_the_per_pixel_formula() {
         for (c, h, w) in [(64usize, 7usize, 9usize), (18, 1, 5), (8, 4, 1)] {
             let aspect = w as f64 / h as f64;
-            let got = uv_embed(c, h, w, aspect);
+            // Into a buffer of leftovers (a pooled one's contents are unspecified).
+            let mut got = vec![f32::NAN; c * h * w];
+            uv_embed_into(&mut got, c, h, w, aspect);
+            assert_eq!(got, uv_embed(c, h, w, aspect));
             let diag = (aspect * aspect + 1.0).sqrt();
             let lin = |span: f64, n: usize, i: usize| -> f32 {
                 let start = (-span * (n as f64 - 1.0) / n as f64) as f32;

@@ -163,6 +163,14 @@ pub trait Backend {
 
     fn name(&self) -> String;
     fn upload(&self, data: &[f32], shape: &[usize]) -> Result<Self::T>;
+    /// Upload values that `fill` writes (every element of the slice it gets), for a large
+    /// computed constant: a host backend writes them straight into its own buffer instead
+    /// of a temporary the size of the tensor.
+    fn upload_with(&self, shape: &[usize], fill: &dyn Fn(&mut [f32])) -> Result<Self::T> {
+        let mut v = vec![0f32; shape.iter().product()];
+        fill(&mut v);
+        self.upload(&v, shape)
+    }
     /// Upload a weight; a backend may keep it in a smaller storage type (f16 on the GPU when
     /// asked for), computing in f32 regardless.
     fn upload_weight(&self, data: &[f32], shape: &[usize]) -> Result<Self::T> {

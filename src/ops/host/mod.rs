@@ -322,6 +322,14 @@ impl Backend for Host {
         Ok(self.tensor(b, shape))
     }
 
+    fn upload_with(&self, shape: &[usize], fill: &dyn Fn(&mut [f32])) -> Result<HostTensor> {
+        // A fresh temporary of this size would be new pages every call (the allocator
+        // returns large blocks to the system); a pooled buffer is pages already touched.
+        let mut b = self.out(shape.iter().product());
+        fill(&mut b.data);
+        Ok(self.tensor(b, shape))
+    }
+
     fn upload_weight(&self, data: &[f32], shape: &[usize]) -> Result<HostTensor> {
         Self::check_numel("upload_weight", data.len(), shape)?;
         if self.weights_f16 && Self::is_matrix(shape) {
