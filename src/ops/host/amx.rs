@@ -490,6 +490,86 @@ unsafe fn block(
     }
 }
 
+/// [`block`] for a row pair whose second tile is all padding (the last pair of a product of
+/// `32·i + 16` rows or fewer, e.g. the camera head's one token per frame): the same products on
+/// the first tile's accumulators in the same order, so its rows get the same bits, and half
+/// the tile work. Rows 16–31 of the `c` block are left as they were.
+///
+/// # Safety
+/// As [`block`].
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+unsafe fn block_half(
+    terms: Terms,
+    a_hi: *const Line,
+    a_lo: *const Line,
+    b_hi: *const Line,
+    b_lo: *const Line,
+    steps: usize,
+    c: *mut f32,
+    ldc: usize,
+    first: bool,
+) {
+    use std::arch::asm;
+    let sc = ldc * 4;
+    unsafe {
+        if first {
+            asm!("tilezero tmm0", "tilezero tmm1", options(nostack, nomem));
+        } else {
+            asm!(
+                "tileloadd tmm0, [{c0} + {sc}*1]",
+                "tileloadd tmm1, [{c1} + {sc}*1]",
+                c0 = in(reg) c, c1 = in(reg) c.add(16), sc = in(reg) sc,
+                options(nostack, readonly),
+            );
+        }
+        for s in 0..steps {
+            let o = s * STEP;
+            let (ah, bh) = (a_hi.add(o), b_hi.add(o));
+            asm!(
+                "tileloadd tmm4, [{a} + {st}*1]",
+                "tileloadd tmm6, [{b} + {st}*1]",
+                "tdpbf16ps tmm0, tmm4, tmm6",
+                "tileloadd tmm7, [{b} + {st}*1 + 1024]",
+                "tdpbf16ps tmm1, tmm4, tmm7",
+                a = in(reg) ah, b = in(reg) bh, st = in(reg) 64usize, options(nostack, readonly),
+            );
+            match terms {
+                Terms::One => {}
+                Terms::SplitA => {
+                    asm!(
+                        "tileloadd tmm4, [{a} + {st}*1]",
+                        "tdpbf16ps tmm0, tmm4, tmm6",
+                        "tdpbf16ps tmm1, tmm4, tmm7",
+                        a = in(reg) a_lo.add(o), st = in(reg) 64usize, options(nostack, readonly),
+                    );
+                }
+                Terms::Three => {
+                    asm!(
+                        "tileloadd tmm6, [{bl} + {st}*1]",
+                        "tdpbf16ps tmm0, tmm4, tmm6",
+                        "tileloadd tmm7, [{bl} + {st}*1 + 1024]",
+                        "tdpbf16ps tmm1, tmm4, tmm7",
+                        "tileloadd tmm4, [{al} + {st}*1]",
+                        "tileloadd tmm6, [{bh} + {st}*1]",
+                        "tdpbf16ps tmm0, tmm4, tmm6",
+                        "tileloadd tmm7, [{bh} + {st}*1 + 1024]",
+                        "tdpbf16ps tmm1, tmm4, tmm7",
+                        bl = in(reg) b_lo.add(o), al = in(reg) a_lo.add(o), bh = in(reg) bh,
+                        st = in(reg) 64usize, options(nostack, readonly),
+                    );
+                }
+            }
+        }
+        asm!(
+            "tilestored [{c0} + {sc}*1], tmm0",
+            "tilestored [{c1} + {sc}*1], tmm1",
+            c0 = in(reg) c, c1 = in(reg) c.add(16), sc = in(reg) sc, options(nostack),
+        );
+    }
+}
+
 /// Moves a finished block out: `(first row, first column, rows, columns, block, row stride)`.
 pub type Finish<'a> = dyn Fn(usize, usize, usize, usize, &[f32], usize) + Sync + 'a;
 
@@ -569,9 +649,12 @@ unsafe fn product_block(
                 let ns = SLAB.min(steps - s0);
                 for i in i0..i1 {
                     let ao = (i * steps + s0) * STEP;
+                    // A pair whose second tile is all padding takes the half block.
+                    let half = i * 32 + TILE >= a.len;
                     for j in j0..j1 {
                         let bo = (j * steps + s0) * STEP;
-                        block(
+                        let run = if half { block_half } else { block };
+                        run(
                             terms,
                             a_hi.add(ao),
                             a_lo.add(ao),
