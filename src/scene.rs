@@ -5,7 +5,9 @@
 //! Every map is row-major at the frame's model input size: element `v·width + u` is pixel
 //! column `u`, row `v`.
 
-use anyhow::{Result, bail, ensure};
+use std::borrow::Cow;
+
+use anyhow::{Context, Result, bail, ensure};
 use serde::Serialize;
 
 pub use crate::geometry::camera::{Camera, FrameWindow, Intrinsics, Mat3x4};
@@ -176,10 +178,32 @@ pub struct Chunking {
     pub similarity: Option<Vec<f32>>,
 }
 
+/// Per-frame predictions read one frame at a time: all in memory (a `Vec`), or a store that
+/// keeps some on disk and reads each back when asked. Exporters go through this, so a scene
+/// never needs every frame in memory at once.
+pub trait FrameRead {
+    fn frame_count(&self) -> usize;
+    /// Frame `i`: borrowed when it is in memory, read back when it is not.
+    fn read_frame(&self, i: usize) -> Result<Cow<'_, FramePrediction>>;
+}
+
+impl FrameRead for Vec<FramePrediction> {
+    fn frame_count(&self) -> usize {
+        self.len()
+    }
+    fn read_frame(&self, i: usize) -> Result<Cow<'_, FramePrediction>> {
+        match self.get(i) {
+            Some(f) => Ok(Cow::Borrowed(f)),
+            None => bail!("frame {i} is out of range for {} frames", self.len()),
+        }
+    }
+}
+
 /// Many frames in one world, in input order: what the pipeline returns and the exporters write.
+/// `F` holds the frames: in memory by default, or a store that spills them to disk.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Reconstruction {
-    pub frames: Vec<FramePrediction>,
+pub struct Reconstruction<F = Vec<FramePrediction>> {
+    pub frames: F,
     /// `photos[i]` is the photo of `frames[i]`.
     pub photos: Vec<Photo>,
     pub world_frame: WorldFrame,
@@ -201,6 +225,76 @@ pub struct PointTrack {
 
 pub const VGGT_UNITS: &str = "arbitrary (VGGT's predicted scale; not metric)";
 
+impl<F: FrameRead> Reconstruction<F> {
+    /// The same scene over other frame storage.
+    pub fn with_frames<G>(self, frames: G) -> Reconstruction<G> {
+        Reconstruction {
+            frames,
+            photos: self.photos,
+            world_frame: self.world_frame,
+            units: self.units,
+            chunking: self.chunking,
+            point_tracks: self.point_tracks,
+        }
+    }
+
+    /// Every frame read into memory.
+    pub fn to_in_memory(&self) -> Result<Reconstruction> {
+        let frames = (0..self.frames.frame_count())
+            .map(|i| Ok(self.frames.read_frame(i)?.into_owned()))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Reconstruction {
+            frames,
+            photos: self.photos.clone(),
+            world_frame: self.world_frame.clone(),
+            units: self.units.clone(),
+            chunking: self.chunking.clone(),
+            point_tracks: self.point_tracks.clone(),
+        })
+    }
+
+    /// Checks the shapes of frame `i` against its photo, naming the frame at fault.
+    pub fn validate_frame(&self, i: usize, f: &FramePrediction) -> Result<()> {
+        let p = self
+            .photos
+            .get(i)
+            .with_context(|| format!("frame {i} has no photo"))?;
+        let check = || -> Result<()> {
+            f.validate()?;
+            let (ow, oh) = p.original_size;
+            if ow == 0 || oh == 0 {
+                bail!("empty photo size {ow}×{oh}");
+            }
+            if p.colors.len() != f.pixels() {
+                bail!(
+                    "colors has {} values, expected H·W = {}·{} = {}",
+                    p.colors.len(),
+                    f.height,
+                    f.width,
+                    f.pixels()
+                );
+            }
+            p.window.validate()
+        };
+        check().map_err(|e| e.context(format!("frame {i} ({})", p.source)))
+    }
+
+    /// The counts the exporters rely on: at least one frame, one photo per frame.
+    pub fn validate_counts(&self) -> Result<()> {
+        let n = self.frames.frame_count();
+        if n == 0 {
+            bail!("reconstruction has no frames");
+        }
+        if self.photos.len() != n {
+            bail!(
+                "reconstruction has {n} frames but {} photos",
+                self.photos.len()
+            );
+        }
+        Ok(())
+    }
+}
+
 impl Reconstruction {
     /// Frames in VGGT's own world (the first camera's), with their photos.
     pub fn new(frames: Vec<FramePrediction>, photos: Vec<Photo>) -> Self {
@@ -221,35 +315,9 @@ impl Reconstruction {
 
     /// Checks every shape and convention the exporters rely on, naming the frame at fault.
     pub fn validate(&self) -> Result<()> {
-        if self.frames.is_empty() {
-            bail!("reconstruction has no frames");
-        }
-        if self.photos.len() != self.frames.len() {
-            bail!(
-                "reconstruction has {} frames but {} photos",
-                self.frames.len(),
-                self.photos.len()
-            );
-        }
-        for (i, (f, p)) in self.iter().enumerate() {
-            let check = || -> Result<()> {
-                f.validate()?;
-                let (ow, oh) = p.original_size;
-                if ow == 0 || oh == 0 {
-                    bail!("empty photo size {ow}×{oh}");
-                }
-                if p.colors.len() != f.pixels() {
-                    bail!(
-                        "colors has {} values, expected H·W = {}·{} = {}",
-                        p.colors.len(),
-                        f.height,
-                        f.width,
-                        f.pixels()
-                    );
-                }
-                p.window.validate()
-            };
-            check().map_err(|e| e.context(format!("frame {i} ({})", p.source)))?;
+        self.validate_counts()?;
+        for (i, f) in self.frames.iter().enumerate() {
+            self.validate_frame(i, f)?;
         }
         Ok(())
     }

@@ -11,6 +11,7 @@ use davggt::pipeline::sources::PreprocessedFrames;
 use davggt::pipeline::stages;
 use davggt::pipeline::work::{WeightsIdentity, WorkDir};
 
+use super::host_memory::HostMemoryArgs;
 use super::reconstruct::progress_printer;
 use super::results::ResultsArgs;
 
@@ -20,6 +21,8 @@ pub struct Args {
     work: PathBuf,
     #[command(flatten)]
     results: ResultsArgs,
+    #[command(flatten)]
+    host: HostMemoryArgs,
     /// No progress bars.
     #[arg(long)]
     no_progress: bool,
@@ -27,8 +30,12 @@ pub struct Args {
 
 pub fn run(a: Args) -> Result<()> {
     a.results.check()?;
+    a.host.bytes()?;
     let work = WorkDir::new(&a.work);
     let m = work.read_manifest()?;
+    let frame_budget =
+        a.host
+            .frame_budget_for_merge(&m.provenance.options, m.frames, m.image_size)?;
     let bad = stages::unmerged_chunks(&work, &m);
     if !bad.is_empty() {
         bail!(
@@ -70,7 +77,7 @@ pub fn run(a: Args) -> Result<()> {
         );
     }
     let mut on_event = progress_printer(a.no_progress);
-    let (recon, mut summary) = stages::merge_work(&work, &m, photos, &mut on_event)?;
+    let (recon, mut summary) = stages::merge_work(&work, &m, photos, frame_budget, &mut on_event)?;
     summary.seconds.insert("preprocess".into(), t_pre);
     summary.total_seconds += t_pre;
     let random = matches!(m.provenance.model.weights, WeightsIdentity::Random { .. });

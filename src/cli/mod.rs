@@ -8,6 +8,7 @@ pub mod bench_partition;
 pub mod chunk_model;
 pub mod device;
 pub mod devices;
+pub mod host_memory;
 pub mod hub;
 pub mod infer;
 pub mod info;

@@ -14,6 +14,7 @@ use super::chunk_model::open_chunk_worker;
 use super::chunk_model::{TrackerSpec, with_chunk_model};
 use super::device::{DeviceArgs, DeviceKind};
 use super::devices::DevicesArgs;
+use super::host_memory::{HostMemoryArgs, spill_dir_for};
 use super::memory_check::check_run_memory;
 use super::model_args::ModelArgs;
 use super::pipeline_args::PipelineArgs;
@@ -37,6 +38,8 @@ pub struct Args {
     device: DeviceArgs,
     #[command(flatten)]
     devices: DevicesArgs,
+    #[command(flatten)]
+    host: HostMemoryArgs,
     /// No progress bars.
     #[arg(long)]
     no_progress: bool,
@@ -95,14 +98,10 @@ pub fn run(a: Args) -> Result<()> {
         .first()
         .map_or_else(|| a.device.clone(), |d| on_adapter(d.adapter));
     let (pre, paths) = a.pipeline.checked_inputs(&a.images)?;
-    let estimated_peak = check_run_memory(
-        &main_device,
-        &a.model,
-        &cfg,
-        &a.pipeline.options(),
-        &pre,
-        &paths,
-    )?;
+    let mut opts = a.pipeline.options();
+    a.host.apply(&mut opts, &cfg, &pre, &paths)?;
+    opts.spill_dir = Some(spill_dir_for(&a.results.out));
+    let estimated_peak = check_run_memory(&main_device, &a.model, &cfg, &opts, &pre, &paths)?;
     // Last of them: on first use it downloads the weights from the Hub.
     let weights_file = a.model.weights_file()?;
 
@@ -120,7 +119,6 @@ pub fn run(a: Args) -> Result<()> {
         None => None,
     };
     let tracking = tracker.is_some();
-    let opts = a.pipeline.options();
     let largest = opts.largest_pass(paths.len());
     let mut on_event = progress_printer(a.no_progress);
     let (n, size) = (paths.len(), davggt::pipeline::FrameSource::size(&frames));
@@ -156,7 +154,8 @@ pub fn run(a: Args) -> Result<()> {
                     })
                     .collect(),
             });
-            let (mut recon, summary) = pipeline::reconstruct_on(m, devices, &opts, &mut on_event)?;
+            let (mut recon, summary) =
+                pipeline::reconstruct_stored(m, devices, &opts, &mut on_event)?;
             if tracking {
                 recon.point_tracks = join_chunk_tracks(&summary.chunks, &m.chunk_tracks(), filter);
                 let obs: usize = recon

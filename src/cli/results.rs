@@ -7,7 +7,7 @@ use anyhow::{Context, Result, bail};
 use davggt::io::export::{self, ColmapTracks, ConfFilter, ExportOptions};
 use davggt::io::tensorfile::{self, TensorData};
 use davggt::pipeline::Summary;
-use davggt::scene::{FramePrediction, Reconstruction};
+use davggt::scene::{FrameRead, Reconstruction};
 
 #[derive(clap::Args)]
 pub struct ResultsArgs {
@@ -83,16 +83,20 @@ impl ResultsArgs {
     /// `summary.json`, and prints the summary. `seed` subsamples the points; `started` is when
     /// the command started (the summary's total); `random_weights` adds advice to an export
     /// failure.
-    pub fn write(
+    pub fn write<F: FrameRead + 'static>(
         &self,
-        recon: &Reconstruction,
+        recon: &Reconstruction<F>,
         mut summary: Summary,
         seed: u64,
         started: Option<std::time::Instant>,
         random_weights: bool,
     ) -> Result<()> {
         let t = std::time::Instant::now();
-        let dump = self.dump.as_ref().map(|_| dump_tensors(recon));
+        let dump = self
+            .dump
+            .as_ref()
+            .map(|_| dump_tensors(recon))
+            .transpose()?;
         let opts = ExportOptions {
             conf_filter: if self.conf_percentile > 0.0 {
                 ConfFilter::Percentile(self.conf_percentile)
@@ -253,13 +257,22 @@ fn check_out_dir(out: &Path, overwrite: bool) -> Result<()> {
 }
 
 /// The merged arrays under the names and shapes of the authors' merged outputs: cameras in
-/// f64 (the alignment's own precision), maps in f32.
-fn dump_tensors(r: &Reconstruction) -> Vec<(String, Vec<usize>, TensorData)> {
-    let n = r.frames.len();
-    let (h, w) = (r.frames[0].height, r.frames[0].width);
-    let all = |f: &dyn Fn(&FramePrediction) -> &[f32]| -> Vec<f32> {
-        r.frames.iter().flat_map(|p| f(p).iter().copied()).collect()
-    };
+/// f64 (the alignment's own precision), maps in f32. One file of every frame, so it is built in
+/// memory whatever the host budget.
+fn dump_tensors<F: FrameRead>(
+    r: &Reconstruction<F>,
+) -> Result<Vec<(String, Vec<usize>, TensorData)>> {
+    let n = r.frames.frame_count();
+    let first = r.frames.read_frame(0)?;
+    let (h, w) = (first.height, first.width);
+    drop(first);
+    let (mut intrinsic, mut depth, mut conf) = (Vec::new(), Vec::new(), Vec::new());
+    for i in 0..n {
+        let p = r.frames.read_frame(i)?;
+        intrinsic.extend(p.camera.intrinsics.to_matrix().into_iter().flatten());
+        depth.extend_from_slice(&p.depth);
+        conf.extend_from_slice(&p.depth_conf);
+    }
     let mut t = vec![
         (
             "extrinsic".to_string(),
@@ -277,22 +290,13 @@ fn dump_tensors(r: &Reconstruction) -> Vec<(String, Vec<usize>, TensorData)> {
         (
             "intrinsic".to_string(),
             vec![n, 3, 3],
-            TensorData::F64(
-                r.frames
-                    .iter()
-                    .flat_map(|p| p.camera.intrinsics.to_matrix().into_iter().flatten())
-                    .collect(),
-            ),
+            TensorData::F64(intrinsic),
         ),
-        (
-            "depth".to_string(),
-            vec![n, h, w],
-            TensorData::F32(all(&|p| &p.depth)),
-        ),
+        ("depth".to_string(), vec![n, h, w], TensorData::F32(depth)),
         (
             "depth_conf".to_string(),
             vec![n, h, w],
-            TensorData::F32(all(&|p| &p.depth_conf)),
+            TensorData::F32(conf),
         ),
     ];
     if let Some(s) = &r.chunking.similarity {
@@ -302,5 +306,5 @@ fn dump_tensors(r: &Reconstruction) -> Vec<(String, Vec<usize>, TensorData)> {
             TensorData::F32(s.clone()),
         ));
     }
-    t
+    Ok(t)
 }

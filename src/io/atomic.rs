@@ -75,6 +75,19 @@ pub fn remove_in_progress() -> usize {
 }
 
 pub fn write_bytes(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_streamed(path, &mut |f| {
+        f.write_all(bytes)
+            .with_context(|| format!("writing {}", path.display()))
+    })
+}
+
+/// As [`write_bytes`], the contents written by `fill` into the temporary file (in order, or at
+/// offsets), so a file of any size never has to be in memory; renamed into place only when
+/// `fill` succeeds, removed otherwise.
+pub fn write_streamed(
+    path: &Path,
+    fill: &mut dyn FnMut(&mut std::fs::File) -> Result<()>,
+) -> Result<()> {
     let dir = path
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
@@ -86,8 +99,7 @@ pub fn write_bytes(path: &Path, bytes: &[u8]) -> Result<()> {
         let p = tmp.path().to_path_buf();
         Ok((tmp, p))
     })?;
-    tmp.write_all(bytes)
-        .with_context(|| format!("writing {}", path.display()))?;
+    fill(tmp.as_file_mut())?;
     tmp.as_file().sync_all().ok();
     tmp.persist(path)
         .with_context(|| format!("renaming into {}", path.display()))?;

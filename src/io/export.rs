@@ -13,10 +13,12 @@ pub mod colmap;
 pub mod glb;
 pub mod maps;
 pub mod nerfstudio;
+pub mod order_stats;
 pub mod ply;
 pub mod points;
 pub mod tracks;
 
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
@@ -26,9 +28,11 @@ use crate::geometry::camera;
 use crate::io::atomic;
 
 pub use colmap::ColmapTracks;
-pub use points::{ConfFilter, PointCloud, PointSelection, PointSource, select_points};
+pub use points::{
+    ConfFilter, PointCloud, PointPlan, PointSelection, PointSource, plan_points, select_points,
+};
 
-use crate::scene::Reconstruction;
+use crate::scene::{FrameRead, Reconstruction};
 
 /// What to write, and how points are chosen.
 #[derive(Clone, Debug)]
@@ -125,13 +129,15 @@ fn rect_json(r: [f64; 4]) -> Value {
 }
 
 /// `cameras.json`: every frame's cameras and windows, with the conventions spelled out.
-pub fn cameras_json(
-    recon: &Reconstruction,
+pub fn cameras_json<F: FrameRead>(
+    recon: &Reconstruction<F>,
     depth_scales: &[f64],
     conf_scales: &[f64],
 ) -> Result<Value> {
-    let mut frames = Vec::with_capacity(recon.frames.len());
-    for (i, (f, p)) in recon.iter().enumerate() {
+    let n = recon.frames.frame_count();
+    let mut frames = Vec::with_capacity(n);
+    for (i, p) in recon.photos.iter().enumerate().take(n) {
+        let f = recon.frames.read_frame(i)?;
         let k = f.camera.intrinsics;
         let ko = p.window.intrinsics_to_original(&k);
         let e = &f.camera.extrinsic;
@@ -179,9 +185,12 @@ pub fn cameras_json(
 }
 
 /// Writes a results directory: all requested outputs or none. Refuses an existing non-empty
-/// `out_dir` unless `opts.overwrite`; refuses a path that exists and is not a directory.
-pub fn export_all(
-    recon: &Reconstruction,
+/// `out_dir` unless `opts.overwrite`; refuses a path that exists and is not a directory. The
+/// frames are read one at a time (several passes), so a scene whose frames are on disk is
+/// written without holding them all; only COLMAP's geometric tracks, which match every point
+/// against the frames around it, read the whole scene into memory.
+pub fn export_all<F: FrameRead + 'static>(
+    recon: &Reconstruction<F>,
     out_dir: &Path,
     opts: &ExportOptions,
 ) -> Result<ExportSummary> {
@@ -190,13 +199,13 @@ pub fn export_all(
 
 /// As [`export_all`], calling `written` with each file's path (relative to the results) once it
 /// is staged: for progress, or to cancel (an error stops the export and nothing is written).
-pub fn export_all_with(
-    recon: &Reconstruction,
+pub fn export_all_with<F: FrameRead + 'static>(
+    recon: &Reconstruction<F>,
     out_dir: &Path,
     opts: &ExportOptions,
     written: &mut dyn FnMut(&Path) -> Result<()>,
 ) -> Result<ExportSummary> {
-    recon.validate()?;
+    validate(recon)?;
     if out_dir.exists() && !out_dir.is_dir() {
         bail!("output {} exists and is not a directory", out_dir.display());
     }
@@ -275,28 +284,53 @@ fn commit_dir(staging: &Path, out_dir: &Path, parent: &Path, leaf: &str) -> Resu
 }
 
 /// Writes every requested file into `dir` (which the caller discards on error).
-pub fn write_into(
-    recon: &Reconstruction,
+pub fn write_into<F: FrameRead + 'static>(
+    recon: &Reconstruction<F>,
     dir: &Path,
     opts: &ExportOptions,
 ) -> Result<ExportSummary> {
+    validate(recon)?;
     write_into_with(recon, dir, opts, &mut |_| Ok(()))
 }
 
-fn write_into_with(
-    recon: &Reconstruction,
+/// [`Reconstruction::validate`] one frame at a time.
+fn validate<F: FrameRead>(recon: &Reconstruction<F>) -> Result<()> {
+    recon.validate_counts()?;
+    for i in 0..recon.frames.frame_count() {
+        let f = recon.frames.read_frame(i)?;
+        recon.validate_frame(i, &f)?;
+    }
+    Ok(())
+}
+
+/// The scene with every frame in memory: borrowed when it already is.
+fn whole_scene<F: FrameRead + 'static>(
+    recon: &Reconstruction<F>,
+) -> Result<std::borrow::Cow<'_, Reconstruction>> {
+    match (recon as &dyn std::any::Any).downcast_ref::<Reconstruction>() {
+        Some(r) => Ok(std::borrow::Cow::Borrowed(r)),
+        None => Ok(std::borrow::Cow::Owned(recon.to_in_memory()?)),
+    }
+}
+
+fn write_into_with<F: FrameRead + 'static>(
+    recon: &Reconstruction<F>,
     dir: &Path,
     opts: &ExportOptions,
     written: &mut dyn FnMut(&Path) -> Result<()>,
 ) -> Result<ExportSummary> {
     let mut files = Vec::new();
     let mut notes = Vec::new();
-    let mut put = |rel: &str, bytes: &[u8]| -> Result<()> {
-        atomic::write_bytes(&dir.join(rel), bytes)?;
+    let mut done = |rel: &str| -> Result<()> {
         written(Path::new(rel))?;
         files.push(PathBuf::from(rel));
         Ok(())
     };
+    let put = |done: &mut dyn FnMut(&str) -> Result<()>, rel: &str, bytes: &[u8]| -> Result<()> {
+        atomic::write_bytes(&dir.join(rel), bytes)?;
+        done(rel)
+    };
+    let n = recon.frames.frame_count();
     let need_points = opts.ply || opts.glb || opts.colmap_text || opts.colmap_binary;
     let selection = PointSelection {
         source: opts.point_source,
@@ -305,25 +339,30 @@ fn write_into_with(
         max_points: opts.max_points,
         seed: opts.seed,
     };
-    let pc = if need_points {
-        select_points(recon, &selection)?
+    let plan = if need_points {
+        Some(points::plan_points(recon, &selection)?)
     } else {
-        PointCloud::default()
+        None
     };
 
     let mut depth_scales = Vec::new();
     let mut conf_scales = Vec::new();
-    for (i, (f, photo)) in recon.iter().enumerate() {
+    let mut cameras = Vec::with_capacity(n);
+    for (i, photo) in recon.photos.iter().enumerate().take(n) {
+        let f = recon.frames.read_frame(i)?;
+        cameras.push((f.camera, f.width, f.height));
         let (w, h) = (f.width, f.height);
         let shape = [h, w];
         if opts.depth_maps {
             let depth = points::zero_padding(&f.depth, w, photo);
             let ds = maps::png16_scale(&depth);
             put(
+                &mut done,
                 &format!("depth/{}.npy", map_name(i)),
                 &maps::npy_f32(&shape, &depth),
             )?;
             put(
+                &mut done,
                 &format!("depth/{}.png", map_name(i)),
                 &maps::png16(w as u32, h as u32, &depth, ds)?,
             )?;
@@ -333,48 +372,119 @@ fn write_into_with(
             let conf = points::zero_padding(&f.depth_conf, w, photo);
             let cs = maps::png16_scale(&conf);
             put(
+                &mut done,
                 &format!("conf/{}.npy", map_name(i)),
                 &maps::npy_f32(&shape, &conf),
             )?;
             put(
+                &mut done,
                 &format!("conf/{}.png", map_name(i)),
                 &maps::png16(w as u32, h as u32, &conf, cs)?,
             )?;
             conf_scales.push(cs);
         }
     }
+    // Each frame's points, computed again on every pass that needs them.
+    let frame_points = |i: usize| -> Result<PointCloud> {
+        let plan = plan.as_ref().expect("planned when points are exported");
+        let f = recon.frames.read_frame(i)?;
+        Ok(points::frame_points(
+            plan,
+            &selection,
+            i,
+            &f,
+            &recon.photos[i],
+        ))
+    };
     if opts.ply {
         let comment = format!(
             "davggt points; world: {}; units: {}",
             recon.world_frame.describe(),
             recon.units
         );
-        put("points.ply", &ply::ply_bytes(&pc, &comment))?;
+        let count = plan.as_ref().map_or(0, |p| p.len());
+        atomic::write_streamed(&dir.join("points.ply"), &mut |file| {
+            let mut out = std::io::BufWriter::new(file);
+            out.write_all(ply::ply_header(count, &comment).as_bytes())?;
+            let mut buf = Vec::new();
+            for i in 0..n {
+                buf.clear();
+                ply::ply_vertices(&frame_points(i)?, &mut buf);
+                out.write_all(&buf)?;
+            }
+            out.flush()?;
+            Ok(())
+        })
+        .context("writing points.ply")?;
+        done("points.ply")?;
     }
     if opts.glb {
-        let depth = opts
-            .frustum_depth
-            .unwrap_or_else(|| glb::default_frustum_depth(recon, &pc));
-        put("scene.glb", &glb::glb_bytes(recon, &pc, depth)?)?;
+        let mut extent = glb::PointExtent::default();
+        for i in 0..n {
+            extent.add(&frame_points(i)?);
+        }
+        let depth = opts.frustum_depth.unwrap_or_else(|| {
+            glb::frustum_depth_for(&extent, cameras.iter().map(|(c, _, _)| c.center()))
+        });
+        let layout =
+            glb::GlbLayout::new(&recon.world_frame, &recon.units, &extent, &cameras, depth)?;
+        atomic::write_streamed(&dir.join("scene.glb"), &mut |file| {
+            use std::os::unix::fs::FileExt;
+            file.write_all_at(&layout.head, 0)?;
+            let (mut at_pos, mut at_col) = layout.point_offsets();
+            for i in 0..n {
+                let (pos, col) = glb::point_bytes(&frame_points(i)?);
+                file.write_all_at(&pos, at_pos)?;
+                file.write_all_at(&col, at_col)?;
+                at_pos += pos.len() as u64;
+                at_col += col.len() as u64;
+            }
+            file.write_all_at(&layout.tail, layout.tail_offset())?;
+            Ok(())
+        })
+        .context("writing scene.glb")?;
+        done("scene.glb")?;
     }
     if opts.colmap_text || opts.colmap_binary {
-        let model = colmap::build_model(recon, &pc, &selection, opts.colmap_tracks)?;
+        let whole = whole_scene(recon)?;
+        let pc = select_points(&*whole, &selection)?;
+        let model = colmap::build_model(&whole, &pc, &selection, opts.colmap_tracks)?;
+        drop(pc);
+        drop(whole);
         if opts.colmap_text {
             notes.extend(colmap::text_name_notes(&model));
             put(
+                &mut done,
                 "sparse/0/cameras.txt",
                 colmap::cameras_txt(&model).as_bytes(),
             )?;
-            put("sparse/0/images.txt", colmap::images_txt(&model).as_bytes())?;
             put(
+                &mut done,
+                "sparse/0/images.txt",
+                colmap::images_txt(&model).as_bytes(),
+            )?;
+            put(
+                &mut done,
                 "sparse/0/points3D.txt",
                 colmap::points3d_txt(&model).as_bytes(),
             )?;
         }
         if opts.colmap_binary {
-            put("sparse/0/cameras.bin", &colmap::cameras_bin(&model))?;
-            put("sparse/0/images.bin", &colmap::images_bin(&model))?;
-            put("sparse/0/points3D.bin", &colmap::points3d_bin(&model))?;
+            put(
+                &mut done,
+                "sparse/0/cameras.bin",
+                &colmap::cameras_bin(&model),
+            )?;
+            put(
+                &mut done,
+                "sparse/0/images.bin",
+                &colmap::images_bin(&model),
+            )?;
+            put(
+                &mut done,
+                "sparse/0/points3D.bin",
+                &colmap::points3d_bin(&model),
+            )?;
         }
     }
     if opts.transforms_json {
@@ -382,18 +492,22 @@ fn write_into_with(
         // `dir` is the staging folder, a sibling of the results folder: paths relative to it
         // hold for the results folder too.
         let doc = nerfstudio::transforms_json(recon, dir, ply_path)?;
-        put("transforms.json", &serde_json::to_vec_pretty(&doc)?)?;
+        put(
+            &mut done,
+            "transforms.json",
+            &serde_json::to_vec_pretty(&doc)?,
+        )?;
     }
     if opts.cameras_json {
         let doc = cameras_json(recon, &depth_scales, &conf_scales)?;
-        put("cameras.json", &serde_json::to_vec_pretty(&doc)?)?;
+        put(&mut done, "cameras.json", &serde_json::to_vec_pretty(&doc)?)?;
     }
     Ok(ExportSummary {
         out_dir: dir.to_path_buf(),
         files,
-        frames: recon.frames.len(),
-        points: pc.len(),
-        conf_threshold: pc.threshold,
+        frames: n,
+        points: plan.as_ref().map_or(0, |p| p.len()),
+        conf_threshold: plan.as_ref().and_then(|p| p.threshold),
         reclaimed: Vec::new(),
         notes,
     })

@@ -315,6 +315,10 @@ impl Similarity {
     pub fn matrix(&self) -> &[f32] {
         &self.s
     }
+    /// The row-major `[N, N]` matrix, without a copy.
+    pub fn into_matrix(self) -> Vec<f32> {
+        self.s
+    }
     /// `(smallest positive entry, largest entry)`; the first is `f32::INFINITY` when no entry is
     /// positive. The search reads it to know whether its sums are exact (see `search`).
     pub fn value_range(&self) -> (f32, f32) {

@@ -1,10 +1,12 @@
 //! Host token cache: every frame's patch tokens as f16 (half the host memory of f32; f32 on
 //! request, for runs that must equal a direct VGGT call bit for bit), in memory up to a byte
-//! budget and in an anonymous temporary file beyond it, gathered per chunk.
+//! budget and in an anonymous file (of a chosen folder, or the system's temporary one) beyond it,
+//! gathered per chunk.
 
 use std::fs::File;
 use std::io::Write;
 use std::os::unix::fs::FileExt;
+use std::path::PathBuf;
 
 use anyhow::{Context, Result, ensure};
 use half::f16;
@@ -53,6 +55,7 @@ pub struct TokenCache {
     budget_bytes: u64,
     slots: Vec<Slot>,
     spill: Option<File>,
+    spill_dir: Option<PathBuf>,
     spill_len: u64,
     stats: CacheStats,
 }
@@ -78,9 +81,17 @@ impl TokenCache {
             budget_bytes,
             slots: (0..frames).map(|_| Slot::Empty).collect(),
             spill: None,
+            spill_dir: None,
             spill_len: 0,
             stats: CacheStats::default(),
         }
+    }
+
+    /// Spill into an anonymous file of `dir` rather than the system's temporary folder (which
+    /// may be memory).
+    pub fn spilling_into(mut self, dir: Option<PathBuf>) -> TokenCache {
+        self.spill_dir = dir;
+        self
     }
 
     fn frame_values(&self) -> usize {
@@ -132,9 +143,17 @@ impl TokenCache {
             } else {
                 let file = match &mut self.spill {
                     Some(file) => file,
-                    None => self
-                        .spill
-                        .insert(tempfile::tempfile().context("creating the token spill file")?),
+                    None => {
+                        let file = match &self.spill_dir {
+                            Some(d) => tempfile::tempfile_in(d).with_context(|| {
+                                format!("creating the token spill file in {}", d.display())
+                            })?,
+                            None => {
+                                tempfile::tempfile().context("creating the token spill file")?
+                            }
+                        };
+                        self.spill.insert(file)
+                    }
                 };
                 file.write_all(&raw)
                     .context("writing the token spill file")?;

@@ -1,8 +1,9 @@
 //! Merging chunks into chunk 0's world, frame by frame as each chunk finishes, so host memory
-//! holds the result and chunk 0, never every chunk.
+//! holds chunk 0 and the merged frames the [`FrameStore`]'s budget allows, never every chunk.
 
 use anyhow::{Result, bail, ensure};
 
+use super::frame_store::FrameStore;
 use super::options::AlignMode;
 use crate::geometry::align::{self, AnchorPair, DepthView, Sim3, Sim3FitOptions};
 use crate::geometry::camera::Camera;
@@ -28,14 +29,17 @@ pub struct Merger {
     /// Sim(3) mode keeps the point-head maps (brought into chunk 0's world); the authors'
     /// scripts never use them.
     keep_points: bool,
-    frames: Vec<Option<FramePrediction>>,
+    frames: FrameStore,
+    /// `(height, width)` of the maps, which every chunk must share.
+    map_size: Option<(usize, usize)>,
     chunking: Chunking,
 }
 
 impl Merger {
-    /// Starts from the reference chunk: its frames (anchors included) are copied unchanged.
+    /// Starts from the reference chunk: its frames (anchors included) are copied unchanged. The
+    /// merged frames go into `frames`, a store for every frame of the run.
     pub fn new(
-        n: usize,
+        frames: FrameStore,
         anchors: &[usize],
         mode: AlignMode,
         fit: Sim3FitOptions,
@@ -59,6 +63,7 @@ impl Merger {
                 "anchor {a} is missing from the reference chunk"
             );
         }
+        let n = frames.len();
         let mut m = Merger {
             mode,
             fit,
@@ -66,7 +71,8 @@ impl Merger {
             reference_frames: frames0.to_vec(),
             reference: Vec::new(),
             keep_points: mode == AlignMode::Sim3,
-            frames: vec![None; n],
+            frames,
+            map_size: p0.first().map(|p| (p.height, p.width)),
             chunking: Chunking {
                 source_chunk: vec![usize::MAX; n],
                 chunks: vec![frames0.to_vec()],
@@ -94,21 +100,14 @@ impl Merger {
     ) -> Result<()> {
         let n = self.frames.len();
         ensure!(f < n, "frame {f} is out of range for {n} frames");
-        if let Some(r) = self
-            .reference
-            .first()
-            .or(self.frames.iter().flatten().next())
-        {
-            ensure!(
-                (p.height, p.width) == (r.height, r.width),
-                "chunk {chunk} predicts {}×{} maps, chunk 0 {}×{}",
-                p.height,
-                p.width,
-                r.height,
-                r.width
-            );
-        }
-        if self.frames[f].is_some() {
+        let (h, w) = *self.map_size.get_or_insert((p.height, p.width));
+        ensure!(
+            (p.height, p.width) == (h, w),
+            "chunk {chunk} predicts {}×{} maps, chunk 0 {h}×{w}",
+            p.height,
+            p.width,
+        );
+        if self.frames.contains(f) {
             bail!(
                 "frame {f} is in chunk {} and chunk {chunk}: a frame other than the anchors must be in exactly one chunk",
                 self.chunking.source_chunk[f]
@@ -120,30 +119,33 @@ impl Merger {
         let aligned = align::camera_from_nalgebra(&e, &k)?;
         self.chunking.extrinsics_f64[f] = aligned.extrinsic;
         let keep_points = self.keep_points;
-        self.frames[f] = Some(FramePrediction {
-            width: p.width,
-            height: p.height,
-            // The alignment composes in f64; the frame keeps VGGT's f32 precision.
-            camera: Camera {
-                intrinsics: p.camera.intrinsics,
-                ..aligned.rounded_to_f32()
+        self.frames.put(
+            f,
+            FramePrediction {
+                width: p.width,
+                height: p.height,
+                // The alignment composes in f64; the frame keeps VGGT's f32 precision.
+                camera: Camera {
+                    intrinsics: p.camera.intrinsics,
+                    ..aligned.rounded_to_f32()
+                },
+                depth: p.depth.iter().map(|d| d * depth_scale).collect(),
+                depth_conf: p.depth_conf.clone(),
+                world_points: p.world_points.as_ref().filter(|_| keep_points).map(|w| {
+                    w.iter()
+                        .map(|s| {
+                            let q = point([s[0] as f64, s[1] as f64, s[2] as f64]);
+                            [q[0] as f32, q[1] as f32, q[2] as f32]
+                        })
+                        .collect()
+                }),
+                world_points_conf: p
+                    .world_points_conf
+                    .as_ref()
+                    .filter(|_| keep_points && p.world_points.is_some())
+                    .cloned(),
             },
-            depth: p.depth.iter().map(|d| d * depth_scale).collect(),
-            depth_conf: p.depth_conf.clone(),
-            world_points: p.world_points.as_ref().filter(|_| keep_points).map(|w| {
-                w.iter()
-                    .map(|s| {
-                        let q = point([s[0] as f64, s[1] as f64, s[2] as f64]);
-                        [q[0] as f32, q[1] as f32, q[2] as f32]
-                    })
-                    .collect()
-            }),
-            world_points_conf: p
-                .world_points_conf
-                .as_ref()
-                .filter(|_| keep_points && p.world_points.is_some())
-                .cloned(),
-        });
+        )?;
         Ok(())
     }
 
@@ -239,13 +241,10 @@ impl Merger {
 
     /// The merged frames in input order, once every frame has been written; photos are the
     /// caller's to attach.
-    pub fn finish(self) -> Result<(Vec<FramePrediction>, Chunking)> {
-        let frames = self
-            .frames
-            .into_iter()
-            .enumerate()
-            .map(|(f, p)| p.ok_or_else(|| anyhow::anyhow!("frame {f} is in no chunk")))
-            .collect::<Result<Vec<_>>>()?;
-        Ok((frames, self.chunking))
+    pub fn finish(self) -> Result<(FrameStore, Chunking)> {
+        if let Some(f) = self.frames.first_missing() {
+            bail!("frame {f} is in no chunk");
+        }
+        Ok((self.frames, self.chunking))
     }
 }

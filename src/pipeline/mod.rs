@@ -18,6 +18,7 @@
 
 pub mod cache;
 pub mod chunk_model;
+pub mod frame_store;
 pub mod merge;
 pub mod options;
 pub mod point_tracks;
@@ -34,9 +35,13 @@ pub mod workers;
 
 pub use cache::{CacheStats, TokenCache, TokenDtype};
 pub use chunk_model::{ChunkModel, ChunkTracks, EncodedFrames, run_chunk};
+pub use frame_store::{FrameStore, FrameStoreStats};
 pub use options::{AlignMode, PartitionMode, ReconstructOptions};
 pub use progress::{Event, Stage};
-pub use run::{ChunkLayout, Planned, RunRecord, plan, reconstruct, reconstruct_on, select_anchors};
+pub use run::{
+    ChunkLayout, Planned, RunRecord, StoredReconstruction, plan, reconstruct, reconstruct_on,
+    reconstruct_stored, select_anchors,
+};
 pub use summary::Summary;
 pub use vggt_chunk_model::{ChunkBackend, FrameSource, MemoryFrames, VggtChunkModel};
 pub use workers::{ChunkDevices, ChunkWorker, DeviceReport, TokensOnly};

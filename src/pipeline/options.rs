@@ -1,8 +1,12 @@
 //! What a reconstruction run can be asked to do, with every default in one place.
 
+use std::path::PathBuf;
+
+use anyhow::{Result, bail};
 use serde::{Deserialize, Serialize};
 
 use super::cache::TokenDtype;
+use super::frame_store;
 use crate::geometry::align::Sim3FitOptions;
 use crate::model::Config;
 use crate::model::memory::{self, MemoryEstimate, PassSizes, WeightStorage};
@@ -86,11 +90,26 @@ pub struct ReconstructOptions {
     pub token_budget_bytes: u64,
     /// f16 halves host memory; f32 makes `partition none` equal a direct VGGT call.
     pub token_dtype: TokenDtype,
+    /// Host bytes of merged per-frame predictions kept in memory before spilling to a file of
+    /// `spill_dir`. Where a run keeps its frames changes no result, so a plan does not record it.
+    #[serde(skip, default = "default_frame_budget")]
+    pub frame_budget_bytes: u64,
+    /// The folder of the frames' spill file; `None`: the system's temporary folder.
+    #[serde(skip)]
+    pub spill_dir: Option<PathBuf>,
+}
+
+/// The host memory a run may use by default (`--host-memory`), shared between the token cache
+/// and the merged frames.
+pub const DEFAULT_HOST_BUDGET_BYTES: u64 = 8 << 30;
+
+fn default_frame_budget() -> u64 {
+    DEFAULT_HOST_BUDGET_BYTES / 2
 }
 
 impl Default for ReconstructOptions {
-    /// The partitioner's defaults (the authors'), a 16-frame encode batch and an 8 GiB f16 token
-    /// cache.
+    /// The partitioner's defaults (the authors'), a 16-frame encode batch, and the default host
+    /// budget split evenly between the f16 token cache and the merged frames.
     fn default() -> Self {
         let p = PartitionConfig::default();
         ReconstructOptions {
@@ -109,8 +128,10 @@ impl Default for ReconstructOptions {
             align: AlignMode::Sim3,
             fit: Sim3FitOptions::default(),
             encode_batch: 16,
-            token_budget_bytes: 8 << 30,
+            token_budget_bytes: DEFAULT_HOST_BUDGET_BYTES / 2,
             token_dtype: TokenDtype::F16,
+            frame_budget_bytes: default_frame_budget(),
+            spill_dir: None,
         }
     }
 }
@@ -151,16 +172,81 @@ impl ReconstructOptions {
         };
         let mut e = memory::estimate(cfg, &sizes, storage);
         if on_host {
-            let p = cfg.patch_size().max(1);
-            let np = (size.height / p) * (size.width / p);
-            let hw = (size.height * size.width) as u64;
-            let tokens =
-                (n * np * cfg.aggregator.embed_dim) as u64 * self.token_dtype.bytes() as u64;
-            // u8 RGB per frame; depth, its confidence, the points and theirs in f32.
-            let frames = n as u64 * 3 * hw;
-            let predictions = n as u64 * hw * 6 * 4;
-            e.host = tokens.min(self.token_budget_bytes) + frames + predictions;
+            let hw = size.pixels() as u64;
+            let (tokens, predictions) = self.host_demand(cfg, n, size);
+            // u8 RGB per frame, held by the frame source and again by the photos.
+            let frames = n as u64 * 3 * hw * 2;
+            e.host = tokens.min(self.token_budget_bytes)
+                + predictions.min(self.frame_budget_bytes)
+                + self.host_working_set(cfg, n, size)
+                + frames;
         }
         e
+    }
+
+    fn token_frame_bytes(&self, cfg: &Config, size: ImageSize) -> u64 {
+        let p = cfg.patch_size().max(1);
+        let np = (size.height / p) * (size.width / p);
+        (np * cfg.aggregator.embed_dim) as u64 * self.token_dtype.bytes() as u64
+    }
+
+    /// Bytes of every frame's tokens (in the cache's dtype) and of every merged frame.
+    fn host_demand(&self, cfg: &Config, n: usize, size: ImageSize) -> (u64, u64) {
+        let keep_points = self.align == AlignMode::Sim3;
+        (
+            n as u64 * self.token_frame_bytes(cfg, size),
+            n as u64 * frame_store::frame_bytes(size.pixels(), keep_points),
+        )
+    }
+
+    /// What the host holds for one chunk whatever the budget: the largest pass's tokens
+    /// gathered as f32, its predictions as the model returns them, and the reference chunk's
+    /// predictions, which every other chunk is aligned to.
+    pub fn host_working_set(&self, cfg: &Config, n: usize, size: ImageSize) -> u64 {
+        let pass = self.largest_pass(n) as u64;
+        let f32_tokens = self.token_frame_bytes(cfg, size) / self.token_dtype.bytes() as u64 * 4;
+        pass * f32_tokens + self.merge_working_set(n, size)
+    }
+
+    /// What the merge holds for one chunk whatever the budget: a chunk's predictions as they
+    /// were written and the reference chunk's.
+    pub fn merge_working_set(&self, n: usize, size: ImageSize) -> u64 {
+        let pass = self.largest_pass(n) as u64;
+        pass * 2 * frame_store::frame_bytes(size.pixels(), true)
+    }
+
+    /// Splits a host budget of `budget` bytes: one chunk's working set first
+    /// ([`Self::host_working_set`]), the rest between the token cache and the merged frames in
+    /// proportion to what each would hold for all `n` frames. Refuses a budget below the working
+    /// set, which no spilling can lower.
+    pub fn split_host_budget(
+        &mut self,
+        budget: u64,
+        cfg: &Config,
+        n: usize,
+        size: ImageSize,
+    ) -> Result<()> {
+        let ws = self.host_working_set(cfg, n, size);
+        if budget < ws {
+            bail!(
+                "a host budget of {budget} bytes cannot hold one chunk's working set of {ws} bytes \
+                 (the tokens and predictions of {} frame(s) of {}×{}, and the reference chunk's); \
+                 allow at least {ws} bytes, or use smaller chunks (--chunk-size) or a smaller --size",
+                self.largest_pass(n),
+                size.width,
+                size.height
+            );
+        }
+        let rest = budget - ws;
+        let (tokens, frames) = self.host_demand(cfg, n, size);
+        let demand = tokens + frames;
+        let token_share = if demand == 0 {
+            rest / 2
+        } else {
+            (rest as u128 * tokens as u128 / demand as u128) as u64
+        };
+        self.token_budget_bytes = token_share;
+        self.frame_budget_bytes = rest - token_share;
+        Ok(())
     }
 }

@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use super::cache::{CacheStats, TokenCache};
 use super::chunk_model::{ChunkModel, run_chunk};
+use super::frame_store::FrameStore;
 use super::merge::Merger;
 use super::options::{PartitionMode, ReconstructOptions};
 use super::progress::{Event, Stage};
@@ -200,6 +201,10 @@ pub struct Planned {
     pub image_size: ImageSize,
 }
 
+/// A reconstruction whose merged frames are in a [`FrameStore`]: in memory up to the run's
+/// budget, read back from disk past it.
+pub type StoredReconstruction = Reconstruction<FrameStore>;
+
 /// Runs DA-VGGT over all of the model's frames. `progress` receives every stage event.
 pub fn reconstruct(
     model: &mut dyn ChunkModel,
@@ -217,6 +222,18 @@ pub fn reconstruct_on(
     opts: &ReconstructOptions,
     progress: &mut dyn FnMut(&Event),
 ) -> Result<(Reconstruction, Summary)> {
+    let (recon, summary) = reconstruct_stored(model, devices, opts, progress)?;
+    Ok((recon.to_in_memory()?, summary))
+}
+
+/// [`reconstruct_on`], the merged frames left in their store (spilled to disk past
+/// `opts.frame_budget_bytes`), for exports that read them one at a time.
+pub fn reconstruct_stored(
+    model: &mut dyn ChunkModel,
+    devices: Option<ChunkDevices>,
+    opts: &ReconstructOptions,
+    progress: &mut dyn FnMut(&Event),
+) -> Result<(StoredReconstruction, Summary)> {
     let t_all = Instant::now();
     let n = model.frames();
     check_options(opts, n)?;
@@ -232,8 +249,9 @@ pub fn reconstruct_on(
     final_reference(&mut run, &encoded.cache, layout, &mut p0)?;
     run.rep.advance(Stage::Chunks, 1);
     let (model, rep, cache) = (&mut *run.model, &mut run.rep, &encoded.cache);
+    let store = || FrameStore::new(n, opts.frame_budget_bytes, opts.spill_dir.clone());
     let (merger, merge_s) = match devices {
-        None => align_chunks(layout, opts, n, p0, &mut |ci, frames| {
+        None => align_chunks(layout, opts, store(), p0, &mut |ci, frames| {
             let p = run_cached_chunk(model, cache, frames)
                 .with_context(|| format!("running chunk {ci}"))?;
             rep.advance(Stage::Chunks, ci as u64 + 1);
@@ -242,7 +260,7 @@ pub fn reconstruct_on(
         Some(devices) => {
             let (aligned, reports) =
                 with_devices(model, devices, cache, &layout.chunks, |ordered| {
-                    align_chunks(layout, opts, n, p0, &mut |ci, _| {
+                    align_chunks(layout, opts, store(), p0, &mut |ci, _| {
                         let p = ordered
                             .get(ci)
                             .with_context(|| format!("running chunk {ci}"))?;
@@ -262,7 +280,8 @@ pub fn reconstruct_on(
     run.finish(Stage::Chunks, t);
     let merged = finish_merge(&mut run.rep, merger, Some(merge_s))?;
     let photos = photos(run.model, n)?;
-    let similarity = plan.partition.as_ref().map(|(s, _)| s.matrix().to_vec());
+    // Moved out rather than copied: at N frames it is N² values.
+    let similarity = plan.partition.map(|(s, _)| s.into_matrix());
     let recon = assemble(merged, layout, similarity, photos);
     run.rep.record.token_cache = encoded.cache.stats();
     let size = run.model.image_size();
@@ -352,6 +371,7 @@ fn encode(run: &mut Run, n: usize) -> Result<Encoded> {
                 opts.token_budget_bytes,
                 opts.token_dtype,
             )
+            .spilling_into(opts.spill_dir.clone())
         });
         c.put(batch, &enc)?;
         // As the authors' `empty_cache`: each batch starts from the weights alone, so the
@@ -521,13 +541,13 @@ pub type ChunkSource<'a> = dyn FnMut(usize, &[usize]) -> Result<Vec<FramePredict
 pub fn align_chunks(
     layout: &ChunkLayout,
     opts: &ReconstructOptions,
-    n: usize,
+    store: FrameStore,
     reference: Vec<FramePrediction>,
     chunk: &mut ChunkSource,
 ) -> Result<(Merger, f64)> {
     let tm = Instant::now();
     let mut merger = Merger::new(
-        n,
+        store,
         &layout.anchors,
         opts.align,
         opts.fit,
@@ -550,7 +570,7 @@ pub fn finish_merge(
     rep: &mut Reporter,
     merger: Merger,
     aligned_in_chunks: Option<f64>,
-) -> Result<(Vec<FramePrediction>, Chunking)> {
+) -> Result<(FrameStore, Chunking)> {
     let t = rep.start(Stage::Merge, 1);
     let merged = merger.finish()?;
     rep.finish(Stage::Merge, t);
@@ -571,13 +591,13 @@ fn photos(model: &dyn ChunkModel, n: usize) -> Result<Vec<Photo>> {
 
 /// 7. The merged frames with their photos, in chunk 0's world.
 pub fn assemble(
-    (frames, mut chunking): (Vec<FramePrediction>, Chunking),
+    (frames, mut chunking): (FrameStore, Chunking),
     layout: &ChunkLayout,
     similarity: Option<Vec<f32>>,
     photos: Vec<Photo>,
-) -> Reconstruction {
+) -> StoredReconstruction {
     chunking.similarity = similarity;
-    let mut recon = Reconstruction::new(frames, photos);
+    let mut recon = Reconstruction::new(Vec::new(), photos).with_frames(frames);
     recon.world_frame = WorldFrame::Aligned(format!(
         "chunk 0's VGGT world: the camera of its first frame, the anchor frame {} (OpenCV axes: x right, y down, z forward), as VGGT predicts it; every other chunk aligned into it",
         layout.anchors[0]
@@ -591,13 +611,14 @@ pub fn summarize(
     record: RunRecord,
     layout: &ChunkLayout,
     opts: &ReconstructOptions,
-    recon: &Reconstruction,
+    recon: &StoredReconstruction,
     image_size: ImageSize,
     total_seconds: f64,
 ) -> Summary {
     let chunk_sizes: Vec<usize> = layout.chunks.iter().map(Vec::len).collect();
     Summary {
         frames: recon.frames.len(),
+        frame_store: recon.frames.stats(),
         image_size,
         chunk_count: layout.chunks.len(),
         initial_chunks: layout.initial.clone(),

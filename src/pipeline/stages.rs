@@ -9,12 +9,13 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail, ensure};
 
 use super::chunk_model::{self, ChunkModel};
+use super::frame_store::FrameStore;
 use super::options::ReconstructOptions;
 use super::progress::{Event, Stage};
-use super::run::{self, Reporter};
+use super::run::{self, Reporter, StoredReconstruction};
 use super::summary::Summary;
 use super::work::{ChunkMeta, ChunkState, FORMAT, Manifest, Provenance, WorkDir};
-use crate::scene::{Photo, Reconstruction};
+use crate::scene::Photo;
 
 /// The plan already in `work` when it is one of `provenance` (the device aside: a plan
 /// repeated on another device is the same plan); `None` when there is none or `force` replaces
@@ -188,13 +189,15 @@ pub fn unmerged_chunks(work: &WorkDir, m: &Manifest) -> Vec<String> {
 
 /// The merge stage: every chunk result of the plan, aligned into chunk 0's world, with
 /// `photos` (one per input frame), and the run's summary (the plan's and the chunks' figures
-/// with the merge's). Refuses, naming each, when a chunk is missing or stale.
+/// with the merge's). Refuses, naming each, when a chunk is missing or stale. Merged frames past
+/// `frame_budget_bytes` spill to an anonymous file of the work directory.
 pub fn merge_work(
     work: &WorkDir,
     m: &Manifest,
     photos: Vec<Photo>,
+    frame_budget_bytes: u64,
     progress: &mut dyn FnMut(&Event),
-) -> Result<(Reconstruction, Summary)> {
+) -> Result<(StoredReconstruction, Summary)> {
     let bad = unmerged_chunks(work, m);
     if !bad.is_empty() {
         bail!(
@@ -226,7 +229,12 @@ pub fn merge_work(
     }
     let t = Instant::now();
     let reference = work.read_chunk(0, m)?;
-    let (merger, _) = run::align_chunks(&m.layout, opts, m.frames, reference, &mut |k, _| {
+    let store = FrameStore::new(
+        m.frames,
+        frame_budget_bytes,
+        Some(work.root().to_path_buf()),
+    );
+    let (merger, _) = run::align_chunks(&m.layout, opts, store, reference, &mut |k, _| {
         work.read_chunk(k, m)
     })?;
     let aligned = t.elapsed().as_secs_f64();

@@ -5,6 +5,7 @@ use std::collections::BTreeMap;
 use serde::Serialize;
 
 use super::cache::CacheStats;
+use super::frame_store::FrameStoreStats;
 use super::options::{AlignMode, PartitionMode};
 use super::workers::DeviceReport;
 use crate::scene::{ChunkAlignment, ImageSize};
@@ -52,6 +53,9 @@ pub struct Summary {
     #[serde(skip)]
     pub estimated_peak_bytes: Option<u64>,
     pub token_cache: CacheStats,
+    /// Where the merged per-frame predictions were kept: memory, or the spill file past the
+    /// host budget.
+    pub frame_store: FrameStoreStats,
     pub alignment: Vec<ChunkAlignment>,
     /// What each device did in the chunk stage and its peak, when the chunks ran on several.
     #[serde(skip_serializing_if = "Vec::is_empty")]

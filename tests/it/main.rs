@@ -28,6 +28,7 @@ mod render;
 mod results_files;
 mod shaders_validate;
 mod slurm;
+mod spill;
 mod stages;
 mod track_cli;
 mod track_parity;

@@ -14,16 +14,18 @@ use anyhow::Result;
 use serde_json::{Value, json};
 
 use crate::geometry::camera;
-use crate::scene::Reconstruction;
+use crate::scene::{FrameRead, Reconstruction};
 
 /// The document for a `transforms.json` written into `json_dir`.
-pub fn transforms_json(
-    recon: &Reconstruction,
+pub fn transforms_json<F: FrameRead>(
+    recon: &Reconstruction<F>,
     json_dir: &Path,
     ply_file_path: Option<&str>,
 ) -> Result<Value> {
-    let mut frames = Vec::with_capacity(recon.frames.len());
-    for (f, p) in recon.iter() {
+    let n = recon.frames.frame_count();
+    let mut frames = Vec::with_capacity(n);
+    for (i, p) in recon.photos.iter().enumerate().take(n) {
+        let f = recon.frames.read_frame(i)?;
         let k = p
             .window
             .intrinsics_to_original(&f.camera.intrinsics)

@@ -1,12 +1,13 @@
 //! The exported point cloud: which pixels become points (content pixels, valid depth, confidence
 //! filter, random cap), shared by the PLY, GLB and COLMAP writers so they agree point for point.
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 use glam::DVec2;
 use rand::SeedableRng;
 
+use super::order_stats;
 use crate::geometry::camera;
-use crate::scene::Reconstruction;
+use crate::scene::{FramePrediction, FrameRead, Photo, Reconstruction};
 
 /// Where world points come from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -113,16 +114,16 @@ pub(crate) fn zero_padding<'a>(
     std::borrow::Cow::Owned(masked)
 }
 
-/// The confidence of model pixel `(u, v)` of frame `fi` when it may become a point (on the photo,
-/// valid depth and confidence under `sel`), before any threshold; `None` when it may not.
+/// The confidence of model pixel `(u, v)` of frame `f` (from `photo`) when it may become a point
+/// (on the photo, valid depth and confidence under `sel`), before any threshold; `None` when it
+/// may not.
 fn candidate_conf(
-    recon: &Reconstruction,
+    f: &FramePrediction,
+    photo: &Photo,
     sel: &PointSelection,
-    fi: usize,
     u: u32,
     v: u32,
 ) -> Option<f32> {
-    let (f, photo) = (&recon.frames[fi], &recon.photos[fi]);
     let i = v as usize * f.width + u as usize;
     let c = match sel.source {
         PointSource::DepthUnprojection => f.depth_conf[i],
@@ -148,6 +149,18 @@ fn candidate_conf(
     Some(c)
 }
 
+/// Every candidate of a frame in selection order (row, then column): `(pixel index, confidence)`.
+fn candidates<'a>(
+    f: &'a FramePrediction,
+    photo: &'a Photo,
+    sel: &'a PointSelection,
+) -> impl Iterator<Item = (u32, f32)> + 'a {
+    let (w, h) = (f.width as u32, f.height as u32);
+    (0..h).flat_map(move |v| {
+        (0..w).filter_map(move |u| candidate_conf(f, photo, sel, u, v).map(|c| (v * w + u, c)))
+    })
+}
+
 /// Does model pixel `(u, v)` of frame `fi` pass the rule [`select_points`] applied, with the
 /// threshold it resolved (`PointCloud::threshold`)? True for every selected pixel, and for the
 /// pixels a `max_points` cap left out.
@@ -159,65 +172,153 @@ pub fn passes_selection(
     u: u32,
     v: u32,
 ) -> bool {
-    candidate_conf(recon, sel, fi, u, v).is_some_and(|c| threshold.is_none_or(|t| c >= t))
+    passes_selection_in(&recon.frames[fi], &recon.photos[fi], sel, threshold, u, v)
 }
 
-/// Picks and computes the exported points. Pixels on padding never become points: they have no
-/// original pixel to map back to.
-pub fn select_points(recon: &Reconstruction, sel: &PointSelection) -> Result<PointCloud> {
+/// [`passes_selection`] for one frame and its photo.
+pub fn passes_selection_in(
+    f: &FramePrediction,
+    photo: &Photo,
+    sel: &PointSelection,
+    threshold: Option<f32>,
+    u: u32,
+    v: u32,
+) -> bool {
+    candidate_conf(f, photo, sel, u, v).is_some_and(|c| threshold.is_none_or(|t| c >= t))
+}
+
+/// Which points [`select_points`] keeps, decided from passes over the frames without holding
+/// any frame's points: the resolved threshold, how many points each frame gives and, under a
+/// cap, which.
+#[derive(Clone, Debug)]
+pub struct PointPlan {
+    pub threshold: Option<f32>,
+    /// Candidates at or over the threshold before each frame (prefix sums; one more entry than
+    /// frames).
+    passing_before: Vec<usize>,
+    /// Under a cap: the kept indices among all passing candidates, ascending.
+    keep: Option<Vec<usize>>,
+    /// Points of each frame.
+    pub per_frame: Vec<usize>,
+}
+
+impl PointPlan {
+    /// Points in all.
+    pub fn len(&self) -> usize {
+        self.per_frame.iter().sum()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// Decides the selection: the percentile by an exact streaming selection
+/// ([`super::order_stats`]), then a count of the passing candidates per frame, then the cap's
+/// random pick over them (the same draw as one list of every candidate would get).
+pub fn plan_points<F: FrameRead>(
+    recon: &Reconstruction<F>,
+    sel: &PointSelection,
+) -> Result<PointPlan> {
     if let ConfFilter::Percentile(p) = sel.filter
         && !(0.0..=100.0).contains(&p)
     {
         bail!("confidence percentile must be within 0..=100, got {p}");
     }
-    if sel.source == PointSource::PointHead
-        && let Some((i, _)) = recon
-            .frames
-            .iter()
-            .enumerate()
-            .find(|(_, f)| f.world_points.is_none())
-    {
-        bail!("points from the point head were asked for, but frame {i} has no world_points");
-    }
-    // Candidates: (frame, pixel index, confidence).
-    let mut cand: Vec<(u32, u32, f32)> = Vec::new();
-    for fi in 0..recon.frames.len() {
-        let f = &recon.frames[fi];
-        let (w, h) = (f.width as u32, f.height as u32);
-        for v in 0..h {
-            for u in 0..w {
-                if let Some(c) = candidate_conf(recon, sel, fi, u, v) {
-                    cand.push((fi as u32, v * w + u, c));
-                }
+    let n = recon.frames.frame_count();
+    let photo = |i: usize| {
+        recon
+            .photos
+            .get(i)
+            .with_context(|| format!("frame {i} has no photo"))
+    };
+    if sel.source == PointSource::PointHead {
+        for i in 0..n {
+            if recon.frames.read_frame(i)?.world_points.is_none() {
+                bail!(
+                    "points from the point head were asked for, but frame {i} has no world_points"
+                );
             }
         }
     }
     let threshold = match sel.filter {
-        ConfFilter::Percentile(p) => {
-            let mut confs: Vec<f32> = cand.iter().map(|c| c.2).collect();
-            percentile(&mut confs, p)
-        }
+        ConfFilter::Percentile(p) => order_stats::streaming_percentile(
+            &mut |feed| {
+                for i in 0..n {
+                    let f = recon.frames.read_frame(i)?;
+                    candidates(&f, photo(i)?, sel).for_each(|(_, c)| feed(c));
+                }
+                Ok(())
+            },
+            p,
+        )?,
         ConfFilter::Absolute(t) => Some(t),
         ConfFilter::None => None,
     };
-    if let Some(t) = threshold {
-        cand.retain(|c| c.2 >= t);
+    let mut passing_before = Vec::with_capacity(n + 1);
+    passing_before.push(0);
+    let mut passing = Vec::with_capacity(n);
+    for i in 0..n {
+        let f = recon.frames.read_frame(i)?;
+        let k = candidates(&f, photo(i)?, sel)
+            .filter(|&(_, c)| threshold.is_none_or(|t| c >= t))
+            .count();
+        passing.push(k);
+        passing_before.push(passing_before[i] + k);
     }
-    if let Some(cap) = sel.max_points
-        && cand.len() > cap
-    {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(sel.seed);
-        let mut keep = rand::seq::index::sample(&mut rng, cand.len(), cap).into_vec();
-        keep.sort_unstable();
-        cand = keep.into_iter().map(|i| cand[i]).collect();
-    }
-
-    let mut pc = PointCloud {
+    let total = passing_before[n];
+    let keep = match sel.max_points {
+        Some(cap) if total > cap => {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(sel.seed);
+            let mut keep = rand::seq::index::sample(&mut rng, total, cap).into_vec();
+            keep.sort_unstable();
+            Some(keep)
+        }
+        _ => None,
+    };
+    let per_frame = match &keep {
+        None => passing,
+        Some(keep) => (0..n)
+            .map(|i| {
+                keep.partition_point(|&k| k < passing_before[i + 1])
+                    - keep.partition_point(|&k| k < passing_before[i])
+            })
+            .collect(),
+    };
+    Ok(PointPlan {
         threshold,
+        passing_before,
+        keep,
+        per_frame,
+    })
+}
+
+/// The points frame `fi` (`f`, from `photo`) gives under `plan`, in selection order.
+pub fn frame_points(
+    plan: &PointPlan,
+    sel: &PointSelection,
+    fi: usize,
+    f: &FramePrediction,
+    photo: &Photo,
+) -> PointCloud {
+    let mut pc = PointCloud {
+        threshold: plan.threshold,
         ..Default::default()
     };
-    for (fi, i, c) in cand {
-        let f = &recon.frames[fi as usize];
+    let first = plan.passing_before[fi];
+    let kept: Option<&[usize]> = plan.keep.as_deref().map(|k| {
+        let a = k.partition_point(|&x| x < first);
+        let b = k.partition_point(|&x| x < plan.passing_before[fi + 1]);
+        &k[a..b]
+    });
+    let mut next_kept = 0;
+    let passing = candidates(f, photo, sel).filter(|&(_, c)| plan.threshold.is_none_or(|t| c >= t));
+    for (j, (i, c)) in passing.enumerate() {
+        if let Some(kept) = kept {
+            if kept.get(next_kept) != Some(&(first + j)) {
+                continue;
+            }
+            next_kept += 1;
+        }
         let w = f.width as u32;
         let (u, v) = (i % w, i / w);
         let x = match sel.source {
@@ -226,14 +327,37 @@ pub fn select_points(recon: &Reconstruction, sel: &PointSelection) -> Result<Poi
                 .unproject(u as f64, v as f64, f.depth[i as usize] as f64)
                 .to_array(),
             PointSource::PointHead => {
-                f.world_points.as_ref().unwrap()[i as usize].map(|x| x as f64)
+                f.world_points.as_ref().expect("checked by the plan")[i as usize].map(|x| x as f64)
             }
         };
         pc.xyz.push(x);
-        pc.rgb.push(recon.photos[fi as usize].colors[i as usize]);
+        pc.rgb.push(photo.colors[i as usize]);
         pc.conf.push(c);
-        pc.frame.push(fi);
+        pc.frame.push(fi as u32);
         pc.pixel.push((u, v));
+    }
+    pc
+}
+
+/// Picks and computes the exported points of every frame at once. Pixels on padding never
+/// become points: they have no original pixel to map back to.
+pub fn select_points<F: FrameRead>(
+    recon: &Reconstruction<F>,
+    sel: &PointSelection,
+) -> Result<PointCloud> {
+    let plan = plan_points(recon, sel)?;
+    let mut pc = PointCloud {
+        threshold: plan.threshold,
+        ..Default::default()
+    };
+    for fi in 0..recon.frames.frame_count() {
+        let f = recon.frames.read_frame(fi)?;
+        let p = frame_points(&plan, sel, fi, &f, &recon.photos[fi]);
+        pc.xyz.extend(p.xyz);
+        pc.rgb.extend(p.rgb);
+        pc.conf.extend(p.conf);
+        pc.frame.extend(p.frame);
+        pc.pixel.extend(p.pixel);
     }
     Ok(pc)
 }
