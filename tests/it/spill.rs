@@ -216,7 +216,8 @@ fn spilled_runs_give_the_in_memory_bytes_and_leave_nothing_behind() {
     };
     let tmp = tempfile::tempdir().unwrap();
     let t = tmp.path();
-    let memory = t.join("memory");
+    // Every results folder at the same depth: transforms.json names the photos relative to it.
+    let memory = t.join("memory/out");
     ok(&reconstruct(&memory, &m, &["--colmap-binary"]));
     let kept = json(&memory.join("summary.json"));
     assert_eq!(kept["frame_store"]["frames_spilled"], 0, "{kept}");
@@ -266,7 +267,7 @@ fn spilled_runs_give_the_in_memory_bytes_and_leave_nothing_behind() {
             budget,
         ])
     };
-    let staged = t.join("staged");
+    let staged = t.join("staged/out");
     let least_merge = least_budget(&merge(&staged, "1"));
     assert!(!staged.exists());
     ok(&merge(&staged, &least_merge.to_string()));
