@@ -283,6 +283,9 @@ fn commit_dir(staging: &Path, out_dir: &Path, parent: &Path, leaf: &str) -> Resu
     Ok(())
 }
 
+/// Where each frame's share of a streamed COLMAP model goes.
+type FrameShareSink<'a> = dyn FnMut(&colmap::FrameShare) -> Result<()> + 'a;
+
 /// Writes every requested file into `dir` (which the caller discards on error).
 pub fn write_into<F: FrameRead + 'static>(
     recon: &Reconstruction<F>,
@@ -445,7 +448,107 @@ fn write_into_with<F: FrameRead + 'static>(
         .context("writing scene.glb")?;
         done("scene.glb")?;
     }
-    if opts.colmap_text || opts.colmap_binary {
+    if (opts.colmap_text || opts.colmap_binary) && colmap::streams(recon, opts.colmap_tracks) {
+        let plan = plan.as_ref().expect("planned when points are exported");
+        let (model, intr) = colmap::frame_model(recon)?;
+        let observed = if opts.colmap_tracks == ColmapTracks::Omitted {
+            0
+        } else {
+            plan.len()
+        };
+        // Frame by frame: its image's 2-D points and its 3-D points, ids counted on.
+        let mut each_frame = |write: &mut FrameShareSink| -> Result<()> {
+            let mut next_id = 1u64;
+            for (i, (image, k)) in model.images.iter().zip(&intr).enumerate() {
+                let f = recon.frames.read_frame(i)?;
+                let pc = points::frame_points(plan, &selection, i, &f, &recon.photos[i]);
+                let (points2d, points) = colmap::frame_observations(
+                    image,
+                    k,
+                    &f,
+                    &recon.photos[i],
+                    &pc,
+                    next_id,
+                    opts.colmap_tracks,
+                );
+                next_id += pc.len() as u64;
+                write(&colmap::FrameShare {
+                    frame: i,
+                    points2d,
+                    points,
+                })?;
+            }
+            Ok(())
+        };
+        let mut stream = |rel: &str,
+                          head: &[u8],
+                          each_frame: &mut dyn FnMut(&mut FrameShareSink) -> Result<()>,
+                          body: &dyn Fn(&colmap::FrameShare, &mut Vec<u8>)|
+         -> Result<()> {
+            atomic::write_streamed(&dir.join(rel), &mut |file| {
+                let mut out = std::io::BufWriter::new(file);
+                out.write_all(head)?;
+                let mut buf = Vec::new();
+                each_frame(&mut |share| {
+                    buf.clear();
+                    body(share, &mut buf);
+                    out.write_all(&buf)?;
+                    Ok(())
+                })?;
+                out.flush()?;
+                Ok(())
+            })
+            .with_context(|| format!("writing {rel}"))?;
+            done(rel)
+        };
+        let no_frames = &mut |_: &mut FrameShareSink| Ok(());
+        if opts.colmap_text {
+            notes.extend(colmap::text_name_notes(&model));
+            let names = colmap::text_names(&model);
+            let head = colmap::cameras_txt(&model);
+            stream(
+                "sparse/0/cameras.txt",
+                head.as_bytes(),
+                no_frames,
+                &|_, _| {},
+            )?;
+            let head = colmap::images_txt_header(n, observed);
+            stream(
+                "sparse/0/images.txt",
+                head.as_bytes(),
+                &mut each_frame,
+                &|sh, b| {
+                    let mut s = String::new();
+                    let i = sh.frame;
+                    colmap::image_txt(&model.images[i], &names[i], &sh.points2d, &mut s);
+                    b.extend_from_slice(s.as_bytes());
+                },
+            )?;
+            let head = colmap::points3d_txt_header(plan.len(), observed);
+            stream(
+                "sparse/0/points3D.txt",
+                head.as_bytes(),
+                &mut each_frame,
+                &|sh, b| {
+                    let mut s = String::new();
+                    sh.points.iter().for_each(|p| colmap::point_txt(p, &mut s));
+                    b.extend_from_slice(s.as_bytes());
+                },
+            )?;
+        }
+        if opts.colmap_binary {
+            let head = colmap::cameras_bin(&model);
+            stream("sparse/0/cameras.bin", &head, no_frames, &|_, _| {})?;
+            let head = (n as u64).to_le_bytes();
+            stream("sparse/0/images.bin", &head, &mut each_frame, &|sh, b| {
+                colmap::image_bin(&model.images[sh.frame], &sh.points2d, b);
+            })?;
+            let head = (plan.len() as u64).to_le_bytes();
+            stream("sparse/0/points3D.bin", &head, &mut each_frame, &|sh, b| {
+                sh.points.iter().for_each(|p| colmap::point_bin(p, b));
+            })?;
+        }
+    } else if opts.colmap_text || opts.colmap_binary {
         let whole = whole_scene(recon)?;
         let pc = select_points(&*whole, &selection)?;
         let model = colmap::build_model(&whole, &pc, &selection, opts.colmap_tracks)?;

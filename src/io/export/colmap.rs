@@ -29,7 +29,7 @@ use glam::{DVec2, DVec3};
 use super::points::{PointCloud, PointSelection};
 use super::tracks::{Observation, Track};
 use crate::geometry::camera;
-use crate::scene::Reconstruction;
+use crate::scene::{FramePrediction, FrameRead, Photo, Reconstruction};
 
 pub const PINHOLE_MODEL_ID: i32 = 1;
 
@@ -181,18 +181,18 @@ pub enum ColmapTracks {
     Omitted,
 }
 
-/// Builds the model from the points `pc` that `sel` selected.
-pub fn build_model(
-    recon: &Reconstruction,
-    pc: &PointCloud,
-    sel: &PointSelection,
-    tracks: ColmapTracks,
-) -> Result<ColmapModel> {
+/// The model's cameras and images (without observations), one per frame, and each frame's
+/// intrinsics at the original photo size in COLMAP's pixel convention.
+pub fn frame_model<F: FrameRead>(
+    recon: &Reconstruction<F>,
+) -> Result<(ColmapModel, Vec<camera::Intrinsics>)> {
     let mut model = ColmapModel::default();
     let mut intr = Vec::new();
     let sources: Vec<&str> = recon.photos.iter().map(|p| p.source.as_str()).collect();
     let names = image_names(&sources);
-    for (i, ((f, photo), name)) in recon.iter().zip(names).enumerate() {
+    let n = recon.frames.frame_count();
+    for (i, (photo, name)) in recon.photos.iter().zip(names).enumerate().take(n) {
+        let f = recon.frames.read_frame(i)?;
         if name.is_empty() || name.contains(['\n', '\r', '\0']) {
             bail!(
                 "frame {i}: source {:?} cannot be a COLMAP image name",
@@ -220,6 +220,70 @@ pub fn build_model(
             points2d: Vec::new(),
         });
     }
+    Ok((model, intr))
+}
+
+/// Whether the model can be written one frame at a time ([`frame_observations`]): when every
+/// point is observed by its own frame only (or by none) and the track head added no tracks.
+pub fn streams<F>(recon: &Reconstruction<F>, tracks: ColmapTracks) -> bool {
+    tracks != ColmapTracks::Geometric && recon.point_tracks.is_empty()
+}
+
+/// One frame's part of a model that [`streams`]: its image's 2-D points and its 3-D points.
+pub struct FrameShare {
+    pub frame: usize,
+    pub points2d: Vec<(f64, f64, i64)>,
+    pub points: Vec<ColmapPoint>,
+}
+
+/// Frame `fi`'s share of a model that [`streams`]: its image's 2-D points and its 3-D points,
+/// from its exported points `pc` (ids from `first_id` on), exactly as [`build_model`] makes them.
+pub fn frame_observations(
+    image: &ColmapImage,
+    intr: &camera::Intrinsics,
+    f: &FramePrediction,
+    photo: &Photo,
+    pc: &PointCloud,
+    first_id: u64,
+    tracks: ColmapTracks,
+) -> (Vec<(f64, f64, i64)>, Vec<ColmapPoint>) {
+    let mut points2d = Vec::new();
+    let mut points = Vec::with_capacity(pc.len());
+    for j in 0..pc.len() {
+        let id = first_id + j as u64;
+        let (u, v) = pc.pixel[j];
+        let at = photo
+            .window
+            .model_to_original(DVec2::new(u as f64 + 0.5, v as f64 + 0.5));
+        let xyz = DVec3::from_array(pc.xyz[j]);
+        let error = match camera::project(intr, &f.camera.extrinsic, xyz) {
+            Some((px, _)) => (px - at).length(),
+            None => f64::INFINITY,
+        };
+        let mut track = Vec::new();
+        if tracks != ColmapTracks::Omitted {
+            track.push((image.id, points2d.len() as u32));
+            points2d.push((at.x, at.y, id as i64));
+        }
+        points.push(ColmapPoint {
+            id,
+            xyz: xyz.to_array(),
+            rgb: pc.rgb[j],
+            error: if error.is_finite() { error } else { -1.0 },
+            track,
+        });
+    }
+    (points2d, points)
+}
+
+/// Builds the model from the points `pc` that `sel` selected.
+pub fn build_model(
+    recon: &Reconstruction,
+    pc: &PointCloud,
+    sel: &PointSelection,
+    tracks: ColmapTracks,
+) -> Result<ColmapModel> {
+    let (mut model, intr) = frame_model(recon)?;
     let point_tracks: Vec<Track> = match tracks {
         // COLMAP's bundle adjuster aborts on a point with fewer than two observations, so a
         // point no other frame confirms stays out of this model (the PLY and GLB keep it).
@@ -411,12 +475,17 @@ pub fn cameras_txt(m: &ColmapModel) -> String {
     s
 }
 
-pub fn images_txt(m: &ColmapModel) -> String {
-    let mean_obs = if m.images.is_empty() {
+/// Mean of `total` over `count`, 0 when there are none (the text headers' means).
+fn mean_of(total: usize, count: usize) -> f64 {
+    if count == 0 {
         0.0
     } else {
-        m.images.iter().map(|i| i.points2d.len()).sum::<usize>() as f64 / m.images.len() as f64
-    };
+        total as f64 / count as f64
+    }
+}
+
+/// The comment lines `images.txt` starts with.
+pub fn images_txt_header(images: usize, points2d: usize) -> String {
     let mut s = String::from(
         "# Image list with two lines of data per image:\n\
          #   IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME\n\
@@ -424,51 +493,70 @@ pub fn images_txt(m: &ColmapModel) -> String {
     );
     let _ = writeln!(
         s,
-        "# Number of images: {}, mean observations per image: {mean_obs}",
-        m.images.len()
+        "# Number of images: {}, mean observations per image: {}",
+        images,
+        mean_of(points2d, images)
     );
+    s
+}
+
+/// One image's two lines of `images.txt`, named `name` (see [`text_names`]).
+pub fn image_txt(im: &ColmapImage, name: &str, points2d: &[(f64, f64, i64)], s: &mut String) {
+    let [qw, qx, qy, qz] = im.qvec;
+    let [tx, ty, tz] = im.tvec;
+    let _ = writeln!(
+        s,
+        "{} {qw} {qx} {qy} {qz} {tx} {ty} {tz} {} {name}",
+        im.id, im.camera_id
+    );
+    let line: Vec<String> = points2d
+        .iter()
+        .map(|(x, y, id)| format!("{x} {y} {id}"))
+        .collect();
+    s.push_str(&line.join(" "));
+    s.push('\n');
+}
+
+pub fn images_txt(m: &ColmapModel) -> String {
+    let total = m.images.iter().map(|i| i.points2d.len()).sum::<usize>();
+    let mut s = images_txt_header(m.images.len(), total);
     for (im, name) in m.images.iter().zip(text_names(m)) {
-        let [qw, qx, qy, qz] = im.qvec;
-        let [tx, ty, tz] = im.tvec;
-        let _ = writeln!(
-            s,
-            "{} {qw} {qx} {qy} {qz} {tx} {ty} {tz} {} {name}",
-            im.id, im.camera_id
-        );
-        let line: Vec<String> = im
-            .points2d
-            .iter()
-            .map(|(x, y, id)| format!("{x} {y} {id}"))
-            .collect();
-        s.push_str(&line.join(" "));
-        s.push('\n');
+        image_txt(im, &name, &im.points2d, &mut s);
     }
     s
 }
 
-pub fn points3d_txt(m: &ColmapModel) -> String {
-    let mean_track = if m.points.is_empty() {
-        0.0
-    } else {
-        m.points.iter().map(|p| p.track.len()).sum::<usize>() as f64 / m.points.len() as f64
-    };
+/// The comment lines `points3D.txt` starts with.
+pub fn points3d_txt_header(points: usize, track_elements: usize) -> String {
     let mut s = String::from(
         "# 3D point list with one line of data per point:\n\
          #   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)\n",
     );
     let _ = writeln!(
         s,
-        "# Number of points: {}, mean track length: {mean_track}",
-        m.points.len()
+        "# Number of points: {}, mean track length: {}",
+        points,
+        mean_of(track_elements, points)
     );
+    s
+}
+
+/// One point's line of `points3D.txt`.
+pub fn point_txt(p: &ColmapPoint, s: &mut String) {
+    let [x, y, z] = p.xyz;
+    let [r, g, b] = p.rgb;
+    let _ = write!(s, "{} {x} {y} {z} {r} {g} {b} {}", p.id, p.error);
+    for (img, idx) in &p.track {
+        let _ = write!(s, " {img} {idx}");
+    }
+    s.push('\n');
+}
+
+pub fn points3d_txt(m: &ColmapModel) -> String {
+    let total = m.points.iter().map(|p| p.track.len()).sum::<usize>();
+    let mut s = points3d_txt_header(m.points.len(), total);
     for p in &m.points {
-        let [x, y, z] = p.xyz;
-        let [r, g, b] = p.rgb;
-        let _ = write!(s, "{} {x} {y} {z} {r} {g} {b} {}", p.id, p.error);
-        for (img, idx) in &p.track {
-            let _ = write!(s, " {img} {idx}");
-        }
-        s.push('\n');
+        point_txt(p, &mut s);
     }
     s
 }
@@ -489,49 +577,59 @@ pub fn cameras_bin(m: &ColmapModel) -> Vec<u8> {
     b
 }
 
-/// `images.bin`: u64 count; per image i32 id, f64 q[4], f64 t[3], i32 camera id, name + NUL,
-/// u64 point count, then per point f64 x, f64 y, i64 point3D id.
+/// One image of `images.bin`: i32 id, f64 q[4], f64 t[3], i32 camera id, name + NUL, u64 point
+/// count, then per point f64 x, f64 y, i64 point3D id.
+pub fn image_bin(im: &ColmapImage, points2d: &[(f64, f64, i64)], b: &mut Vec<u8>) {
+    b.extend_from_slice(&(im.id as i32).to_le_bytes());
+    for q in im.qvec {
+        b.extend_from_slice(&q.to_le_bytes());
+    }
+    for t in im.tvec {
+        b.extend_from_slice(&t.to_le_bytes());
+    }
+    b.extend_from_slice(&(im.camera_id as i32).to_le_bytes());
+    b.extend_from_slice(im.name.as_bytes());
+    b.push(0);
+    b.extend_from_slice(&(points2d.len() as u64).to_le_bytes());
+    for (x, y, id) in points2d {
+        b.extend_from_slice(&x.to_le_bytes());
+        b.extend_from_slice(&y.to_le_bytes());
+        b.extend_from_slice(&id.to_le_bytes());
+    }
+}
+
+/// `images.bin`: u64 count, then each image ([`image_bin`]).
 pub fn images_bin(m: &ColmapModel) -> Vec<u8> {
     let mut b = Vec::new();
     b.extend_from_slice(&(m.images.len() as u64).to_le_bytes());
     for im in &m.images {
-        b.extend_from_slice(&(im.id as i32).to_le_bytes());
-        for q in im.qvec {
-            b.extend_from_slice(&q.to_le_bytes());
-        }
-        for t in im.tvec {
-            b.extend_from_slice(&t.to_le_bytes());
-        }
-        b.extend_from_slice(&(im.camera_id as i32).to_le_bytes());
-        b.extend_from_slice(im.name.as_bytes());
-        b.push(0);
-        b.extend_from_slice(&(im.points2d.len() as u64).to_le_bytes());
-        for (x, y, id) in &im.points2d {
-            b.extend_from_slice(&x.to_le_bytes());
-            b.extend_from_slice(&y.to_le_bytes());
-            b.extend_from_slice(&id.to_le_bytes());
-        }
+        image_bin(im, &im.points2d, &mut b);
     }
     b
 }
 
-/// `points3D.bin`: u64 count; per point u64 id, f64 xyz, u8 rgb, f64 error, u64 track length,
-/// then per element i32 image id, i32 point2D index.
+/// One point of `points3D.bin`: u64 id, f64 xyz, u8 rgb, f64 error, u64 track length, then per
+/// element i32 image id, i32 point2D index.
+pub fn point_bin(p: &ColmapPoint, b: &mut Vec<u8>) {
+    b.extend_from_slice(&p.id.to_le_bytes());
+    for x in p.xyz {
+        b.extend_from_slice(&x.to_le_bytes());
+    }
+    b.extend_from_slice(&p.rgb);
+    b.extend_from_slice(&p.error.to_le_bytes());
+    b.extend_from_slice(&(p.track.len() as u64).to_le_bytes());
+    for (img, idx) in &p.track {
+        b.extend_from_slice(&(*img as i32).to_le_bytes());
+        b.extend_from_slice(&(*idx as i32).to_le_bytes());
+    }
+}
+
+/// `points3D.bin`: u64 count, then each point ([`point_bin`]).
 pub fn points3d_bin(m: &ColmapModel) -> Vec<u8> {
     let mut b = Vec::new();
     b.extend_from_slice(&(m.points.len() as u64).to_le_bytes());
     for p in &m.points {
-        b.extend_from_slice(&p.id.to_le_bytes());
-        for x in p.xyz {
-            b.extend_from_slice(&x.to_le_bytes());
-        }
-        b.extend_from_slice(&p.rgb);
-        b.extend_from_slice(&p.error.to_le_bytes());
-        b.extend_from_slice(&(p.track.len() as u64).to_le_bytes());
-        for (img, idx) in &p.track {
-            b.extend_from_slice(&(*img as i32).to_le_bytes());
-            b.extend_from_slice(&(*idx as i32).to_le_bytes());
-        }
+        point_bin(p, &mut b);
     }
     b
 }
