@@ -132,6 +132,13 @@ impl Summary {
                 self.token_cache.bytes_spilled as f64 / (1 << 20) as f64
             );
         }
+        if self.frame_store.frames_spilled > 0 {
+            s += &format!(
+                "merged frames: {} spilled to disk ({:.1} MiB), read back one at a time\n",
+                self.frame_store.frames_spilled,
+                self.frame_store.bytes_spilled as f64 / (1 << 20) as f64
+            );
+        }
         s
     }
 }

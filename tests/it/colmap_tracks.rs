@@ -23,7 +23,7 @@ const ORIGINAL_PER_MODEL: f64 = ORIGINAL.0 as f64 / MODEL.0 as f64;
 
 /// `FRAMES` views of the plane z = 3, 0.1 rad apart, photos twice the model size, with colours
 /// that vary over each photo.
-fn plane_scene() -> Reconstruction {
+pub(crate) fn plane_scene() -> Reconstruction {
     let (frames, photos): (Vec<_>, Vec<_>) = (0..FRAMES)
         .map(|i| {
             let window = FrameWindow::from_resize(ORIGINAL, MODEL, (0, 0), (0, 0));

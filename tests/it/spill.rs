@@ -349,3 +349,103 @@ fn a_failed_or_killed_spilling_run_leaves_no_spill_file() {
         );
     }
 }
+
+/// The scene of the COLMAP tests with its frames in a store that spilled every one.
+fn spilled_scene(
+    dir: &Path,
+) -> (
+    davggt::scene::Reconstruction,
+    davggt::pipeline::StoredReconstruction,
+) {
+    let recon = crate::colmap_tracks::plane_scene();
+    let mut store = FrameStore::new(recon.frames.len(), 0, Some(dir.to_path_buf()));
+    for (i, f) in recon.frames.iter().enumerate() {
+        store.put(i, f.clone()).unwrap();
+    }
+    assert_eq!(store.stats().frames_spilled, recon.frames.len());
+    let stored = recon.clone().with_frames(store);
+    (recon, stored)
+}
+
+#[test]
+fn exports_of_spilled_frames_equal_the_whole_scene_writers() {
+    use davggt::io::export::{self, ColmapTracks, ExportOptions, PointSelection, colmap};
+    let tmp = tempfile::tempdir().unwrap();
+    let (recon, stored) = spilled_scene(tmp.path());
+    for tracks in [
+        ColmapTracks::Geometric,
+        ColmapTracks::SourceFrame,
+        ColmapTracks::Omitted,
+    ] {
+        for max_points in [None, Some(37)] {
+            let opts = ExportOptions {
+                colmap_binary: true,
+                colmap_tracks: tracks,
+                max_points,
+                seed: 5,
+                ..Default::default()
+            };
+            let (a, b) = (tmp.path().join("a/out"), tmp.path().join("b/out"));
+            let wa = export::export_all(&recon, &a, &opts).unwrap();
+            let wb = export::export_all(&stored, &b, &opts).unwrap();
+            assert_eq!(
+                (wa.points, wa.conf_threshold),
+                (wb.points, wb.conf_threshold)
+            );
+            match max_points {
+                Some(cap) => assert_eq!(wa.points, cap, "the cap must bite"),
+                None => assert!(wa.points > 37, "the cap must bite"),
+            }
+            assert!(
+                tree(&a) == tree(&b),
+                "{tracks:?}, cap {max_points:?}: files differ"
+            );
+
+            // Against the model built whole, from every point at once.
+            let sel = PointSelection {
+                source: opts.point_source,
+                filter: opts.conf_filter,
+                min_depth: opts.min_depth,
+                max_points,
+                seed: 5,
+            };
+            let pc = export::select_points(&recon, &sel).unwrap();
+            let model = colmap::build_model(&recon, &pc, &sel, tracks).unwrap();
+            let files: [(&str, Vec<u8>); 6] = [
+                ("cameras.txt", colmap::cameras_txt(&model).into_bytes()),
+                ("images.txt", colmap::images_txt(&model).into_bytes()),
+                ("points3D.txt", colmap::points3d_txt(&model).into_bytes()),
+                ("cameras.bin", colmap::cameras_bin(&model)),
+                ("images.bin", colmap::images_bin(&model)),
+                ("points3D.bin", colmap::points3d_bin(&model)),
+            ];
+            for (name, bytes) in files {
+                let written = std::fs::read(b.join("sparse/0").join(name)).unwrap();
+                assert!(
+                    written == bytes,
+                    "{tracks:?}, cap {max_points:?}: {name} differs"
+                );
+            }
+            let ply = export::ply::ply_bytes(
+                &pc,
+                &format!(
+                    "davggt points; world: {}; units: {}",
+                    recon.world_frame.describe(),
+                    recon.units
+                ),
+            );
+            assert!(
+                std::fs::read(b.join("points.ply")).unwrap() == ply,
+                "points.ply differs"
+            );
+            let depth = export::glb::default_frustum_depth(&recon, &pc);
+            let glb = export::glb::glb_bytes(&recon, &pc, depth).unwrap();
+            assert!(
+                std::fs::read(b.join("scene.glb")).unwrap() == glb,
+                "scene.glb differs"
+            );
+            std::fs::remove_dir_all(tmp.path().join("a")).unwrap();
+            std::fs::remove_dir_all(tmp.path().join("b")).unwrap();
+        }
+    }
+}
