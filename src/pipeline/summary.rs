@@ -5,6 +5,7 @@ use std::collections::BTreeMap;
 use serde::Serialize;
 
 use super::cache::CacheStats;
+use super::frame_store::FrameStoreStats;
 use super::options::{AlignMode, PartitionMode};
 use super::workers::DeviceReport;
 use crate::scene::{ChunkAlignment, ImageSize};
@@ -52,6 +53,9 @@ pub struct Summary {
     #[serde(skip)]
     pub estimated_peak_bytes: Option<u64>,
     pub token_cache: CacheStats,
+    /// Where the merged per-frame predictions were kept: memory, or the spill file past the
+    /// host budget.
+    pub frame_store: FrameStoreStats,
     pub alignment: Vec<ChunkAlignment>,
     /// What each device did in the chunk stage and its peak, when the chunks ran on several.
     #[serde(skip_serializing_if = "Vec::is_empty")]
@@ -126,6 +130,13 @@ impl Summary {
                 "token cache: {} frame(s) spilled to disk ({:.1} MiB)\n",
                 self.token_cache.frames_spilled,
                 self.token_cache.bytes_spilled as f64 / (1 << 20) as f64
+            );
+        }
+        if self.frame_store.frames_spilled > 0 {
+            s += &format!(
+                "merged frames: {} spilled to disk ({:.1} MiB), read back one at a time\n",
+                self.frame_store.frames_spilled,
+                self.frame_store.bytes_spilled as f64 / (1 << 20) as f64
             );
         }
         s
