@@ -14,21 +14,41 @@ fn rows_per_block(wo: usize) -> usize {
     (512 / wo.max(1)).max(1)
 }
 
+/// One output block: image `img`, output rows `y0..y1`, its input image `xi`.
+struct RowBlock<'a> {
+    img: usize,
+    y0: usize,
+    y1: usize,
+    xi: &'a [f32],
+}
+
+/// Runs `f` on every block of whole output rows of every image, in parallel; the blocks cut
+/// each image's output pixels into disjoint column ranges, so each task owns its outputs.
+fn for_each_row_block(x: &[f32], s: ConvDims, f: impl Fn(RowBlock<'_>) + Sync) {
+    let rb = rows_per_block(s.wo);
+    let blocks = s.ho.div_ceil(rb);
+    (0..s.n * blocks).into_par_iter().for_each(|t| {
+        let (img, blk) = (t / blocks, t % blocks);
+        let plane = s.ci * s.h * s.w;
+        f(RowBlock {
+            img,
+            y0: blk * rb,
+            y1: ((blk + 1) * rb).min(s.ho),
+            xi: &x[img * plane..(img + 1) * plane],
+        })
+    });
+}
+
 /// `out[n, co, ho, wo] = W[co, ci·kh·kw] · patches + b`.
 pub fn conv2d(x: &[f32], w: &[f32], b: Option<&[f32]>, s: ConvDims, out: &mut [f32]) {
     let (ho, wo) = (s.ho, s.wo);
     let hw_out = ho * wo;
     let kk = s.ci * s.kh * s.kw;
-    let rb = rows_per_block(wo);
-    let blocks = ho.div_ceil(rb);
     let direct = s.kh == 1 && s.kw == 1 && s.stride == 1 && s.padding == 0;
     let dst = SyncPtr(out.as_mut_ptr());
-    (0..s.n * blocks).into_par_iter().for_each(|t| {
-        let (img, blk) = (t / blocks, t % blocks);
-        let (y0, y1) = (blk * rb, ((blk + 1) * rb).min(ho));
+    for_each_row_block(x, s, |RowBlock { img, y0, y1, xi }| {
         let np = (y1 - y0) * wo;
         let p0 = y0 * wo;
-        let xi = &x[img * s.ci * s.h * s.w..(img + 1) * s.ci * s.h * s.w];
         let d = dst;
         // SAFETY: this task writes columns p0..p0+np of every output channel of image `img`.
         let out_ptr = unsafe { d.at(img * s.co * hw_out + p0) };
@@ -93,18 +113,12 @@ pub fn conv2d_amx(
     precise: bool,
     out: &mut [f32],
 ) {
-    let (ho, wo) = (s.ho, s.wo);
-    let hw_out = ho * wo;
-    let rb = rows_per_block(wo);
-    let blocks = ho.div_ceil(rb);
+    let hw_out = s.ho * s.wo;
     let direct = s.kh == 1 && s.kw == 1 && s.stride == 1 && s.padding == 0;
     let dst = SyncPtr(out.as_mut_ptr());
-    (0..s.n * blocks).into_par_iter().for_each(|t| {
-        let (img, blk) = (t / blocks, t % blocks);
-        let (y0, y1) = (blk * rb, ((blk + 1) * rb).min(ho));
-        let np = (y1 - y0) * wo;
-        let p0 = y0 * wo;
-        let xi = &x[img * s.ci * s.h * s.w..(img + 1) * s.ci * s.h * s.w];
+    for_each_row_block(x, s, |RowBlock { img, y0, y1, xi }| {
+        let np = (y1 - y0) * s.wo;
+        let p0 = y0 * s.wo;
         let finish = |r0: usize, c0: usize, rows: usize, cols: usize, block: &[f32], ld: usize| {
             let d = dst;
             for i in 0..rows {

@@ -206,6 +206,25 @@ impl Host {
         Some(&p.packed)
     }
 
+    /// A weight held only in tile layout (no f32 copy), counted as live while it exists.
+    fn tiles_only(
+        &self,
+        slot: Arc<OnceLock<PackedWeight>>,
+        packed: amx::Packed,
+        shape: &[usize],
+    ) -> HostTensor {
+        let live = self.bufs.count(packed.bytes());
+        let _ = slot.set(PackedWeight {
+            packed,
+            _live: live,
+        });
+        HostTensor {
+            store: Arc::new(Store::Tiles),
+            shape: shape.to_vec(),
+            packed: Some(slot),
+        }
+    }
+
     /// The per-op table since the last call (when profiling), then reset.
     pub fn profile_report(&self) -> Option<String> {
         let p = self.profile.as_ref()?;
@@ -353,16 +372,7 @@ impl Backend for Host {
             let (n, k) = (shape[0], shape[1]);
             let packed =
                 self.run(|| amx::pack_weight(n, k, true, &|c0, c1| data[c0 * k..c1 * k].to_vec()));
-            let live = self.bufs.count(packed.bytes());
-            let _ = slot.set(PackedWeight {
-                packed,
-                _live: live,
-            });
-            return Ok(HostTensor {
-                store: Arc::new(Store::Tiles),
-                shape: shape.to_vec(),
-                packed: Some(slot),
-            });
+            return Ok(self.tiles_only(slot, packed, shape));
         }
         if let Some(slot) = self.pack_slot(shape) {
             // A convolution weight `[co, ci, kh, kw]`: the left operand of its products, also
@@ -370,16 +380,7 @@ impl Backend for Host {
             let co = shape[0];
             let kk = data.len() / co;
             let packed = self.run(|| amx::pack_left_weight(data, co, kk, true));
-            let live = self.bufs.count(packed.bytes());
-            let _ = slot.set(PackedWeight {
-                packed,
-                _live: live,
-            });
-            return Ok(HostTensor {
-                store: Arc::new(Store::Tiles),
-                shape: shape.to_vec(),
-                packed: Some(slot),
-            });
+            return Ok(self.tiles_only(slot, packed, shape));
         }
         let mut v = pool::fresh(data.len());
         v.copy_from_slice(data);
