@@ -15,6 +15,11 @@ const UNIT_NORM_SLACK: f64 = 1e-6;
 /// Rows per host/GPU block when the similarity is produced block by block.
 const HOST_BLOCK_ROWS: usize = 256;
 
+/// A task of the float32 host similarity: a block of the upper triangle this large (512 × 2048
+/// ran fastest at N = 10,000 of the sizes tried, 128 to 512 rows).
+const F32_TILE_ROWS: usize = 512;
+const F32_TILE_COLS: usize = 2048;
+
 /// L2-normalised frame descriptors `[n, d]`, row-major.
 #[derive(Debug, Clone)]
 pub struct Descriptors {
@@ -103,7 +108,13 @@ pub trait SimilarityBackend {
 }
 
 impl SimilarityBackend for crate::ops::cpu::Cpu {}
-impl SimilarityBackend for crate::ops::host::Host {}
+
+impl SimilarityBackend for crate::ops::host::Host {
+    /// On this backend's own threads (`--threads`).
+    fn similarity(&self, d: Descriptors) -> super::Result<Similarity> {
+        Ok(self.run(|| Similarity::from_descriptors_f32(d)))
+    }
+}
 
 /// Which similarity a pipeline on this adapter (`None`: a CPU backend) computes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -236,35 +247,41 @@ impl Similarity {
         }
     }
 
-    /// As [`Similarity::from_descriptors`] with float32 accumulation (`matrixmultiply::sgemm`,
-    /// about twice as fast): entries may differ from the float64 path in the last bit.
+    /// As [`Similarity::from_descriptors`] with float32 accumulation (the host's batch-invariant
+    /// sgemm, in tiles of the upper triangle spread over the cores): entries may differ from the
+    /// float64 path in the last bit, and do not depend on the tiling or the number of threads.
     pub fn from_descriptors_f32(desc: Descriptors) -> Similarity {
+        use rayon::prelude::*;
         let (n, d) = (desc.n, desc.d);
         let x = &desc.data;
         let mut s = vec![0f32; n * n];
-        for r0 in (0..n).step_by(HOST_BLOCK_ROWS) {
-            let rows = HOST_BLOCK_ROWS.min(n - r0);
-            // SAFETY: as in `from_descriptors`, but writing straight into rows r0.. of `s`,
-            // columns r0.. (row stride n).
+        let out = crate::ops::host::gemm::SyncPtr(s.as_mut_ptr());
+        let tiles: Vec<(usize, usize)> = (0..n)
+            .step_by(F32_TILE_ROWS)
+            .flat_map(|r0| (r0..n).step_by(F32_TILE_COLS).map(move |c0| (r0, c0)))
+            .collect();
+        tiles.par_iter().for_each(|&(r0, c0)| {
+            let (rows, cols) = (F32_TILE_ROWS.min(n - r0), F32_TILE_COLS.min(n - c0));
+            // SAFETY: rows r0.. and r0.. of x are in bounds (rows × d each, the second read
+            // transposed); the tiles are disjoint blocks of `s` (row stride n), and every task
+            // ends before `s` is read.
             unsafe {
-                matrixmultiply::sgemm(
+                crate::ops::host::gemm::sgemm(
                     rows,
+                    cols,
                     d,
-                    n - r0,
-                    1.0,
+                    out.at(r0 * n + c0),
+                    n,
+                    false,
                     x.as_ptr().add(r0 * d),
-                    d as isize,
+                    d,
                     1,
-                    x.as_ptr().add(r0 * d),
+                    x.as_ptr().add(c0 * d),
                     1,
-                    d as isize,
-                    0.0,
-                    s.as_mut_ptr().add(r0 * n + r0),
-                    n as isize,
-                    1,
+                    d,
                 );
             }
-        }
+        });
         mirror_upper(&mut s, n);
         Similarity {
             n,
@@ -336,10 +353,17 @@ impl Similarity {
     }
 }
 
+/// Copies the upper triangle onto the lower one, in square tiles: a plain transpose loop would
+/// write a new cache line of the lower triangle for every value (seconds at N = 10,000).
 fn mirror_upper(s: &mut [f32], n: usize) {
-    for i in 0..n {
-        for j in i + 1..n {
-            s[j * n + i] = s[i * n + j];
+    const T: usize = 64;
+    for i0 in (0..n).step_by(T) {
+        for j0 in (i0..n).step_by(T) {
+            for i in i0..(i0 + T).min(n) {
+                for j in j0.max(i + 1)..(j0 + T).min(n) {
+                    s[j * n + i] = s[i * n + j];
+                }
+            }
         }
     }
 }

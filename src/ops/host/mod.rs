@@ -284,7 +284,7 @@ impl Host {
         self.bufs.trim();
     }
 
-    fn run<R: Send>(&self, f: impl FnOnce() -> R + Send) -> R {
+    pub(crate) fn run<R: Send>(&self, f: impl FnOnce() -> R + Send) -> R {
         self.workers.install(f)
     }
 
