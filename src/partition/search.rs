@@ -25,6 +25,12 @@ pub trait Score {
     fn at(&self, i: usize, j: usize) -> f64;
     /// `out[m] = U[i, cols[m]]`.
     fn gather(&self, i: usize, cols: &[u32], out: &mut [f64]);
+    /// [`Score::gather`] for what may be a large share of row i's columns; `scratch` is the
+    /// caller's, for a score that would rather form the whole row first.
+    #[inline(always)]
+    fn gather_many(&self, i: usize, cols: &[u32], out: &mut [f64], _scratch: &mut Vec<f64>) {
+        self.gather(i, cols, out)
+    }
     /// `out[m] = U[m, j]` for all m (column j).
     fn column(&self, j: usize, out: &mut [f64]);
     /// A lower bound on every entry of U (lets the search rule out a pair from its u_k alone).
@@ -73,8 +79,8 @@ impl Score for Dissimilarity<'_> {
     #[inline(always)]
     fn gather(&self, i: usize, cols: &[u32], out: &mut [f64]) {
         let row = self.0.row(i);
-        assert!(cols.iter().all(|&c| (c as usize) < row.len()));
         let out = &mut out[..cols.len()];
+        assert!(cols.iter().all(|&c| (c as usize) < row.len()));
         #[cfg(target_arch = "x86_64")]
         if crate::ops::host::simd::features().avx512 {
             // SAFETY: the CPU has AVX-512F, every index is in the row, `out` is as long as `cols`.
@@ -89,6 +95,22 @@ impl Score for Dissimilarity<'_> {
             if c as usize == i {
                 *o = 0.0;
             }
+        }
+    }
+    /// Many columns of one row: converting the whole row in one sequential, vectorised sweep
+    /// and picking from the cache-resident result beats fetching scattered float32 entries of a
+    /// row that is not in cache yet.
+    #[inline(always)]
+    fn gather_many(&self, i: usize, cols: &[u32], out: &mut [f64], scratch: &mut Vec<f64>) {
+        let row = self.0.row(i);
+        if cols.len() * DENSE_GATHER < row.len() {
+            return self.gather(i, cols, out);
+        }
+        scratch.clear();
+        scratch.extend(row.iter().map(|&s| delta_of(s)));
+        scratch[i] = 0.0;
+        for (o, &c) in out[..cols.len()].iter_mut().zip(cols) {
+            *o = scratch[c as usize];
         }
     }
     fn lower_bound(&self) -> f64 {
@@ -143,6 +165,10 @@ impl Score for Dissimilarity<'_> {
         }
     }
 }
+
+/// A gather of at least one column in this many takes the whole row
+/// ([`Score::gather_many`] of [`Dissimilarity`]).
+const DENSE_GATHER: usize = 8;
 
 /// The unit in the last place of a positive finite f32, as f64.
 fn f32_ulp(x: f32) -> f64 {

@@ -40,6 +40,7 @@ pub(super) fn run<S: Score>(
         })
         .collect();
     let mut slab: Vec<f64> = Vec::new();
+    let mut wide: Vec<f64> = Vec::new();
     let mut cols: Vec<u32> = Vec::new();
     let mut off = vec![0usize; k];
     let mut newcol: Vec<f64> = Vec::new();
@@ -73,8 +74,8 @@ pub(super) fn run<S: Score>(
                     }
                     let w = cols.len();
                     slab.resize(fl * w, 0.0);
-                    for (a, row) in slab.chunks_exact_mut(w).enumerate() {
-                        u.gather(chunks[k1][a] as usize, &cols, row);
+                    for (row, &f) in slab.chunks_exact_mut(w).zip(&chunks[k1]) {
+                        u.gather_many(f as usize, &cols, row, &mut wide);
                     }
                 }
                 let w = cols.len();
@@ -126,7 +127,12 @@ pub(super) fn run<S: Score>(
                     // Row ba: U[f, G_b] becomes U[g, G'_b], here and in every later block.
                     scratch.clear();
                     scratch.extend_from_slice(&slab[seg(ba)]);
-                    u.gather(g as usize, &cols[o..], &mut slab[ba * w + o..(ba + 1) * w]);
+                    u.gather_many(
+                        g as usize,
+                        &cols[o..],
+                        &mut slab[ba * w + o..(ba + 1) * w],
+                        &mut wide,
+                    );
                     let newrow = &slab[seg(ba)];
                     for (b, (&old, &new)) in scratch.iter().zip(newrow).enumerate() {
                         if b != bb {
