@@ -330,7 +330,17 @@ pub fn refine_with_positions(
     let searched = first.min(stripped.len());
     let k_search = stripped.len() - searched;
     let active = cfg.iters > 0 && k_search > 1;
-    let u = refine::combined_score(sim, &pseudo, tau, cfg.epsilon);
+    let fly = refine::Combined {
+        sim,
+        p: &pseudo,
+        tau,
+        epsilon: cfg.epsilon,
+    };
+    // The dense matrix is about twice as fast to search (each entry's exp is taken once) but
+    // holds 8·N² bytes; past this size the entries are formed where they are read. Both give
+    // the same bits.
+    let dense = (n * n * 8 <= DENSE_SCORE_BYTES)
+        .then(|| refine::combined_score(sim, &pseudo, tau, cfg.epsilon));
     let score_s = t0.elapsed().as_secs_f64();
     let proximity = |chunks: &[Vec<u32>]| {
         let mut s = 0.0;
@@ -344,16 +354,13 @@ pub fn refine_with_positions(
         s
     };
     let mut chunks = stripped.clone();
-    let before = search::objective(&chunks[searched..], &u);
     let prox_before = proximity(&chunks[searched..]);
     let t1 = Instant::now();
-    let stats = if active {
-        search::local_search(&mut chunks[searched..], &u, cfg.iters, false)
-    } else {
-        SearchStats::default()
+    let (before, stats, after) = match &dense {
+        Some(d) => refine_search(&mut chunks[searched..], d, cfg.iters, active),
+        None => refine_search(&mut chunks[searched..], &fly, cfg.iters, active),
     };
     let search_s = t1.elapsed().as_secs_f64();
-    let after = search::objective(&chunks[searched..], &u);
     let prox_after = proximity(&chunks[searched..]);
     let out = Plan {
         chunks: split::insert_anchor(&chunks, anchor),
@@ -380,6 +387,25 @@ pub fn refine_with_positions(
         total_s: t0.elapsed().as_secs_f64(),
     };
     Ok((out, report))
+}
+
+/// The refinement's dense score when it takes at most this many bytes (N ≤ 5,792).
+const DENSE_SCORE_BYTES: usize = 256 << 20;
+
+/// The objective before, the search (when `active`) and the objective after, on score `u`.
+fn refine_search<S: Score>(
+    chunks: &mut [Vec<u32>],
+    u: &S,
+    iters: usize,
+    active: bool,
+) -> (f64, SearchStats, f64) {
+    let before = search::objective(chunks, u);
+    let stats = if active {
+        search::local_search(chunks, u, iters, false)
+    } else {
+        SearchStats::default()
+    };
+    (before, stats, search::objective(chunks, u))
 }
 
 /// J, J with the anchor, the diversity spread and the chunk sizes of a plan, counted directly.
