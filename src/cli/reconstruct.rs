@@ -101,6 +101,8 @@ pub fn run(a: Args) -> Result<()> {
     let mut opts = a.pipeline.options();
     a.host.apply(&mut opts, &cfg, &pre, &paths)?;
     opts.spill_dir = Some(spill_dir_for(&a.results.out));
+    // Only the dump writes the similarity out.
+    opts.keep_similarity = a.results.dump.is_some();
     let estimated_peak = check_run_memory(&main_device, &a.model, &cfg, &opts, &pre, &paths)?;
     // Last of them: on first use it downloads the weights from the Hub.
     let weights_file = a.model.weights_file()?;

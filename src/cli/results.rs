@@ -21,7 +21,7 @@ pub struct ResultsArgs {
     /// pixels), `depth` and `depth_conf` [N, H, W] and the descriptor `similarity` [N, N] (when
     /// the run partitioned) to this safetensors file.
     #[arg(long, value_name = "FILE.safetensors")]
-    dump: Option<PathBuf>,
+    pub dump: Option<PathBuf>,
     /// Print the summary as JSON.
     #[arg(long)]
     json: bool,

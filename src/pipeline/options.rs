@@ -97,6 +97,15 @@ pub struct ReconstructOptions {
     /// The folder of the frames' spill file; `None`: the system's temporary folder.
     #[serde(skip)]
     pub spill_dir: Option<PathBuf>,
+    /// Whether the result keeps the N×N similarity (`chunking.similarity`: 4·N² bytes, 400 MB
+    /// at 10,000 frames). When not, it is dropped once the partition is final, before the
+    /// chunks run.
+    #[serde(skip, default = "keep")]
+    pub keep_similarity: bool,
+}
+
+fn keep() -> bool {
+    true
 }
 
 /// The host memory a run may use by default (`--host-memory`), shared between the token cache
@@ -132,6 +141,7 @@ impl Default for ReconstructOptions {
             token_dtype: TokenDtype::F16,
             frame_budget_bytes: default_frame_budget(),
             spill_dir: None,
+            keep_similarity: true,
         }
     }
 }

@@ -242,7 +242,10 @@ pub fn reconstruct_stored(
         opts,
         rep: Reporter::new(RunRecord::default(), progress),
     };
-    let (encoded, plan, mut p0) = plan_stages(&mut run, n)?;
+    let (encoded, mut plan, mut p0) = plan_stages(&mut run, n)?;
+    if !opts.keep_similarity {
+        plan.partition = None;
+    }
     let layout = &plan.layout;
     let kk = layout.chunks.len();
     let t = run.start(Stage::Chunks, kk as u64);
@@ -313,7 +316,7 @@ pub fn plan(
     }
     run.rep.record.token_cache = encoded.cache.stats();
     Ok(Planned {
-        similarity: plan.partition.as_ref().map(|(s, _)| s.matrix().to_vec()),
+        similarity: plan.partition.map(|(s, _)| s.into_matrix()),
         layout: plan.layout,
         reference: p0,
         cache: encoded.cache,

@@ -275,6 +275,28 @@ fn the_same_seed_gives_the_same_bytes() {
 }
 
 #[test]
+fn a_run_that_does_not_keep_the_similarity_drops_only_that() {
+    let n = 30;
+    let o = opts(6);
+    let (kept, _, _) = run(&mut model(n, 5), &o);
+    let sim = kept
+        .chunking
+        .similarity
+        .as_ref()
+        .expect("a partitioned run keeps it by default");
+    assert_eq!(sim.len(), n * n);
+    let dropped_opts = ReconstructOptions {
+        keep_similarity: false,
+        ..o
+    };
+    let (mut dropped, _, _) = run(&mut model(n, 5), &dropped_opts);
+    assert!(dropped.chunking.similarity.is_none());
+    // Everything else (the refinement read it before it went) is the same bytes.
+    dropped.chunking.similarity = kept.chunking.similarity.clone();
+    assert_eq!(kept, dropped);
+}
+
+#[test]
 fn too_few_frames_fall_back_to_one_pass_and_say_so() {
     // K = max(1, ⌊11/8⌋) = 1.
     let mut m = model(11, 6);
