@@ -134,6 +134,9 @@ fn parse_orbit(s: &str) -> std::result::Result<(f64, f64), String> {
 pub const PREVIEW_SIZE: (u32, u32) = (640, 480);
 /// The preview's file name in the results folder.
 pub const PREVIEW_FILE: &str = "preview.png";
+/// The most points the preview draws (about seven per pixel of [`PREVIEW_SIZE`]): a larger
+/// cloud is thinned evenly, so a scene of thousands of frames previews in bounded memory.
+pub const PREVIEW_MAX_POINTS: usize = 1 << 21;
 
 /// A headless GPU for drawing, on the adapter `DAVGGT_ADAPTER` names if any.
 fn open_gpu() -> Result<Gpu> {
@@ -196,7 +199,7 @@ pub fn write_preview(results: &Path, gpu: Option<&Gpu>) -> Result<&'static str> 
             &opened
         }
     };
-    let scene = SceneData::open(results)?;
+    let scene = SceneData::open_sampled(results, Some(PREVIEW_MAX_POINTS))?;
     let opts = RenderOptions {
         size: Some(PREVIEW_SIZE),
         ..RenderOptions::default()

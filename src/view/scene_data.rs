@@ -69,6 +69,12 @@ impl SceneData {
     /// Reads `dir/points.ply` and `dir/cameras.json`. Every failure names the file and what is
     /// wrong with it.
     pub fn open(dir: &Path) -> Result<SceneData> {
+        Self::open_sampled(dir, None)
+    }
+
+    /// [`SceneData::open`] with at most `max_points` of the points, spread evenly over the file
+    /// ([`read_ply_sampled`]).
+    pub fn open_sampled(dir: &Path, max_points: Option<usize>) -> Result<SceneData> {
         if !dir.exists() {
             bail!("results folder {} does not exist", dir.display());
         }
@@ -86,7 +92,7 @@ impl SceneData {
                 );
             }
         }
-        let points = read_ply(&ply)?;
+        let points = read_ply_sampled(&ply, max_points)?;
         let cameras = read_cameras(&cams)?;
         if let Some(frames) = &points.frame
             && let Some(&bad) = frames.iter().find(|&&f| f as usize >= cameras.len())
@@ -249,20 +255,48 @@ struct Element {
 /// `frame` when present (any scalar type, any order). Elements before `vertex` are skipped;
 /// list properties are refused (a point cloud has none).
 pub fn read_ply(path: &Path) -> Result<Points> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    read_ply_sampled(path, None)
+}
+
+/// Vertex records read per block: the file is streamed, never held whole.
+const RECORDS_PER_READ: usize = 1 << 16;
+
+/// [`read_ply`], keeping every k-th vertex (k = ⌈count / max⌉, the first one included) when
+/// the file holds more than `max_points`: at most `max_points` come back, spread evenly over
+/// the file. The file is read in blocks, and each value goes straight to its column.
+pub fn read_ply_sampled(path: &Path, max_points: Option<usize>) -> Result<Points> {
+    use std::io::{Read, Seek, SeekFrom};
     let name = path.display();
-    if !bytes.starts_with(b"ply\n") && !bytes.starts_with(b"ply\r\n") {
-        bail!("{name} is not a PLY file (it does not start with \"ply\")");
-    }
+    let mut file =
+        std::fs::File::open(path).with_context(|| format!("reading {}", path.display()))?;
+    let file_len = file
+        .metadata()
+        .with_context(|| format!("reading {}", path.display()))?
+        .len();
+    // The header: read until its end line (or the end of the file).
     let end = b"end_header\n";
-    let Some(hdr_end) = bytes
-        .windows(end.len())
-        .position(|w| w == end)
-        .map(|p| p + end.len())
-    else {
-        bail!("{name} is truncated: its header has no end_header line");
+    let mut head: Vec<u8> = Vec::new();
+    let mut buf = vec![0u8; 1 << 16];
+    let hdr_end = loop {
+        let got = file
+            .read(&mut buf)
+            .with_context(|| format!("reading {}", path.display()))?;
+        let from = head.len().saturating_sub(end.len() - 1);
+        head.extend_from_slice(&buf[..got]);
+        if head.len() >= 4 && !head.starts_with(b"ply\n") && !head.starts_with(b"ply\r\n") {
+            bail!("{name} is not a PLY file (it does not start with \"ply\")");
+        }
+        if let Some(p) = head[from..].windows(end.len()).position(|w| w == end) {
+            break from + p + end.len();
+        }
+        if got == 0 {
+            if !head.starts_with(b"ply\n") && !head.starts_with(b"ply\r\n") {
+                bail!("{name} is not a PLY file (it does not start with \"ply\")");
+            }
+            bail!("{name} is truncated: its header has no end_header line");
+        }
     };
-    let header = std::str::from_utf8(&bytes[..hdr_end])
+    let header = std::str::from_utf8(&head[..hdr_end])
         .with_context(|| format!("{name}: the header is not text"))?;
     let mut elements: Vec<Element> = Vec::new();
     let mut format_ok = false;
@@ -316,59 +350,83 @@ pub fn read_ply(path: &Path) -> Result<Points> {
     let Some(v) = vertex else {
         bail!("{name} has no vertex element");
     };
-    let body = bytes.len().saturating_sub(offset);
+    let file_len = usize::try_from(file_len).unwrap_or(usize::MAX);
+    let body = file_len.saturating_sub(offset);
     let need = v.count.saturating_mul(v.stride);
-    if body < need || offset > bytes.len() {
+    if body < need || offset > file_len {
         bail!(
             "{name} is truncated: its header declares {} vertices ({need} bytes) but {body} bytes follow",
             v.count
         );
     }
-    let data = &bytes[offset..offset + need];
     let prop = |p: &str| {
         v.props
             .iter()
             .find(|(n, ..)| n == p)
             .map(|&(_, s, o)| (s, o))
     };
-    let column = |p: (Scalar, usize)| -> Vec<f64> {
-        (0..v.count)
-            .map(|i| p.0.read(&data[i * v.stride + p.1..]))
-            .collect()
-    };
     let (Some(x), Some(y), Some(z)) = (prop("x"), prop("y"), prop("z")) else {
         bail!("{name}: the vertices lack x, y or z");
     };
-    let (xs, ys, zs) = (column(x), column(y), column(z));
-    let xyz = (0..v.count)
-        .map(|i| [xs[i] as f32, ys[i] as f32, zs[i] as f32])
-        .collect();
-    let rgb = match (prop("red"), prop("green"), prop("blue")) {
-        (Some(r), Some(g), Some(b)) => {
-            let (r, g, b) = (column(r), column(g), column(b));
-            // Integer colours are 0–255; float colours (some programs write them) are 0–1.
-            let float = r.iter().chain(&g).chain(&b).all(|c| *c <= 1.0)
-                && matches!(prop("red").unwrap().0, Scalar::F32 | Scalar::F64);
+    let colour = match (prop("red"), prop("green"), prop("blue")) {
+        (Some(r), Some(g), Some(b)) => Some([r, g, b]),
+        _ => None,
+    };
+    let (conf_p, frame_p) = (prop("confidence"), prop("frame"));
+    let step = max_points.map_or(1, |m| v.count.div_ceil(m.max(1)).max(1));
+    let kept = v.count.div_ceil(step);
+    let mut xyz = Vec::with_capacity(kept);
+    // Colours as read; integer colours are 0–255, float ones (some programs write them) 0–1,
+    // which only the whole column tells, so they are scaled at the end.
+    let mut rgb_read: Vec<[f64; 3]> = Vec::with_capacity(if colour.is_some() { kept } else { 0 });
+    let mut conf = conf_p.map(|_| Vec::with_capacity(kept));
+    let mut frame = frame_p.map(|_| Vec::with_capacity(kept));
+    file.seek(SeekFrom::Start(offset as u64))
+        .with_context(|| format!("reading {}", path.display()))?;
+    let mut block = vec![0u8; RECORDS_PER_READ * v.stride];
+    let mut first = 0usize;
+    while first < v.count {
+        let records = RECORDS_PER_READ.min(v.count - first);
+        let bytes = &mut block[..records * v.stride];
+        file.read_exact(bytes)
+            .with_context(|| format!("reading {}", path.display()))?;
+        // The first record of this block that the sampling keeps.
+        let mut r = (step - first % step) % step;
+        while r < records {
+            let rec = &bytes[r * v.stride..(r + 1) * v.stride];
+            let at = |p: (Scalar, usize)| p.0.read(&rec[p.1..]);
+            xyz.push([at(x) as f32, at(y) as f32, at(z) as f32]);
+            if let Some([cr, cg, cb]) = colour {
+                rgb_read.push([at(cr), at(cg), at(cb)]);
+            }
+            if let (Some(c), Some(p)) = (conf.as_mut(), conf_p) {
+                c.push(at(p) as f32);
+            }
+            if let (Some(f), Some(p)) = (frame.as_mut(), frame_p) {
+                let value = at(p);
+                if value < 0.0 || value.fract() != 0.0 {
+                    bail!("{name}: a vertex's frame is {value}, not a frame index");
+                }
+                f.push(value as u32);
+            }
+            r += step;
+        }
+        first += records;
+    }
+    let rgb = match colour {
+        Some([r, ..]) => {
+            let float = matches!(r.0, Scalar::F32 | Scalar::F64)
+                && rgb_read.iter().all(|c| c.iter().all(|&v| v <= 1.0));
             let to_u8 = |c: f64| {
                 let c = if float { c * 255.0 } else { c };
                 c.round().clamp(0.0, 255.0) as u8
             };
-            (0..v.count)
-                .map(|i| [to_u8(r[i]), to_u8(g[i]), to_u8(b[i])])
+            rgb_read
+                .iter()
+                .map(|c| [to_u8(c[0]), to_u8(c[1]), to_u8(c[2])])
                 .collect()
         }
-        _ => vec![[200, 200, 200]; v.count],
-    };
-    let conf = prop("confidence").map(|c| column(c).into_iter().map(|c| c as f32).collect());
-    let frame = match prop("frame") {
-        Some(f) => {
-            let col = column(f);
-            if let Some(bad) = col.iter().find(|v| **v < 0.0 || v.fract() != 0.0) {
-                bail!("{name}: a vertex's frame is {bad}, not a frame index");
-            }
-            Some(col.into_iter().map(|f| f as u32).collect())
-        }
-        None => None,
+        None => vec![[200, 200, 200]; kept],
     };
     Ok(Points {
         xyz,
@@ -376,4 +434,68 @@ pub fn read_ply(path: &Path) -> Result<Points> {
         conf,
         frame,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A PLY of `n` vertices: float x y z, uchar colours, float confidence, int frame.
+    fn write_ply(path: &Path, n: usize) {
+        let mut b = format!(
+            "ply\nformat binary_little_endian 1.0\nelement vertex {n}\nproperty float x\nproperty float y\n\
+             property float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\n\
+             property float confidence\nproperty int frame\nend_header\n"
+        )
+        .into_bytes();
+        for i in 0..n {
+            for v in [i as f32, -(i as f32) * 0.5, 1.0 / (i as f32 + 1.0)] {
+                b.extend_from_slice(&v.to_le_bytes());
+            }
+            b.extend_from_slice(&[(i % 251) as u8, (i % 7) as u8, 255]);
+            b.extend_from_slice(&(i as f32 * 0.25).to_le_bytes());
+            b.extend_from_slice(&((i / 3) as i32).to_le_bytes());
+        }
+        std::fs::write(path, b).unwrap();
+    }
+
+    #[test]
+    fn a_sampled_read_keeps_every_kth_vertex_across_blocks() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("points.ply");
+        // More vertices than one block holds, and not a multiple of it or of the step.
+        let n = 2 * RECORDS_PER_READ + 12_345;
+        write_ply(&path, n);
+        let all = read_ply(&path).unwrap();
+        assert_eq!(all.len(), n);
+        for i in [0, 1, RECORDS_PER_READ - 1, RECORDS_PER_READ, n - 1] {
+            assert_eq!(
+                all.xyz[i],
+                [i as f32, -(i as f32) * 0.5, 1.0 / (i as f32 + 1.0)]
+            );
+            assert_eq!(all.rgb[i], [(i % 251) as u8, (i % 7) as u8, 255]);
+            assert_eq!(all.conf.as_ref().unwrap()[i], i as f32 * 0.25);
+            assert_eq!(all.frame.as_ref().unwrap()[i], (i / 3) as u32);
+        }
+        for max in [1, 1000, n - 1, n, n + 5] {
+            let some = read_ply_sampled(&path, Some(max)).unwrap();
+            let step = n.div_ceil(max);
+            assert_eq!(some.len(), n.div_ceil(step), "max {max}");
+            assert!(some.len() <= max);
+            for (k, p) in some.xyz.iter().enumerate() {
+                assert_eq!(*p, all.xyz[k * step], "max {max}, kept vertex {k}");
+            }
+            let (c, f) = (some.conf.unwrap(), some.frame.unwrap());
+            for k in 0..some.rgb.len() {
+                assert_eq!(some.rgb[k], all.rgb[k * step]);
+                assert_eq!(c[k], all.conf.as_ref().unwrap()[k * step]);
+                assert_eq!(f[k], all.frame.as_ref().unwrap()[k * step]);
+            }
+        }
+        // A file cut short inside the vertices is refused before anything is read.
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::write(&path, &bytes[..bytes.len() - 3]).unwrap();
+        let err = read_ply(&path).unwrap_err().to_string();
+        assert!(err.contains("is truncated"), "{err}");
+    }
 }
