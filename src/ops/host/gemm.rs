@@ -8,6 +8,13 @@
 //! single-threaded GEMM each: the task's block of the weight is read in place (or widened from
 //! f16 / bf16 into a per-thread scratch), and the epilogue runs on the block while it is still
 //! in cache.
+//!
+//! Products of at most 32 rows against a weight (the camera head's one token per frame) skip
+//! the crate on CPUs with FMA: it packs the weight block on every call, which for a few rows
+//! costs more than the product. Their own route streams each weight row once and sums as the
+//! crate does, so the bits are the same. On a 2-core Zen 3 VM (AVX2) it took VGGT-1B's camera
+//! head from 0.47–0.59 s to 0.11–0.18 s at 1 frame, 0.55–0.66 s to 0.19–0.21 s at 8 and
+//! 0.79 s to 0.66 s at 32 (33 frames, on the crate: 0.75–0.79 s either way).
 
 use std::cell::RefCell;
 
@@ -72,6 +79,13 @@ pub unsafe fn sgemm(
                 unsafe { std::slice::from_raw_parts_mut(dst.add(i * ldd), n) }.fill(0.0);
             }
         }
+        return;
+    }
+    #[cfg(target_arch = "x86_64")]
+    if m <= FEW_ROWS && k > 2 && a_cs == 1 && b_rs == 1 && few_rows_supported() {
+        // SAFETY: the CPU has AVX2 and FMA, a_cs = b_rs = 1, and this function's contract
+        // bounds every element the route reads and writes.
+        unsafe { sgemm_few_rows(m, n, k, dst, ldd, accumulate, a, a_rs, b, b_cs) };
         return;
     }
     // The crate sums a lone row or column (its matrix-vector route) and outputs of at most
@@ -179,6 +193,162 @@ unsafe fn sgemm_pieces(
             )
         }
     }
+}
+
+/// Products of at most this many rows (the camera head's tokens: one per frame) take
+/// [`sgemm_few_rows`] when both operands run along k.
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+const FEW_ROWS: usize = 32;
+
+/// Whether [`sgemm_few_rows`] can run here: it sums as the crate's fused (FMA) kernels do,
+/// which are the ones the crate picks when the CPU has FMA.
+#[cfg(target_arch = "x86_64")]
+fn few_rows_supported() -> bool {
+    super::simd::features().avx2
+}
+
+/// [`sgemm`] for a few rows of `a` (rows along k) against columns of `b` that also run along
+/// k (a Linear's weight rows), without the crate. The crate packs the weight block for every
+/// call, which for a few rows costs more than the product: this route streams each weight row
+/// once. It forms every element exactly as the crate's matrix route does, so a row's bits do
+/// not depend on how many rows share the call: per piece of k (as [`sgemm_pieces`] cuts it),
+/// one fused multiply-add chain from zero in k order, then added to the destination (or
+/// stored, for the first piece of a product that does not accumulate).
+///
+/// Eight output columns at a time: an 8 × 8 block of the eight weight rows is loaded row by
+/// row and transposed in registers, so that lane c of vector q holds `b[j0 + c]` at depth
+/// p + q and each lane carries one element's chain.
+///
+/// # Safety
+/// As [`sgemm`] with `a_cs = b_rs = 1`; the CPU must have AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn sgemm_few_rows(
+    m: usize,
+    n: usize,
+    k: usize,
+    dst: *mut f32,
+    ldd: usize,
+    accumulate: bool,
+    a: *const f32,
+    a_rs: usize,
+    b: *const f32,
+    b_cs: usize,
+) {
+    use std::arch::x86_64::*;
+    const G: usize = 8;
+    let piece = k.div_ceil(k.div_ceil(K_PIECE));
+    let full = n / 8 * 8;
+    unsafe {
+        for j0 in (0..full).step_by(8) {
+            let w = |c: usize| b.add((j0 + c) * b_cs);
+            for p0 in (0..k).step_by(piece) {
+                let p1 = (p0 + piece).min(k);
+                // Rows in groups of G, whose chains stay in registers; after the first group
+                // the block's weights come from L1.
+                for g0 in (0..m).step_by(G) {
+                    let rows = G.min(m - g0);
+                    let x = |i: usize| a.add((g0 + i) * a_rs);
+                    let mut acc = [_mm256_setzero_ps(); G];
+                    let mut p = p0;
+                    while p + 8 <= p1 {
+                        let r = [
+                            _mm256_loadu_ps(w(0).add(p)),
+                            _mm256_loadu_ps(w(1).add(p)),
+                            _mm256_loadu_ps(w(2).add(p)),
+                            _mm256_loadu_ps(w(3).add(p)),
+                            _mm256_loadu_ps(w(4).add(p)),
+                            _mm256_loadu_ps(w(5).add(p)),
+                            _mm256_loadu_ps(w(6).add(p)),
+                            _mm256_loadu_ps(w(7).add(p)),
+                        ];
+                        let t = transpose8(r);
+                        for (i, acc) in acc.iter_mut().enumerate().take(rows) {
+                            let xi = x(i).add(p);
+                            for (q, tq) in t.iter().enumerate() {
+                                *acc = _mm256_fmadd_ps(_mm256_set1_ps(*xi.add(q)), *tq, *acc);
+                            }
+                        }
+                        p += 8;
+                    }
+                    while p < p1 {
+                        let col = _mm256_setr_ps(
+                            *w(0).add(p),
+                            *w(1).add(p),
+                            *w(2).add(p),
+                            *w(3).add(p),
+                            *w(4).add(p),
+                            *w(5).add(p),
+                            *w(6).add(p),
+                            *w(7).add(p),
+                        );
+                        for (i, acc) in acc.iter_mut().enumerate().take(rows) {
+                            *acc = _mm256_fmadd_ps(_mm256_set1_ps(*x(i).add(p)), col, *acc);
+                        }
+                        p += 1;
+                    }
+                    for (i, acc) in acc.iter().enumerate().take(rows) {
+                        let d = dst.add((g0 + i) * ldd + j0);
+                        let v = if accumulate || p0 > 0 {
+                            _mm256_add_ps(_mm256_loadu_ps(d), *acc)
+                        } else {
+                            *acc
+                        };
+                        _mm256_storeu_ps(d, v);
+                    }
+                }
+            }
+        }
+        for j in full..n {
+            let w = b.add(j * b_cs);
+            for i in 0..m {
+                let x = a.add(i * a_rs);
+                let d = dst.add(i * ldd + j);
+                for p0 in (0..k).step_by(piece) {
+                    let mut acc = 0.0f32;
+                    for p in p0..(p0 + piece).min(k) {
+                        acc = (*x.add(p)).mul_add(*w.add(p), acc);
+                    }
+                    *d = if accumulate || p0 > 0 { *d + acc } else { acc };
+                }
+            }
+        }
+    }
+}
+
+/// The transpose of an 8 × 8 block held as eight row vectors.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+fn transpose8(r: [std::arch::x86_64::__m256; 8]) -> [std::arch::x86_64::__m256; 8] {
+    use std::arch::x86_64::*;
+    let t0 = _mm256_unpacklo_ps(r[0], r[1]);
+    let t1 = _mm256_unpackhi_ps(r[0], r[1]);
+    let t2 = _mm256_unpacklo_ps(r[2], r[3]);
+    let t3 = _mm256_unpackhi_ps(r[2], r[3]);
+    let t4 = _mm256_unpacklo_ps(r[4], r[5]);
+    let t5 = _mm256_unpackhi_ps(r[4], r[5]);
+    let t6 = _mm256_unpacklo_ps(r[6], r[7]);
+    let t7 = _mm256_unpackhi_ps(r[6], r[7]);
+    let s0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+    let s1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+    let s2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+    let s3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+    let s4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+    let s5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
+    let s6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+    let s7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
+    [
+        _mm256_permute2f128_ps::<0x20>(s0, s4),
+        _mm256_permute2f128_ps::<0x20>(s1, s5),
+        _mm256_permute2f128_ps::<0x20>(s2, s6),
+        _mm256_permute2f128_ps::<0x20>(s3, s7),
+        _mm256_permute2f128_ps::<0x31>(s0, s4),
+        _mm256_permute2f128_ps::<0x31>(s1, s5),
+        _mm256_permute2f128_ps::<0x31>(s2, s6),
+        _mm256_permute2f128_ps::<0x31>(s3, s7),
+    ]
 }
 
 /// What follows `x·Wᵀ` in a Linear.
@@ -336,21 +506,60 @@ mod tests {
         out
     }
 
+    /// `len` values in [−1, 1) from a small LCG.
+    fn rand(len: usize, seed: u64) -> Vec<f32> {
+        let mut s = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (0..len)
+            .map(|_| {
+                s = s
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+            })
+            .collect()
+    }
+
+    /// Rows r0..r1 of `a` (row-major, k columns) times `b` (element (p, j) at
+    /// `p·b_rs + j·b_cs`) through [`sgemm`], into a destination that starts at `start(row, j)`.
+    #[allow(clippy::too_many_arguments)]
+    fn rows_times(
+        a: &[f32],
+        k: usize,
+        (r0, r1): (usize, usize),
+        b: &[f32],
+        (b_rs, b_cs): (usize, usize),
+        n: usize,
+        accumulate: bool,
+        start: impl Fn(usize, usize) -> f32,
+    ) -> Vec<f32> {
+        assert!(r1 * k <= a.len() && (k - 1) * b_rs + (n - 1) * b_cs < b.len());
+        let mut out: Vec<f32> = (0..(r1 - r0) * n)
+            .map(|e| start(r0 + e / n, e % n))
+            .collect();
+        // SAFETY: the assertion above bounds every index of a and b; out is (r1−r0)×n.
+        unsafe {
+            sgemm(
+                r1 - r0,
+                n,
+                k,
+                out.as_mut_ptr(),
+                n,
+                accumulate,
+                a.as_ptr().add(r0 * k),
+                k,
+                1,
+                b.as_ptr(),
+                b_rs,
+                b_cs,
+            )
+        };
+        out
+    }
+
     #[test]
     fn sgemm_rows_do_not_depend_on_the_batch() {
-        let rand = |len: usize, seed: u64| {
-            let mut s = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (0..len)
-                .map(|_| {
-                    s = s
-                        .wrapping_mul(6364136223846793005)
-                        .wrapping_add(1442695040888963407);
-                    ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
-                })
-                .collect::<Vec<_>>()
-        };
         // Shapes of every route the crate has: matrix-vector (one row or column), dot products
         // (outputs of at most 16×16), its small-matrix and cache-model blockings (k past 512),
         // and k ≤ 2.
@@ -365,25 +574,7 @@ mod tests {
             let a = rand(m * k, (m * k) as u64);
             let b = rand(k * n, (k * n) as u64 + 1);
             let run = |r0: usize, r1: usize, accumulate: bool| {
-                let mut out = vec![0.5f32; (r1 - r0) * n];
-                // SAFETY: a is m×k, b is k×n, out is (r1−r0)×n, all row-major.
-                unsafe {
-                    sgemm(
-                        r1 - r0,
-                        n,
-                        k,
-                        out.as_mut_ptr(),
-                        n,
-                        accumulate,
-                        a.as_ptr().add(r0 * k),
-                        k,
-                        1,
-                        b.as_ptr(),
-                        n,
-                        1,
-                    )
-                };
-                out
+                rows_times(&a, k, (r0, r1), &b, (n, 1), n, accumulate, |_, _| 0.5)
             };
             let all = run(0, m, false);
             let want = reference(&a, &b, m, k, n);
@@ -410,6 +601,62 @@ mod tests {
                     part == all[r0 * n..r1 * n],
                     "{m}×{k}×{n}: rows {r0}..{r1} alone differ from the batch"
                 );
+            }
+        }
+    }
+
+    /// A few rows against a Linear's weight (both operands along k) take their own route on
+    /// CPUs with FMA; each row must still be the bits it is in a batch of many rows (the
+    /// crate's matrix route), stored or accumulated, in whole 8-column blocks and the tail.
+    #[test]
+    fn a_few_rows_are_the_bits_of_a_batch() {
+        const ROWS: usize = 70;
+        // The destination's start value at (row, column), the same whichever rows share a call.
+        let start = |i: usize, j: usize| 0.25 * ((i + 2 * j) % 5) as f32;
+        for (k, n) in [
+            (3, 5),
+            (7, 8),
+            (100, 13),
+            (513, 37),
+            (1100, 300),
+            (2048, 17),
+        ] {
+            let a = rand(ROWS * k, (k * n) as u64);
+            let w = rand(n * k, (k * n) as u64 + 7);
+            // w is n×k row-major: element (p, j) of the right operand at p + j·k.
+            let run = |r0: usize, r1: usize, accumulate: bool| {
+                rows_times(&a, k, (r0, r1), &w, (1, k), n, accumulate, start)
+            };
+            let all = run(0, ROWS, false);
+            for i in 0..ROWS {
+                for j in 0..n {
+                    let want: f64 = (0..k)
+                        .map(|p| a[i * k + p] as f64 * w[j * k + p] as f64)
+                        .sum();
+                    let got = all[i * n + j] as f64;
+                    let tol = 1e-5 * (k as f64).sqrt() * (1.0 + want.abs());
+                    assert!(
+                        (got - want).abs() <= tol,
+                        "{k}×{n} [{i}, {j}]: {got} vs {want}"
+                    );
+                }
+            }
+            for accumulate in [false, true] {
+                let batch = run(0, ROWS, accumulate);
+                for m in 1..=FEW_ROWS + 1 {
+                    for r0 in [0, 3, ROWS - m] {
+                        let part = run(r0, r0 + m, accumulate);
+                        let same = part
+                            .iter()
+                            .zip(&batch[r0 * n..(r0 + m) * n])
+                            .all(|(x, y)| x.to_bits() == y.to_bits());
+                        assert!(
+                            same,
+                            "{k}×{n}, rows {r0}..{} alone (accumulate {accumulate}) differ from the batch",
+                            r0 + m
+                        );
+                    }
+                }
             }
         }
     }
