@@ -506,19 +506,11 @@ mod tests {
         out
     }
 
-    /// `len` values in [−1, 1) from a small LCG.
+    /// `len` values in [−1, 1), the same for the same seed.
     fn rand(len: usize, seed: u64) -> Vec<f32> {
-        let mut s = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (0..len)
-            .map(|_| {
-                s = s
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
-            })
-            .collect()
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        (0..len).map(|_| rng.random_range(-1.0f32..1.0)).collect()
     }
 
     /// Rows r0..r1 of `a` (row-major, k columns) times `b` (element (p, j) at
